@@ -1,0 +1,1 @@
+"""humanav services: thin processes around the shared/ library (``humanav run <name>``)."""

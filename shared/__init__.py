@@ -1,0 +1,1 @@
+"""humanav shared library: one module per block of the paper."""

@@ -1,0 +1,265 @@
+"""One place for every parameter, with the paper's defaults.
+
+Precedence (highest first): environment variables ``HUMANAV_<SECTION>__<FIELD>``
+(e.g. ``HUMANAV_CONTROLLER__A0=30``), then the file named by ``HUMANAV_CONFIG``
+(TOML, JSON, JSON5 or YAML, same nesting as the sections below), then the defaults
+written here. ``get_settings()`` caches the result per process; ``load_settings()``
+builds a fresh one (tests).
+
+Each section owns the parameters of one block of the paper; the README's parameter
+table is generated from these models (``humanav settings --markdown``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+class SettingsError(ValueError):
+    """A settings file or environment value is invalid."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class BusSettings(_Section):
+    """Zenoh session parameters (see shared/bus.py)."""
+
+    robot_id: str = Field("walker1", pattern=r"^[A-Za-z0-9_\-]+$", description="robot id in every key-expression")
+    mode: Literal["client", "peer", "router"] = Field("client", description="zenoh session mode")
+    connect: list[str] = Field(["tcp/127.0.0.1:7447"], description="endpoints to connect to (the router)")
+    listen: list[str] = Field([], description="endpoints to listen on (explicit; loopback unless configured)")
+    config_file: str | None = Field(None, description="json5 zenoh config file; its values are the base, the fields above override")
+    heartbeat_period_s: float = Field(0.05, gt=0, description="service heartbeat period")
+    heartbeat_timeout_s: float = Field(0.25, gt=0, description="a heartbeat older than this marks a peer stalled")
+    status_period_s: float = Field(1.0, gt=0, description="period of the status/counters message")
+    max_payload_bytes: int = Field(1_048_576, gt=0, description="decode refuses larger payloads")
+    user: str | None = Field(None, description="zenoh user (ACL deployments)")
+    password: str | None = Field(None, description="zenoh password (ACL deployments)")
+
+
+class MapSettings(_Section):
+    max_extent_m: float = Field(2000.0, gt=0, description="maps larger than this per side are rejected")
+    max_vertices: int = Field(2_000_000, gt=0, description="maps with more vertices are rejected")
+    occupancy_simplify_m: float = Field(0.05, ge=0, description="simplification tolerance of ROS occupancy polygons")
+
+
+class PRMSettings(_Section):
+    density_per_m2: float = Field(4.0, gt=0, description="PRM nodes per m² of free space (paper: 4)")
+    clearance_m: float = Field(0.2, ge=0, description="obstacle inflation for nodes and edges")
+    k_neighbours: int = Field(10, ge=2, description="k-nearest connections per node")
+    max_edge_m: float = Field(2.5, gt=0, description="longest PRM edge")
+    seed: int = Field(0, description="default random seed")
+
+
+class PathSettings(_Section):
+    min_pair_distance_m: float = Field(5.0, ge=0, description="minimum start/goal distance for random pairs")
+    cross_paths: int = Field(1800, gt=0, description="paths of the cross protocol (equal thirds L/R/S)")
+    max_repairs: int = Field(6, ge=0, description="split-and-refit retries before a path is dropped")
+    densify_m: float = Field(1.5, gt=0, description="longest spline span after densification")
+    sample_ds_m: float = Field(0.1, gt=0, description="arc-length sampling step δs (paper: 0.1 m)")
+
+
+class WindowSettings(_Section):
+    n: int = Field(12, ge=3, description="samples per window (paper: 12)")
+    ds_m: float = Field(0.1, gt=0, description="arc-length step between samples δs (paper: 0.1 m)")
+    stride: int = Field(1, ge=1, description="window stride when building datasets")
+    label_protocol: Literal["geometric", "paper"] = Field("geometric", description="default window label protocol")
+    turn_threshold_rad: float = Field(0.12, gt=0, description="geometric labels: |Δθ| over a window above this is a turn")
+    straight_threshold_rad: float = Field(0.06, gt=0, description="geometric labels: |Δθ| below this is straight")
+
+
+class ClassifierSettings(_Section):
+    model: str = Field("default", description="model name under models/ (or a path)")
+    latent: int = Field(5, ge=1, description="Net1 latent size m (paper: 5)")
+    torch_threads: int = Field(1, ge=1, description="torch intra-op threads in online use")
+    epochs_paper: int = Field(300, gt=0)
+    batch_paper: int = Field(64, gt=0)
+    lr: float = Field(1e-3, gt=0)
+    seed: int = Field(0)
+
+
+class BehaviouralMapSettings(_Section):
+    cell_m: float = Field(1.0, gt=0, description="grid cell size (paper: 1 m)")
+    min_free_fraction: float = Field(0.1, ge=0, le=1, description="cells with less free area are excluded")
+    min_samples_per_cell: int = Field(30, ge=1, description="coverage target: windows per reachable cell")
+    mode_merge_rad: float = Field(0.6, gt=0, description="directions closer than this join one behaviour mode")
+    near_route_cells: int = Field(2, ge=0, description="cells around the route that inherit the nearest route reference")
+
+
+class ControllerSettings(_Section):
+    rate_hz: float = Field(50.0, gt=0, description="control loop rate when trigger=timer")
+    trigger: Literal["timer", "pose"] = Field("pose", description="compute on every pose, or on a fixed timer")
+    law: Literal["behavioural", "baseline"] = Field("behavioural", description="guidance law")
+    a0: float = Field(25.0, description="τ_α stiffness base (paper: 25)")
+    a1: float = Field(15.0, description="τ_α stiffness gain on λ (paper: 15)")
+    b0: float = Field(15.0, description="τ_α damping base (paper: 15)")
+    b1: float = Field(10.0, description="τ_α damping gain on λ (paper: 10)")
+    beta_a0: float = Field(25.0, description="τ_β stiffness (paper: 25)")
+    beta_a1: float = Field(0.0, description="τ_β stiffness gain on λ (paper ambiguous; 0 = unmodulated)")
+    beta_b0: float = Field(25.0, description="τ_β damping (paper: 25)")
+    beta_b1: float = Field(0.0, description="τ_β damping gain on λ")
+    modulate_beta: bool = Field(False, description="multiply τ_β by λ too (the paper's ambiguity)")
+    torque_limit_nm: float = Field(8.0, gt=0, description="command saturation per wheel")
+    opposition_effort_nm: float = Field(3.0, gt=0, description="person's counter-effort that counts as opposition")
+    opposition_time_s: float = Field(0.8, gt=0, description="opposition lasting this long disengages guidance")
+    disengage_s: float = Field(5.0, ge=0, description="guidance stays off this long after opposition")
+    confidence_timeout_s: float = Field(0.5, gt=0, description="no confidence for this long → safe behaviour")
+    safe_behaviour: Literal["zero", "max_lambda"] = Field("zero", description="on confidence timeout: zero torque, or λ=1")
+    pose_timeout_s: float = Field(0.2, gt=0)
+    goal_blend_s: float = Field(1.0, ge=0, description="reference blend time after a goal change")
+    obstacle_margin_m: float = Field(0.5, ge=0)
+    baseline_k0: float = Field(10.0, description="baseline law stiffness at zero deviation")
+    baseline_k1: float = Field(40.0, description="baseline stiffness gain per metre of deviation")
+    baseline_d0: float = Field(8.0)
+    baseline_d1: float = Field(20.0)
+
+
+class WalkerSettings(_Section):
+    wheelbase_m: float = Field(0.6, gt=0, description="rear axle to front axle")
+    track_m: float = Field(0.5, gt=0, description="distance between the front wheels")
+    rear_track_m: float = Field(0.55, gt=0, description="distance between the rear wheels")
+    rear_wheel_radius_m: float = Field(0.1, gt=0)
+    encoder_ticks_per_rev: int = Field(4096, gt=0)
+    alpha_limit_rad: float = Field(1.2, gt=0, description="front wheel angle limit")
+    steer_inertia: float = Field(0.05, gt=0, description="front wheel steering inertia kg·m²")
+    steer_friction: float = Field(0.5, ge=0, description="front wheel viscous friction N·m·s")
+
+
+class MotorSettings(_Section):
+    driver: Literal["sim", "null", "hardware"] = Field("sim", description="motor bridge driver")
+    rate_hz: float = Field(100.0, gt=0, description="odometry publication rate")
+    watchdog_s: float = Field(0.1, gt=0, description="no fresh command for this long → zero torque")
+    max_command_age_s: float = Field(0.2, gt=0, description="older commands are rejected")
+    torque_limit_nm: float = Field(8.0, gt=0, description="applied torque saturation")
+    hardware_device: str = Field("/dev/ttyUSB0", description="serial device of the real driver")
+
+
+class LocaliserSettings(_Section):
+    odom_sigma_m: float = Field(0.01, gt=0)
+    odom_sigma_rad: float = Field(0.01, gt=0)
+    marker_sigma_m: float = Field(0.03, gt=0)
+    marker_sigma_rad: float = Field(0.03, gt=0)
+    jump_threshold_m: float = Field(1.0, gt=0, description="pose jumps larger than this reset the path")
+
+
+class SimSettings(_Section):
+    rate_hz: float = Field(100.0, gt=0)
+    camera_range_m: float = Field(1.0, gt=0)
+    camera_fov_rad: float = Field(1.2, gt=0)
+    camera_dropout: float = Field(0.1, ge=0, le=1)
+    camera_sigma_m: float = Field(0.02, ge=0)
+    encoder_sigma: float = Field(0.002, ge=0)
+    speed_mps: float = Field(0.6, gt=0)
+    seed: int = Field(0)
+
+
+class ApiSettings(_Section):
+    host: str = Field("127.0.0.1", description="bind address (loopback by default)")
+    port: int = Field(8000, gt=0, lt=65536)
+    token: str = Field("change-me", description="bearer token for mutating endpoints")
+    data_dir: str = Field("data", description="SQLite registry + artefacts")
+    max_upload_bytes: int = Field(20_000_000, gt=0)
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(
+        env_prefix="HUMANAV_", env_nested_delimiter="__", extra="forbid", validate_assignment=True
+    )
+
+    bus: BusSettings = BusSettings()
+    maps: MapSettings = MapSettings()
+    prm: PRMSettings = PRMSettings()
+    paths: PathSettings = PathSettings()
+    windows: WindowSettings = WindowSettings()
+    classifier: ClassifierSettings = ClassifierSettings()
+    bmap: BehaviouralMapSettings = BehaviouralMapSettings()
+    controller: ControllerSettings = ControllerSettings()
+    walker: WalkerSettings = WalkerSettings()
+    motor: MotorSettings = MotorSettings()
+    localiser: LocaliserSettings = LocaliserSettings()
+    sim: SimSettings = SimSettings()
+    api: ApiSettings = ApiSettings()
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        return (init_settings, env_settings, _FileSource(settings_cls))
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML / JSON / JSON5 / YAML settings file into a dict."""
+    p = Path(path)
+    if not p.is_file():
+        raise SettingsError(f"settings file {p} does not exist (HUMANAV_CONFIG)")
+    text = p.read_text(encoding="utf-8")
+    try:
+        if p.suffix == ".toml":
+            data: Any = tomllib.loads(text)
+        elif p.suffix in (".yaml", ".yml"):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        elif p.suffix == ".json5":
+            import json5
+
+            data = json5.loads(text)
+        else:
+            data = json.loads(text)
+    except Exception as exc:  # noqa: BLE001 - re-raised with the file named
+        raise SettingsError(f"settings file {p}: cannot parse: {exc}") from exc
+    if not isinstance(data, dict):
+        raise SettingsError(f"settings file {p}: top level must be a mapping of sections")
+    return data
+
+
+class _FileSource(PydanticBaseSettingsSource):
+    def get_field_value(self, field: Any, field_name: str) -> tuple[Any, str, bool]:  # pragma: no cover
+        return None, field_name, False
+
+    def __call__(self) -> dict[str, Any]:
+        path = os.environ.get("HUMANAV_CONFIG")
+        return read_config_file(path) if path else {}
+
+
+def load_settings(**overrides: Any) -> Settings:
+    try:
+        return Settings(**overrides)
+    except SettingsError:
+        raise
+    except Exception as exc:  # pydantic ValidationError: say which value is wrong
+        raise SettingsError(f"invalid settings: {exc}") from exc
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    return load_settings()
+
+
+def settings_markdown() -> str:
+    """The README parameter table."""
+    rows = ["| setting | default | env | description |", "|---|---|---|---|"]
+    for sec_name, sec_field in Settings.model_fields.items():
+        sec_model = sec_field.annotation
+        assert isinstance(sec_model, type) and issubclass(sec_model, BaseModel)
+        for name, f in sec_model.model_fields.items():
+            env = f"HUMANAV_{sec_name.upper()}__{name.upper()}"
+            rows.append(f"| `{sec_name}.{name}` | `{f.default!r}` | `{env}` | {f.description or ''} |")
+    return "\n".join(rows)
