@@ -61,6 +61,10 @@ class PRMSettings(_Section):
     k_neighbours: int = Field(10, ge=2, description="k-nearest connections per node")
     max_edge_m: float = Field(2.5, gt=0, description="longest PRM edge")
     seed: int = Field(0, description="default random seed")
+    wall_penalty: float = Field(
+        2.0, ge=0, description="edge cost factor near walls (not in the paper: keeps shortest paths off the walls)"
+    )
+    comfort_m: float = Field(0.6, ge=0, description="distance beyond the clearance where the wall penalty vanishes")
 
 
 class PathSettings(_Section):
@@ -69,6 +73,8 @@ class PathSettings(_Section):
     max_repairs: int = Field(6, ge=0, description="split-and-refit retries before a path is dropped")
     densify_m: float = Field(1.5, gt=0, description="longest spline span after densification")
     sample_ds_m: float = Field(0.1, gt=0, description="arc-length sampling step δs (paper: 0.1 m)")
+    shortcut_clearance_m: float = Field(0.5, ge=0, description="clearance a shortcut segment must keep from walls")
+    check_margin_m: float = Field(0.1, ge=0, description="every spline sample must be this far inside free space")
 
 
 class WindowSettings(_Section):
@@ -143,6 +149,8 @@ class MotorSettings(_Section):
     watchdog_s: float = Field(0.1, gt=0, description="no fresh command for this long → zero torque")
     max_command_age_s: float = Field(0.2, gt=0, description="older commands are rejected")
     torque_limit_nm: float = Field(8.0, gt=0, description="applied torque saturation")
+    max_command_nm: float = Field(20.0, gt=0, description="commands beyond this are rejected as out of range")
+    require_controller_heartbeat: bool = Field(True, description="zero torque when the controller's heartbeat is stale or its liveliness lost")
     hardware_device: str = Field("/dev/ttyUSB0", description="serial device of the real driver")
 
 

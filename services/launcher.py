@@ -1,0 +1,222 @@
+"""Start the router and services as separate OS processes, wait for them, stop them.
+
+Used by ``humanav up``, ``humanav demo``, the benchmarks and the test harness. Each child
+is ``python -m services.cli run <name>`` (or ``router``) with its own environment; its
+stdout/stderr are read by a thread that keeps a tail (for error messages) and optionally
+streams lines with a ``[name]`` prefix.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from shared.settings import REPO_ROOT
+
+
+class LaunchError(RuntimeError):
+    """A process did not start or did not become alive in time."""
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    proc: subprocess.Popen[bytes]
+    tail: collections.deque[str] = field(default_factory=lambda: collections.deque(maxlen=60))
+    reader: threading.Thread | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def log_tail(self, n: int = 30) -> str:
+        return "\n".join(list(self.tail)[-n:])
+
+
+class Stack:
+    """A router plus services on one loopback port (or an existing router)."""
+
+    def __init__(
+        self,
+        *,
+        port: int | None = None,
+        robot_id: str = "walker1",
+        env: Mapping[str, str] | None = None,
+        stream: IO[str] | None = None,
+        log_dir: Path | None = None,
+        router_config: str | Path = REPO_ROOT / "deploy" / "zenoh" / "router.json5",
+    ) -> None:
+        self.port = port or free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.robot_id = robot_id
+        self.base_env = dict(env or {})
+        self.stream = stream
+        self.log_dir = log_dir
+        self.router_config = str(router_config)
+        self.children: dict[str, Child] = {}
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ env
+    def env_for(self, extra: Mapping[str, str] | None = None) -> dict[str, str]:
+        env = dict(os.environ)
+        env.update(
+            {
+                "HUMANAV_BUS__CONNECT": json.dumps([self.endpoint]),
+                "HUMANAV_BUS__LISTEN": "[]",
+                "HUMANAV_BUS__MODE": "client",
+                "HUMANAV_BUS__ROBOT_ID": self.robot_id,
+                "PYTHONUNBUFFERED": "1",
+            }
+        )
+        env.pop("HUMANAV_BUS__CONFIG_FILE", None)
+        env.update(self.base_env)
+        if extra:
+            env.update(extra)
+        return env
+
+    # ------------------------------------------------------------------ processes
+    def _spawn(self, name: str, argv: list[str], env: dict[str, str]) -> Child:
+        log_file = None
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            log_file = open(self.log_dir / f"{name}.log", "a", encoding="utf-8")  # noqa: SIM115
+        proc = subprocess.Popen(
+            argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=env,
+            cwd=str(REPO_ROOT),
+            start_new_session=True,  # Ctrl-C goes to us; we stop children in order
+        )
+        child = Child(name=name, argv=argv, proc=proc)
+
+        def read() -> None:
+            assert proc.stdout is not None
+            for raw in proc.stdout:
+                line = raw.decode("utf-8", "replace").rstrip("\n")
+                child.tail.append(line)
+                if log_file is not None:
+                    log_file.write(line + "\n")
+                    log_file.flush()
+                if self.stream is not None:
+                    with contextlib.suppress(Exception):
+                        self.stream.write(f"[{name}] {line}\n")
+                        self.stream.flush()
+            if log_file is not None:
+                log_file.close()
+
+        child.reader = threading.Thread(target=read, name=f"log-{name}", daemon=True)
+        child.reader.start()
+        with self._lock:
+            self.children[name] = child
+        return child
+
+    def start_router(self, extra_env: Mapping[str, str] | None = None) -> Child:
+        argv = [sys.executable, "-m", "services.cli", "router", "--config", self.router_config, "--listen", self.endpoint]
+        return self._spawn("router", argv, self.env_for(extra_env))
+
+    def start_service(
+        self, name: str, *, target: str | None = None, extra_env: Mapping[str, str] | None = None, args: Iterable[str] = ()
+    ) -> Child:
+        argv = [sys.executable, "-m", "services.cli", "run", name]
+        if target:
+            argv += ["--target", target]
+        argv += list(args)
+        return self._spawn(name, argv, self.env_for(extra_env))
+
+    def wait_alive(self, names: Iterable[str], timeout: float = 30.0) -> None:
+        """Wait until each name's liveliness token is present; clear error otherwise."""
+        from shared.bus import open_bus
+        from shared.keys import Keys
+        from shared.settings import BusSettings
+
+        wanted = set(names)
+        keys = Keys(self.robot_id)
+        deadline = time.monotonic() + timeout
+        bus_settings = BusSettings(robot_id=self.robot_id, connect=[self.endpoint])
+        with open_bus(bus_settings, wait_s=max(0.5, timeout)) as bus:
+            present: set[str] = set()
+            while True:
+                present = {keys.service_from_alive(k) for k in bus.alive(timeout=0.5)}
+                if wanted <= present:
+                    return
+                for n in sorted(wanted - present):
+                    c = self.children.get(n)
+                    if c is not None and not c.alive():
+                        raise LaunchError(
+                            f"service {n!r} exited with code {c.proc.returncode} before becoming alive;"
+                            f" last log lines:\n{c.log_tail()}"
+                        )
+                if time.monotonic() > deadline:
+                    missing = sorted(wanted - present)
+                    tails = "\n".join(
+                        f"--- {n} ---\n{self.children[n].log_tail()}" for n in missing if n in self.children
+                    )
+                    raise LaunchError(f"not alive after {timeout:.0f} s: {', '.join(missing)}\n{tails}")
+                time.sleep(0.1)
+
+    def signal(self, name: str, sig: int) -> None:
+        c = self.children[name]
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(c.pid, sig)
+
+    def stop(self, name: str, timeout: float = 5.0) -> int | None:
+        c = self.children.get(name)
+        if c is None:
+            return None
+        if c.alive():
+            with contextlib.suppress(ProcessLookupError):
+                c.proc.send_signal(signal.SIGCONT)
+                c.proc.terminate()
+            try:
+                c.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait(5)
+        if c.reader is not None:
+            c.reader.join(1.0)
+        with self._lock:
+            self.children.pop(name, None)
+        return c.proc.returncode
+
+    def stop_all(self, timeout: float = 5.0) -> dict[str, int | None]:
+        codes: dict[str, int | None] = {}
+        names = [n for n in self.children if n != "router"]
+        for n in reversed(names):
+            with contextlib.suppress(ProcessLookupError):
+                self.children[n].proc.send_signal(signal.SIGCONT)
+                self.children[n].proc.terminate()
+        for n in reversed(names):
+            codes[n] = self.stop(n, timeout)
+        if "router" in self.children:
+            codes["router"] = self.stop("router", timeout)
+        return codes
+
+    def __enter__(self) -> Stack:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop_all()

@@ -1,0 +1,145 @@
+"""Motor-bridge drivers: the only code that touches actuators.
+
+A :class:`Driver` is stepped at the bridge rate with the torque to apply to each front
+wheel (already validated and saturated by the bridge) and returns a :class:`Reading`.
+
+- ``null``: moves nothing, reports a walker standing still (logs what it would apply).
+- ``sim``: the walker simulator (shared.walker_model; the Simulation issue adds people,
+  walls and the marker camera through :func:`register_sim_factory`).
+- ``hardware``: the place for the real walker's driver. Implement :class:`Driver` for the
+  FriWalk's motor controller (serial device ``motor.hardware_device``) in a module and
+  register it with :func:`register_driver("hardware", factory)`; see deploy/README.md.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from shared.settings import Settings
+from shared.walker_model import Walker, WalkerParams, WalkerState
+
+log = logging.getLogger("humanav.motor-bridge.driver")
+
+
+@dataclass
+class MarkerSighting:
+    marker_id: int
+    dx_m: float
+    dy_m: float
+    dtheta_rad: float
+    sigma_m: float = 0.03
+    sigma_rad: float = 0.03
+
+
+@dataclass
+class Reading:
+    d_left_m: float
+    d_right_m: float
+    ticks_left: int
+    ticks_right: int
+    alpha_left_rad: float
+    alpha_right_rad: float
+    rate_left_rps: float
+    rate_right_rps: float
+    effort_left_nm: float | None = None
+    effort_right_nm: float | None = None
+    markers: list[MarkerSighting] = field(default_factory=list)
+    truth: WalkerState | None = None  # ground truth, simulation only
+    events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail), simulation only
+
+
+class Driver(Protocol):
+    name: str
+
+    def step(self, dt: float, torque_left_nm: float, torque_right_nm: float) -> Reading: ...
+
+    def close(self) -> None: ...
+
+
+class NullDriver:
+    """Moves nothing. The walker stands still; applied torques are only logged (debug)."""
+
+    name = "null"
+
+    def __init__(self, settings: Settings) -> None:
+        self._ticks = 0
+
+    def step(self, dt: float, torque_left_nm: float, torque_right_nm: float) -> Reading:
+        if torque_left_nm or torque_right_nm:
+            log.debug("null driver: would apply %.3f / %.3f N·m", torque_left_nm, torque_right_nm)
+        return Reading(0.0, 0.0, 0, 0, 0.0, 0.0, 0.0, 0.0, None, None)
+
+    def close(self) -> None:
+        pass
+
+
+class KinematicSimDriver:
+    """Minimal simulated walker: pushed straight at ``sim.speed_mps``, no person effort."""
+
+    name = "sim"
+
+    def __init__(self, settings: Settings) -> None:
+        w = settings.walker
+        self.walker = Walker(
+            WalkerParams(
+                wheelbase_m=w.wheelbase_m, track_m=w.track_m, rear_track_m=w.rear_track_m,
+                rear_wheel_radius_m=w.rear_wheel_radius_m, ticks_per_rev=w.encoder_ticks_per_rev,
+                alpha_limit_rad=w.alpha_limit_rad, inertia=w.steer_inertia, friction=w.steer_friction,
+                encoder_sigma=settings.sim.encoder_sigma,
+            ),
+            seed=settings.sim.seed,
+        )  # fmt: skip
+        self.speed = settings.sim.speed_mps
+
+    def step(self, dt: float, torque_left_nm: float, torque_right_nm: float) -> Reading:
+        st = self.walker.step(dt, self.speed, torque_left_nm, torque_right_nm, 0.0, 0.0)
+        s = self.walker.state
+        return Reading(
+            st.d_left_m, st.d_right_m, st.ticks_left, st.ticks_right,
+            s.alpha_l, s.alpha_r, s.rate_l, s.rate_r, 0.0, 0.0, truth=WalkerState(**vars(s)),
+        )  # fmt: skip
+
+    def close(self) -> None:
+        pass
+
+
+class HardwareDriverMissing(RuntimeError):
+    pass
+
+
+def _hardware(settings: Settings) -> Driver:
+    raise HardwareDriverMissing(
+        "no hardware driver is registered: implement shared Driver for the walker's motor controller"
+        f" (device {settings.motor.hardware_device}) and call register_driver('hardware', factory);"
+        " see deploy/README.md 'Plugging the real motor driver'"
+    )
+
+
+_FACTORIES: dict[str, Callable[[Settings], Driver]] = {
+    "null": NullDriver,
+    "sim": KinematicSimDriver,
+    "hardware": _hardware,
+}
+
+
+def register_driver(name: str, factory: Callable[[Settings], Driver]) -> None:
+    _FACTORIES[name] = factory
+
+
+def make_driver(settings: Settings) -> Driver:
+    name = settings.motor.driver
+    if name == "sim":
+        import importlib
+        import importlib.util
+
+        # the full simulator (services/motor_bridge/sim_driver.py) registers itself when present
+        if importlib.util.find_spec("services.motor_bridge.sim_driver") is not None:
+            importlib.import_module("services.motor_bridge.sim_driver")
+    try:
+        factory = _FACTORIES[name]
+    except KeyError:
+        raise ValueError(f"unknown motor driver {name!r}; known: {', '.join(_FACTORIES)}") from None
+    return factory(settings)

@@ -1,0 +1,60 @@
+"""The single definition of humanav's processes.
+
+``humanav up``, the test harness, the demo and ``compose.yaml`` all use :data:`SERVICES`
+(compose.yaml is generated from it by ``humanav compose`` and a test checks they agree).
+Order = start order (the motor bridge first, so odometry exists; the API last).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    name: str
+    target: str  # "package.module:Class"
+    description: str
+    ready_timeout_s: float = 30.0
+    ports: tuple[str, ...] = ()
+    env: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def module(self) -> str:
+        return self.target.partition(":")[0]
+
+    def exists(self) -> bool:
+        """True once the service's module has landed in the code base."""
+        try:
+            return importlib.util.find_spec(self.module) is not None
+        except ModuleNotFoundError:
+            return False
+
+
+SERVICES: tuple[ServiceSpec, ...] = (
+    ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge", "actuators: steering torque in, odometry and wheel state out"),
+    ServiceSpec("localiser", "services.localiser:Localiser", "EKF: odometry + floor markers → pose"),
+    ServiceSpec("reconstructor", "services.reconstructor:Reconstructor", "pose stream → live path window (5×n)"),
+    ServiceSpec("classifier", "services.classifier:ClassifierService", "window → confidences (ε_L, ε_R, ε_S) and latent z"),
+    ServiceSpec("controller", "services.controller:Controller", "behavioural guidance law → steering torque"),
+    ServiceSpec("api", "services.api.service:ApiService", "HTTP API and web page: destinations, maps, status", ports=("8000:8000",)),
+)
+
+BY_NAME = {s.name: s for s in SERVICES}
+
+
+class UnknownService(KeyError):
+    def __str__(self) -> str:
+        return f"unknown service {self.args[0]!r}; known: {', '.join(BY_NAME)}"
+
+
+def get(name: str) -> ServiceSpec:
+    try:
+        return BY_NAME[name]
+    except KeyError:
+        raise UnknownService(name) from None
+
+
+def available() -> list[ServiceSpec]:
+    return [s for s in SERVICES if s.exists()]
