@@ -24,6 +24,7 @@ AREAS = [
     "services.cli.sim_cli",  # demo
     "services.cli.api_cli",  # bench api
     "services.cli.reliability_cli",  # bench fuzz, soak
+    "services.cli.deploy_cli",  # compose, acl, secrets
 ]
 
 
