@@ -50,6 +50,7 @@ class BusSettings(_Section):
 
 
 class MapSettings(_Section):
+    active: str = Field("cross", description="the floor map the walker is on (bundled name or file path)")
     max_extent_m: float = Field(2000.0, gt=0, description="maps larger than this per side are rejected")
     max_vertices: int = Field(2_000_000, gt=0, description="maps with more vertices are rejected")
     occupancy_simplify_m: float = Field(0.05, ge=0, description="simplification tolerance of ROS occupancy polygons")
@@ -102,6 +103,15 @@ class BehaviouralMapSettings(_Section):
     min_samples_per_cell: int = Field(30, ge=1, description="coverage target: windows per reachable cell")
     mode_merge_rad: float = Field(0.6, gt=0, description="directions closer than this join one behaviour mode")
     near_route_cells: int = Field(2, ge=0, description="cells around the route that inherit the nearest route reference")
+    reachable_min_fraction: float = Field(
+        0.05, ge=0, le=1,
+        description="coverage counts a valid cell only if this fraction of it is reachable by paths (free space shrunk by prm.clearance_m, largest roadmap component)",
+    )
+    max_paths: int = Field(20000, gt=0, description="build: cap on synthetic paths over all coverage rounds")
+    max_rounds: int = Field(8, ge=1, description="build: cap on coverage rounds (first round random pairs, then paths aimed at uncovered cells)")
+    window_stride: int = Field(1, ge=1, description="build: stride between the windows of a path")
+    min_mode_windows: int = Field(3, ge=1, description="behaviour modes with fewer windows are dropped")
+    min_mode_fraction: float = Field(0.02, ge=0, le=1, description="behaviour modes with a smaller share of their cell's windows are dropped")
 
 
 class ControllerSettings(_Section):
@@ -116,7 +126,7 @@ class ControllerSettings(_Section):
     beta_a1: float = Field(0.0, description="τ_β stiffness gain on λ (paper ambiguous; 0 = unmodulated)")
     beta_b0: float = Field(25.0, description="τ_β damping (paper: 25)")
     beta_b1: float = Field(0.0, description="τ_β damping gain on λ")
-    modulate_beta: bool = Field(False, description="multiply τ_β by λ too (the paper's ambiguity)")
+    modulate_beta: bool = Field(True, description="multiply τ_β by λ too (the paper is ambiguous; False = literal τ = λ·τ_α + τ_β)")
     torque_limit_nm: float = Field(8.0, gt=0, description="command saturation per wheel")
     opposition_effort_nm: float = Field(3.0, gt=0, description="person's counter-effort that counts as opposition")
     opposition_time_s: float = Field(0.8, gt=0, description="opposition lasting this long disengages guidance")
@@ -160,6 +170,8 @@ class LocaliserSettings(_Section):
     marker_sigma_m: float = Field(0.03, gt=0)
     marker_sigma_rad: float = Field(0.03, gt=0)
     jump_threshold_m: float = Field(1.0, gt=0, description="pose jumps larger than this reset the path")
+    initial_pose: list[float] | None = Field(None, min_length=3, max_length=3, description="[x, y, θ] start pose; None = from the first marker sighting")
+    gate_chi2: float = Field(16.0, gt=0, description="marker fixes with a larger Mahalanobis distance² are rejected")
 
 
 class SimSettings(_Section):
@@ -178,7 +190,13 @@ class ApiSettings(_Section):
     port: int = Field(8000, gt=0, lt=65536)
     token: str = Field("change-me", description="bearer token for mutating endpoints")
     data_dir: str = Field("data", description="SQLite registry + artefacts")
-    max_upload_bytes: int = Field(20_000_000, gt=0)
+    max_upload_bytes: int = Field(20_000_000, gt=0, description="larger request bodies are refused with 413")
+    robots: list[str] = Field(["walker1"], description="robots known before they are seen on the bus")
+    default_map: str | None = Field(None, description="map id for a destination when neither the request nor the robot's mission names one (None = maps.active)")
+    register_bundled: bool = Field(True, description="register the bundled maps (with their shipped behavioural maps) at first start")
+    events_hz: float = Field(10.0, ge=1.0, le=100.0, description="rate of the live status stream (/robots/{id}/events)")
+    pose_max_age_s: float = Field(5.0, ge=0, description="a pose older than this cannot start a mission (0 = no limit)")
+    max_jobs: int = Field(1, ge=1, description="concurrent behavioural-map build processes")
 
 
 class Settings(BaseSettings):

@@ -1,0 +1,72 @@
+"""localiser: EKF over odometry (paper eq. 1) and floor ArUco marker fixes → pose.
+
+Subscribes ``odometry`` and ``markers``; publishes ``pose`` (x, y, θ, covariance, v, ω)
+once per odometry sample, carrying the odometry sequence number and stamp so the
+controller's command can be traced back to the sample it was computed from. Markers come
+from the active map (``maps.active``); the initial pose from ``localiser.initial_pose``
+or, when unset, from the first marker sighting (no pose is published before that).
+"""
+
+from __future__ import annotations
+
+import threading
+
+from services.base import Service
+from shared.localisation import EKFParams, MarkerEKF
+from shared.messages import MarkerObservation, Odometry, Pose
+
+
+class Localiser(Service):
+    name = "localiser"
+
+    def setup(self) -> None:
+        from shared.maps import load_map
+
+        s = self.settings
+        fmap = load_map(s.maps.active)
+        markers = {m.id: (m.x, m.y, m.theta) for m in fmap.markers}
+        self.ekf = MarkerEKF(
+            EKFParams(rear_track_m=s.walker.rear_track_m, odom_sigma_m=s.localiser.odom_sigma_m,
+                      odom_sigma_rad=s.localiser.odom_sigma_rad, gate_chi2=s.localiser.gate_chi2),
+            markers,
+        )  # fmt: skip
+        if s.localiser.initial_pose is not None:
+            self.ekf.init(*s.localiser.initial_pose, sigma=0.02)
+        self._lock = threading.Lock()
+        self._seq = 0
+        self._v = 0.0
+        self._w = 0.0
+        self.pub = self.bus.publisher(self.keys.pose, Pose)
+        self.bus.subscribe(self.keys.odometry, Odometry, self.on_odometry)
+        self.bus.subscribe(self.keys.markers, MarkerObservation, self.on_marker)
+        self.log.info("map %s with %d markers; initial pose %s", fmap.name, len(markers), s.localiser.initial_pose)
+
+    def on_odometry(self, o: Odometry) -> None:
+        with self._lock:
+            d, dth = self.ekf.predict(o.d_left_m, o.d_right_m)
+            k = min(1.0, o.dt_s / 0.05)  # light low-pass on the velocities
+            self._v += k * (d / o.dt_s - self._v)
+            self._w += k * (dth / o.dt_s - self._w)
+            if not self.ekf.initialised:
+                self.counters.inc("waiting_for_fix")
+                return
+            x, y, th = self.ekf.pose
+            cov = [float(v) for v in self.ekf.P.reshape(-1)]
+            seq = self._seq
+            self._seq += 1
+            v, w = self._v, self._w
+        self.pub.put(
+            Pose(robot_id=self.keys.robot_id, seq=seq, x_m=x, y_m=y, theta_rad=th, cov=cov,
+                 v_mps=max(-20.0, min(20.0, v)), omega_rps=max(-50.0, min(50.0, w)),
+                 odom_seq=o.seq, odom_stamp_s=o.stamp_s)
+        )  # fmt: skip
+
+    def on_marker(self, m: MarkerObservation) -> None:
+        with self._lock:
+            ok = self.ekf.update_marker(m.marker_id, m.dx_m, m.dy_m, m.dtheta_rad, m.sigma_m, m.sigma_rad)
+        self.counters.inc("markers.accepted" if ok else "markers.rejected")
+
+    def info(self) -> dict[str, str]:
+        x, y, th = self.ekf.pose
+        return {"initialised": str(self.ekf.initialised), "x": f"{x:.3f}", "y": f"{y:.3f}", "theta": f"{th:.3f}",
+                "markers_accepted": str(self.ekf.accepted), "markers_rejected": str(self.ekf.rejected)}  # fmt: skip

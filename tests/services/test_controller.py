@@ -1,0 +1,166 @@
+"""Controller in isolation: real process through the harness, inputs published by the test."""
+
+import threading
+import time
+
+import pytest
+
+from shared.messages import (
+    CellReference,
+    Confidence,
+    ControllerDiagnostics,
+    DynamicObstacle,
+    Mission,
+    MissionCancel,
+    Pose,
+    SteeringCommand,
+    WheelState,
+)
+
+pytestmark = pytest.mark.integration
+
+
+def straight_mission(mid="m1", danger=None):
+    cells = [CellReference(ix=i, iy=2, cls="straight", theta_rad=0.0, kappa_1pm=0.0, z=[0.0] * 5, support=1.0)
+             for i in range(0, 20)]  # fmt: skip
+    xs = [i * 0.5 for i in range(41)]
+    return Mission(mission_id=mid, map_hash="test", goal_x_m=20.0, goal_y_m=2.5, cell_m=1.0, origin_x_m=0.0,
+                   origin_y_m=0.0, route_x_m=xs, route_y_m=[2.5] * len(xs), route_theta_rad=[0.0] * len(xs),
+                   route_kappa_1pm=[0.0] * len(xs), cells=cells, danger_zones=danger or [])  # fmt: skip
+
+
+class Feeder:
+    """Publishes pose + wheel state (+ confidence) at 50 Hz until stopped; fields mutable."""
+
+    def __init__(self, h, theta=0.0, p_straight=0.95, effort=0.0, conf=True, x=3.0):
+        self.h, self.theta, self.p_straight, self.effort, self.conf, self.x = h, theta, p_straight, effort, conf, x
+        self.stop = threading.Event()
+        self.t = threading.Thread(target=self.run, daemon=True)
+
+    def run(self):
+        seq = 0
+        while not self.stop.is_set():
+            h = self.h
+            h.publish(h.keys.wheels, WheelState(seq=seq, alpha_left_rad=0.0, alpha_right_rad=0.0,
+                                                effort_left_nm=self.effort, effort_right_nm=self.effort))  # fmt: skip
+            if self.conf:
+                rest = (1 - self.p_straight) / 2
+                h.publish(h.keys.confidence, Confidence(seq=seq, p_left=rest, p_right=1 - self.p_straight - rest,
+                                                        p_straight=self.p_straight, latent=[0.0] * 5))  # fmt: skip
+            h.publish(h.keys.pose, Pose(seq=seq, x_m=self.x, y_m=2.5, theta_rad=self.theta, v_mps=0.6, odom_seq=seq))
+            seq += 1
+            time.sleep(0.02)
+
+    def __enter__(self):
+        self.t.start()
+        return self
+
+    def __exit__(self, *a):
+        self.stop.set()
+        self.t.join()
+
+
+def start(h, **env):
+    base = {"HUMANAV_CONTROLLER__DISENGAGE_S": "1.5", "HUMANAV_CONTROLLER__OPPOSITION_TIME_S": "0.3"}
+    h.start("controller", env={**base, **env})
+    cmds = h.collect(h.keys.steering, SteeringCommand)
+    diags = h.collect(h.keys.controller_diag, ControllerDiagnostics)
+    time.sleep(0.3)
+    return cmds, diags
+
+
+def settle(coll, pred, timeout=5.0):
+    n = len(coll.messages)
+    return coll.wait_for(pred, timeout=timeout, since=n)
+
+
+def test_idle_without_mission_then_compliant_walking_gets_near_zero_torque(harness):
+    cmds, diags = start(harness)
+    with Feeder(harness, theta=0.0, p_straight=0.97):
+        c = settle(cmds, lambda m: True)
+        assert c.mode == "idle" and c.torque_left_nm == 0.0
+        harness.publish(harness.keys.mission, straight_mission())
+        d = settle(diags, lambda m: m.mode == "guiding")
+        time.sleep(0.3)
+        d = settle(diags, lambda m: m.mode == "guiding")
+        assert d.ref_class == "straight" and abs(d.lambda_ - 0.03) < 1e-6
+        assert abs(d.torque_left_nm) < 0.2 and abs(d.torque_right_nm) < 0.2
+
+
+def test_unlike_reference_gets_torque_towards_it(harness):
+    cmds, diags = start(harness)
+    harness.publish(harness.keys.mission, straight_mission())
+    with Feeder(harness, theta=-0.5, p_straight=0.1):  # heading right of the reference, unconfident
+        time.sleep(0.3)
+        d = settle(diags, lambda m: m.mode == "guiding")
+        assert d.lambda_ > 0.85
+        assert d.torque_left_nm > 2.0 and d.torque_right_nm > 2.0  # turn left, towards θ* = 0
+    # the same error with a confident classifier is corrected more gently
+    with Feeder(harness, theta=-0.5, p_straight=0.95):
+        time.sleep(0.3)
+        d2 = settle(diags, lambda m: m.mode == "guiding" and m.lambda_ < 0.1)
+        assert 0 < d2.torque_left_nm < d.torque_left_nm
+
+
+def test_opposition_disengages_then_reengages(harness):
+    cmds, diags = start(harness)
+    harness.publish(harness.keys.mission, straight_mission())
+    with Feeder(harness, theta=-0.5, p_straight=0.1, effort=-5.0) as f:  # pushes against the left turn
+        d = settle(diags, lambda m: m.mode == "disengaged", timeout=5)
+        c = settle(cmds, lambda m: m.mode == "disengaged")
+        assert c.torque_left_nm == 0.0 and c.torque_right_nm == 0.0
+        f.effort = 0.0
+        t0 = time.monotonic()
+        settle(diags, lambda m: m.mode == "guiding", timeout=5)
+        assert 1.0 < time.monotonic() - t0 < 3.5
+
+
+def test_no_disengagement_inside_a_danger_zone(harness):
+    cmds, diags = start(harness)
+    ring = [[0.0, 0.0], [10.0, 0.0], [10.0, 5.0], [0.0, 5.0], [0.0, 0.0]]
+    harness.publish(harness.keys.mission, straight_mission(danger=[ring]))
+    with Feeder(harness, theta=-0.5, p_straight=0.1, effort=-5.0):
+        time.sleep(1.5)  # far longer than opposition_time_s
+        d = settle(diags, lambda m: True)
+        assert d.in_danger_zone and d.mode == "guiding"
+        assert all(m.mode != "disengaged" for m in diags.messages)
+
+
+def test_no_confidence_is_degraded_with_zero_torque(harness):
+    cmds, diags = start(harness)
+    harness.publish(harness.keys.mission, straight_mission())
+    with Feeder(harness, theta=-0.5, conf=False):
+        d = settle(diags, lambda m: m.mode == "degraded" and "confidence" in m.reason, timeout=3)
+        assert d.torque_left_nm == 0.0 and d.torque_right_nm == 0.0
+        time.sleep(0.5)
+        assert all(m.mode != "guiding" for m in diags.messages)
+
+
+def test_goal_change_has_no_torque_jump_and_cancel_goes_idle(harness):
+    cmds, diags = start(harness, HUMANAV_CONTROLLER__GOAL_BLEND_S="1.0")
+    harness.publish(harness.keys.mission, straight_mission("m1"))
+    with Feeder(harness, theta=-0.5, p_straight=0.1):
+        settle(diags, lambda m: m.mode == "guiding" and m.mission_id == "m1")
+        time.sleep(0.3)
+        before = settle(cmds, lambda m: m.mission_id == "m1").torque_left_nm
+        m2 = straight_mission("m2")
+        cells = [c.model_copy(update={"theta_rad": -0.5}) for c in m2.cells]  # new reference = current heading
+        harness.publish(harness.keys.mission, m2.model_copy(update={"cells": cells}))
+        first = settle(cmds, lambda m: m.mission_id == "m2")
+        assert abs(first.torque_left_nm - before) < 0.5 * abs(before) + 0.1  # blended, no jump
+        time.sleep(1.3)
+        after = settle(cmds, lambda m: m.mission_id == "m2")
+        assert abs(after.torque_left_nm) < 0.5 * abs(before)
+        harness.publish(harness.keys.mission_cancel, MissionCancel(mission_id="m2"))
+        settle(cmds, lambda m: m.mode == "idle" and m.mission_id is None)
+
+
+def test_dynamic_obstacle_gives_a_detour_reference(harness):
+    cmds, diags = start(harness)
+    harness.publish(harness.keys.mission, straight_mission())
+    with Feeder(harness, theta=0.0, p_straight=0.9, x=4.5):
+        settle(diags, lambda m: m.mode == "guiding")
+        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="o1", x_m=6.5, y_m=2.5, radius_m=0.4, ttl_s=1.5))
+        d = settle(diags, lambda m: abs(m.theta_ref_rad) > 0.1, timeout=3)  # swerving reference
+        assert d.mode == "guiding"
+        settle(diags, lambda m: abs(m.theta_ref_rad) < 1e-6, timeout=4)  # obstacle expired: back on the route
