@@ -123,9 +123,15 @@ class Controller(Service):
         self.wheels, self.wheels_rx = w, time.monotonic()
 
     def on_confidence(self, c: Confidence) -> None:
+        if time.time() - c.stamp_s > self.settings.controller.confidence_timeout_s:
+            self.counters.inc("stale.confidence")
+            return
         self.conf, self.conf_rx = c, time.monotonic()
 
     def on_pose(self, p: Pose) -> None:
+        if time.time() - p.stamp_s > self.settings.controller.pose_timeout_s:
+            self.counters.inc("stale.pose")  # e.g. a backlog after SIGSTOP/SIGCONT: never act on it
+            return
         self.pose, self.pose_rx = p, time.monotonic()
         if self.settings.controller.trigger == "pose":
             self.step(self.pose_rx)

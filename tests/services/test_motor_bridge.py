@@ -1,0 +1,111 @@
+"""Motor bridge through the harness: validation, saturation, watchdog, controller faults."""
+
+import math
+import signal
+import time
+
+import msgpack
+import pytest
+
+from shared.messages import MotorState, SteeringCommand, encode
+from tests.services.test_controller import Feeder, straight_mission
+
+pytestmark = pytest.mark.integration
+
+NO_HB = {"HUMANAV_MOTOR__DRIVER": "null", "HUMANAV_MOTOR__REQUIRE_CONTROLLER_HEARTBEAT": "false"}
+
+
+class Commander:
+    def __init__(self, h):
+        self.h, self.seq = h, 0
+
+    def send(self, tl, tr, **kw):
+        self.seq += 1
+        self.h.publish(self.h.keys.steering, SteeringCommand(seq=self.seq, torque_left_nm=tl, torque_right_nm=tr,
+                                                             mode="guiding", **kw))  # fmt: skip
+
+
+def test_accepts_saturates_and_times_out(harness):
+    harness.start("motor-bridge", env=NO_HB)
+    states = harness.collect(harness.keys.motor_state, MotorState)
+    c = Commander(harness)
+    time.sleep(0.3)
+    for _ in range(10):
+        c.send(3.0, 15.0)  # 15 N·m is accepted but saturated to the 8 N·m limit
+        time.sleep(0.02)
+    s = states.wait_for(lambda m: m.state == "ok", timeout=3)
+    assert s.applied_left_nm == 3.0 and s.applied_right_nm == 8.0
+    t0 = time.monotonic()
+    states.wait_for(lambda m: m.state == "stale" and m.applied_left_nm == 0.0, timeout=2, since=len(states.messages))
+    assert time.monotonic() - t0 < 1.0
+
+
+@pytest.mark.parametrize(
+    "make, reason",
+    [
+        (lambda c: c.send(25.0, 0.0), "out_of_range"),
+        (lambda c: c.send(1.0, 1.0, stamp_s=time.time() - 5.0), "old"),
+        (lambda c: c.send(1.0, 1.0, stamp_s=time.time() + 60.0), "future"),
+        (lambda c: c.send(1.0, 1.0, robot_id="walker2"), None),
+    ],
+)
+def test_bad_commands_are_rejected_and_never_applied(harness, make, reason):
+    harness.start("motor-bridge", env=NO_HB)
+    states = harness.collect(harness.keys.motor_state, MotorState)
+    c = Commander(harness)
+    time.sleep(0.3)
+    for _ in range(5):
+        make(c)
+        time.sleep(0.02)
+    st = harness.status("motor-bridge", pred=lambda s: s.counters.get(
+        f"rejected.steering.{reason}" if reason else "rejected.steering", 0) >= 5, timeout=5)  # fmt: skip
+    assert st.counters.get("accepted.steering", 0) == 0
+    assert all(m.applied_left_nm == 0.0 and m.applied_right_nm == 0.0 for m in states.messages)
+
+
+def test_garbage_and_nan_payloads_are_counted(harness):
+    harness.start("motor-bridge", env=NO_HB)
+    states = harness.collect(harness.keys.motor_state, MotorState)
+    good = msgpack.unpackb(encode(SteeringCommand(seq=1, torque_left_nm=1.0, torque_right_nm=1.0, mode="guiding")))
+    time.sleep(0.3)
+    for payload in [b"\xc1\xc1", msgpack.packb({**good, "torque_left_nm": math.nan}),
+                    msgpack.packb({**good, "torque_left_nm": math.inf}), msgpack.packb([1, 2]), b"x" * 2_000_000]:  # fmt: skip
+        harness.publish_raw(harness.keys.steering, payload)
+    harness.status("motor-bridge", pred=lambda s: s.counters.get("rejected.steering", 0) >= 5, timeout=5)
+    assert all(m.applied_left_nm == 0.0 for m in states.messages)
+    assert harness.child("motor-bridge").alive()
+
+
+def test_commands_without_a_live_controller_are_not_applied(harness):
+    harness.start("motor-bridge", env={"HUMANAV_MOTOR__DRIVER": "null"})
+    states = harness.collect(harness.keys.motor_state, MotorState)
+    c = Commander(harness)
+    time.sleep(0.3)
+    for _ in range(20):
+        c.send(2.0, 2.0)
+        time.sleep(0.02)
+    assert states.messages and all(m.applied_left_nm == 0.0 for m in states.messages)
+    assert states.messages[-1].state == "stale"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP])
+def test_controller_fault_gives_zero_torque(harness, sig):
+    harness.start("motor-bridge", env={"HUMANAV_MOTOR__DRIVER": "null"})
+    harness.start("controller")
+    states = harness.collect(harness.keys.motor_state, MotorState)
+    harness.publish(harness.keys.mission, straight_mission())
+    with Feeder(harness, theta=-0.5, p_straight=0.1):
+        states.wait_for(lambda m: m.state == "ok" and abs(m.applied_left_nm) > 1.0, timeout=5)
+        t0 = time.monotonic()
+        harness.stack.signal("controller", sig)
+        n = len(states.messages)
+        first = states.wait_for(lambda m: m.applied_left_nm == 0.0 and m.state == "stale", timeout=2, since=n)
+        elapsed = time.monotonic() - t0
+        assert elapsed < 1.0
+        time.sleep(0.3)
+        after = states.messages[states.messages.index(first):]
+        assert len(after) > 10 and all(m.applied_left_nm == 0.0 for m in after)
+        if sig == signal.SIGSTOP:
+            harness.stack.signal("controller", signal.SIGCONT)
+            states.wait_for(lambda m: m.state == "ok" and abs(m.applied_left_nm) > 1.0, timeout=5,
+                            since=len(states.messages))  # fmt: skip
