@@ -55,6 +55,11 @@ class MotorBridge(Service):
         self._odom_sent_map: dict[int, float] = {}
         self.latencies_ms: deque[float] = deque(maxlen=100_000)
         self.rejected = 0
+        self._last_matched = -1
+        self.matched = 0
+        self.dropped = 0
+        self._pending_latency = -1.0
+        self._tick_lock = threading.Lock()
 
     def period(self) -> float:
         return 1.0 / self.tick_hz_value
@@ -70,6 +75,10 @@ class MotorBridge(Service):
         self.pub_event = self.bus.publisher(k.sim_event, SimEvent, drop=False)
         from shared.messages import Heartbeat
 
+        self._wd_stop = threading.Event()
+        self._wd_kick = threading.Event()
+        self._wd = threading.Thread(target=self._watchdog, name="watchdog", daemon=True)
+        self._wd.start()
         self.bus.subscribe(k.steering, SteeringCommand, self.on_command)
         self.bus.subscribe(k.heartbeat("controller"), Heartbeat, self.on_controller_heartbeat)
         self.bus.watch_liveliness(k.alive("controller"), self.on_controller_liveliness)
@@ -97,11 +106,44 @@ class MotorBridge(Service):
             self._last_seq = cmd.seq
             self._cmd = cmd
             self._cmd_rx = rx
-            if cmd.odom_seq >= 0:
+            if cmd.odom_seq > self._last_matched:
                 sent = self._odom_sent_map.pop(cmd.odom_seq, None)
                 if sent is not None:
-                    self.latencies_ms.append((rx - sent) * 1000.0)
+                    lat = (rx - sent) * 1000.0
+                    self.latencies_ms.append(lat)
+                    self._pending_latency = lat
+                    if self._last_matched >= 0:
+                        self.dropped += cmd.odom_seq - self._last_matched - 1
+                    self.matched += 1
+                    self._last_matched = cmd.odom_seq
         self.counters.inc("accepted.steering")
+        self._wd_kick.set()
+
+    def _watchdog(self) -> None:
+        """Zero the actuators the moment the latest command expires (not at the next tick)."""
+        wd = self.settings.motor.watchdog_s
+        while not self._wd_stop.is_set():
+            self._wd_kick.wait(0.5)
+            self._wd_kick.clear()
+            while not self._wd_stop.is_set():
+                with self._lock:
+                    deadline = self._cmd_rx + wd if self._cmd is not None else None
+                if deadline is None:
+                    break
+                left = deadline - time.monotonic()
+                if left > 0:
+                    if self._wd_kick.wait(left):  # a newer command arrived: re-arm
+                        self._wd_kick.clear()
+                    continue
+                with self._tick_lock:
+                    if time.monotonic() - self._cmd_rx >= wd and self.applied != (0.0, 0.0):
+                        self.applied = (0.0, 0.0)
+                        self.state = "stale"
+                        if hasattr(self.driver, "apply"):
+                            self.driver.apply(0.0, 0.0)
+                        self._publish_state(0.0, 0.0, "stale")
+                        self.counters.inc("watchdog.expired")
+                break
 
     def on_controller_heartbeat(self, hb) -> None:  # type: ignore[no-untyped-def]
         self._ctrl_hb = time.monotonic() if hb.state != "stopping" else -math.inf
@@ -129,6 +171,20 @@ class MotorBridge(Service):
         return tl, tr, "ok"
 
     def tick(self, now: float) -> None:
+        with self._tick_lock:
+            self._tick(now)
+
+    def _publish_state(self, tl: float, tr: float, state: str) -> None:
+        with self._lock:
+            last = self._cmd.seq if self._cmd else -1
+            lat, self._pending_latency = self._pending_latency, -1.0
+        self.pub_state.put(
+            MotorState(robot_id=self.keys.robot_id, seq=self._seq, state=state, driver=self.driver.name, applied_left_nm=tl,
+                       applied_right_nm=tr, last_command_seq=last, rejected=self.rejected, cmd_latency_ms=lat,
+                       matched_total=self.matched, dropped_total=self.dropped)
+        )  # fmt: skip
+
+    def _tick(self, now: float) -> None:
         dt = self.period() if self._last_tick is None else max(1e-4, min(0.1, now - self._last_tick))
         self._last_tick = now
         tl, tr, state = self.command_torque(now)
@@ -156,12 +212,7 @@ class MotorBridge(Service):
                        alpha_rate_left_rps=r.rate_left_rps, alpha_rate_right_rps=r.rate_right_rps,
                        effort_left_nm=r.effort_left_nm, effort_right_nm=r.effort_right_nm)
         )  # fmt: skip
-        with self._lock:
-            last = self._cmd.seq if self._cmd else -1
-        self.pub_state.put(
-            MotorState(robot_id=rid, seq=seq, state=state, driver=self.driver.name, applied_left_nm=tl,
-                       applied_right_nm=tr, last_command_seq=last, rejected=self.rejected)
-        )  # fmt: skip
+        self._publish_state(tl, tr, state)
         for mk in r.markers:
             self.pub_markers.put(
                 MarkerObservation(robot_id=rid, marker_id=mk.marker_id, dx_m=mk.dx_m, dy_m=mk.dy_m,
@@ -191,4 +242,7 @@ class MotorBridge(Service):
         return out
 
     def teardown(self) -> None:
+        self._wd_stop.set()
+        self._wd_kick.set()
+        self._wd.join(1.0)
         self.driver.close()

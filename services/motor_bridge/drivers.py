@@ -56,6 +56,10 @@ class Driver(Protocol):
 
     def step(self, dt: float, torque_left_nm: float, torque_right_nm: float) -> Reading: ...
 
+    def apply(self, torque_left_nm: float, torque_right_nm: float) -> None:
+        """Command these torques now, between steps (the watchdog uses it to zero at once)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -71,6 +75,9 @@ class NullDriver:
         if torque_left_nm or torque_right_nm:
             log.debug("null driver: would apply %.3f / %.3f N·m", torque_left_nm, torque_right_nm)
         return Reading(0.0, 0.0, 0, 0, 0.0, 0.0, 0.0, 0.0, None, None)
+
+    def apply(self, torque_left_nm: float, torque_right_nm: float) -> None:
+        pass
 
     def close(self) -> None:
         pass
@@ -101,6 +108,9 @@ class KinematicSimDriver:
             st.d_left_m, st.d_right_m, st.ticks_left, st.ticks_right,
             s.alpha_l, s.alpha_r, s.rate_l, s.rate_r, 0.0, 0.0, truth=WalkerState(**vars(s)),
         )  # fmt: skip
+
+    def apply(self, torque_left_nm: float, torque_right_nm: float) -> None:
+        pass  # torques act through step(); nothing is energised between steps in simulation
 
     def close(self) -> None:
         pass
