@@ -68,6 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. `humanav settings --markdown | head`
+        sys.stderr.close()
+        return 0
     return int(rc or 0)
 
 
