@@ -6,34 +6,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shared import messages as M
+from shared.fuzzing import example
 from shared.messages import ALL_MESSAGES, DecodeError, decode, encode
 
 
-def sample(model: type[M.Message]) -> M.Message:
-    """A valid instance of every message model."""
-    cell = M.CellReference(ix=1, iy=2, cls="left", theta_rad=0.5, kappa_1pm=0.2, z=[0.1] * 5, support=0.7)
-    kw: dict[type, dict] = {
-        M.Heartbeat: dict(service="controller", pid=12, seq=3),
-        M.ServiceStatus: dict(service="controller", state="running", uptime_s=1.5, counters={"received.pose": 3}),
-        M.Odometry: dict(seq=1, dt_s=0.01, d_left_m=0.005, d_right_m=0.006, ticks_left=3, ticks_right=4),
-        M.WheelState: dict(seq=1, alpha_left_rad=0.1, alpha_right_rad=0.09, effort_left_nm=0.5),
-        M.MotorState: dict(seq=1, state="ok", driver="sim", applied_left_nm=1.0, applied_right_nm=-1.0),
-        M.MarkerObservation: dict(marker_id=21, dx_m=0.3, dy_m=-0.1, dtheta_rad=0.2),
-        M.Pose: dict(seq=1, x_m=1.0, y_m=2.0, theta_rad=0.3, v_mps=0.5),
-        M.PathWindow: dict(seq=1, n=12, features=[0.0] * 60, s_m=3.0, t_s=1.0, x_m=1.0, y_m=2.0),
-        M.Confidence: dict(seq=1, p_left=0.2, p_right=0.3, p_straight=0.5, latent=[0.0] * 5),
-        M.ClassifyRequest: dict(n=12, windows=[[0.0] * 60, [1.0] * 60]),
-        M.ClassifyReply: dict(probabilities=[[0.2, 0.3, 0.5]], latents=[[0.0] * 5]),
-        M.Mission: dict(mission_id="m1", map_hash="abc", goal_x_m=1.0, goal_y_m=2.0, cell_m=1.0, origin_x_m=0.0,
-                        origin_y_m=0.0, route_x_m=[0.0, 1.0], route_y_m=[0.0, 1.0], cells=[cell]),
-        M.MissionCancel: dict(mission_id="m1"),
-        M.DynamicObstacle: dict(obstacle_id="o1", x_m=1.0, y_m=1.0, radius_m=0.4),
-        M.SteeringCommand: dict(seq=1, torque_left_nm=1.5, torque_right_nm=-0.5, mode="guiding"),
-        M.ControllerDiagnostics: dict(seq=1, mode="guiding", ref_class="left", **{"lambda": 0.3}),
-        M.PersonState: dict(seq=1, profile="diligent", x_m=1.0, y_m=1.0, theta_rad=0.0, speed_mps=0.6),
-        M.SimEvent: dict(kind="collision", detail="wall"),
-    }
-    return model(**kw[model])
+sample = example
 
 
 @pytest.mark.parametrize("model", ALL_MESSAGES, ids=lambda m: m.__name__)
