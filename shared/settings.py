@@ -149,8 +149,14 @@ class WalkerSettings(_Section):
     rear_wheel_radius_m: float = Field(0.1, gt=0)
     encoder_ticks_per_rev: int = Field(4096, gt=0)
     alpha_limit_rad: float = Field(1.2, gt=0, description="front wheel angle limit")
-    steer_inertia: float = Field(0.05, gt=0, description="front wheel steering inertia kg·m²")
-    steer_friction: float = Field(0.5, ge=0, description="front wheel viscous friction N·m·s")
+    steer_inertia: float = Field(
+        0.5, gt=0,
+        description="front wheel steering inertia kg·m², reflected through the steering gearbox (motor rotor × ratio²); "
+        "with the paper's damping gains (b up to 25 N·m·s) and a 100 Hz command hold a smaller value makes the loop unstable",
+    )
+    steer_friction: float = Field(1.0, ge=0, description="front wheel viscous friction N·m·s (gearbox + tyre scrub)")
+    body_radius_m: float = Field(0.33, gt=0, description="collision footprint: radius of the circle around the walker body")
+    body_offset_m: float = Field(0.3, description="footprint centre ahead of the rear axle")
 
 
 class MotorSettings(_Section):
@@ -174,15 +180,39 @@ class LocaliserSettings(_Section):
     gate_chi2: float = Field(16.0, gt=0, description="marker fixes with a larger Mahalanobis distance² are rejected")
 
 
+class SimScenario(_Section):
+    """One simulated run (HUMANAV_SIM__SCENARIO as JSON): where the person starts, where they go, who they are."""
+
+    map: str | None = Field(None, description="map name or path (None = maps.active)")
+    start: list[float] = Field(..., min_length=2, max_length=3, description="[x, y] or [x, y, θ] start pose (θ None = towards the path)")
+    goal: list[float] | str = Field(..., description="the mission goal: [x, y] or a place name")
+    profile: str = Field("diligent", description="person profile name (sim.profiles / shared/data/people.json)")
+    wrong_goal: list[float] | str | None = Field(None, description="wrong exit for 'wrong_exit' profiles (None = chosen automatically)")
+    seed: int = Field(0, description="person noise seed")
+    yielding: float | None = Field(None, ge=0, le=1, description="override the profile's yielding")
+
+
 class SimSettings(_Section):
-    rate_hz: float = Field(100.0, gt=0)
-    camera_range_m: float = Field(1.0, gt=0)
-    camera_fov_rad: float = Field(1.2, gt=0)
-    camera_dropout: float = Field(0.1, ge=0, le=1)
-    camera_sigma_m: float = Field(0.02, ge=0)
-    encoder_sigma: float = Field(0.002, ge=0)
-    speed_mps: float = Field(0.6, gt=0)
+    rate_hz: float = Field(100.0, gt=0, description="simulator integration rate (sub-steps of a motor-bridge tick)")
+    camera_range_m: float = Field(1.0, gt=0, description="floor camera: markers farther than this from the camera are not seen")
+    camera_fov_rad: float = Field(1.2, gt=0, description="floor camera: full horizontal field of view")
+    camera_dropout: float = Field(0.1, ge=0, le=1, description="probability that a visible marker is missed in a frame")
+    camera_sigma_m: float = Field(0.02, ge=0, description="marker position noise (per axis, robot frame)")
+    camera_sigma_rad: float = Field(0.02, ge=0, description="marker orientation noise")
+    camera_rate_hz: float = Field(15.0, gt=0, description="camera frame rate")
+    camera_offset_m: float = Field(0.35, description="camera position ahead of the rear axle")
+    encoder_sigma: float = Field(0.002, ge=0, description="relative noise of each rear-wheel encoder increment")
+    speed_mps: float = Field(0.6, gt=0, description="push speed of the driver without a scenario (straight push)")
     seed: int = Field(0)
+    scenario: SimScenario | None = Field(None, description="the run: start, goal, profile, map (JSON in HUMANAV_SIM__SCENARIO)")
+    profiles: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="extra or overriding person profiles: name → parameters (see shared/people.py)"
+    )
+    profiles_file: str | None = Field(None, description="JSON/TOML/YAML file of person profiles merged over shared/data/people.json")
+    perception_threshold_nm: float = Field(
+        0.5, ge=0, description="metrics: |τ| above this (max of both wheels) counts as an intervention the person feels"
+    )
+    mission_timeout_s: float = Field(40.0, gt=0, description="scenario runner: a run ends after this long without reaching the goal")
 
 
 class ApiSettings(_Section):

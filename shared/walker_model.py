@@ -6,6 +6,13 @@ is the equivalent central (bicycle) steering angle of the two front wheels.
 Front wheel dynamics per wheel: J·α̈ = τ_motor + τ_person − c·α̇, clamped to ±α_max.
 The person sets the forward speed v. Rear wheels are passive: their encoders report the
 travel of each rear wheel, v ∓ ω·T_r/2, quantised to encoder ticks with noise.
+
+Walls (:class:`Walls`): the walker's footprint is a circle of radius ``body_radius_m``
+centred ``body_offset_m`` ahead of the rear axle. Each step the swept segment of that
+centre is checked against the map's free space shrunk by the radius; a step that would
+leave it is cut at the last free point (bisection), the walker stops there (v = 0, the
+rear wheels do not turn) and :attr:`WalkerStep.collided` is set — never tunnelled through.
+:meth:`Walker.from_settings` builds the model from ``settings.walker`` / ``settings.sim``.
 """
 
 from __future__ import annotations
@@ -14,6 +21,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
+from shapely.geometry import LineString, Point
 
 
 def wrap(a: float) -> float:
@@ -55,6 +64,8 @@ class WalkerParams:
     inertia: float = 0.05
     friction: float = 0.5
     encoder_sigma: float = 0.0
+    body_radius_m: float = 0.33
+    body_offset_m: float = 0.3
 
 
 @dataclass
@@ -76,6 +87,48 @@ class WalkerStep:
     d_right_m: float
     ticks_left: int
     ticks_right: int
+    collided: bool = False
+
+
+class Walls:
+    """Collision geometry: the free space of a map shrunk by the walker's footprint radius."""
+
+    def __init__(self, free_space: object, body_radius_m: float) -> None:
+        g = free_space.buffer(-body_radius_m, join_style="mitre")  # type: ignore[attr-defined]
+        shapely.prepare(g)
+        self.free = g
+        self.radius = body_radius_m
+        self._edges = free_space.boundary  # type: ignore[attr-defined]
+        shapely.prepare(self._edges)
+
+    @classmethod
+    def from_map(cls, fmap: object, body_radius_m: float) -> Walls:
+        return cls(fmap.free_space, body_radius_m)  # type: ignore[attr-defined]
+
+    def point_free(self, x: float, y: float) -> bool:
+        return bool(self.free.covers(Point(x, y)))
+
+    def clearance(self, x: float, y: float) -> float:
+        """Distance from the footprint centre to the nearest wall minus the footprint radius."""
+        return float(self._edges.distance(Point(x, y))) - self.radius
+
+    def free_fraction(self, x0: float, y0: float, x1: float, y1: float) -> float:
+        """Largest t ∈ [0, 1] such that the segment from p0 to p0 + t·(p1 − p0) stays free (1.0 = all of it)."""
+        if (x0, y0) == (x1, y1):
+            return 1.0 if self.point_free(x1, y1) else 0.0
+        if self.free.covers(LineString([(x0, y0), (x1, y1)])):
+            return 1.0
+        if not self.point_free(x0, y0):
+            # already touching (e.g. started against a wall): allow moves that increase the clearance
+            return 1.0 if self.clearance(x1, y1) > self.clearance(x0, y0) + 1e-9 else 0.0
+        lo, hi = 0.0, 1.0
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            if self.free.covers(LineString([(x0, y0), (x0 + mid * (x1 - x0), y0 + mid * (y1 - y0))])):
+                lo = mid
+            else:
+                hi = mid
+        return lo
 
 
 @dataclass
@@ -84,10 +137,34 @@ class Walker:
     state: WalkerState = field(default_factory=WalkerState)
     seed: int = 0
 
+    walls: Walls | None = None
+
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
         self._ticks = [0, 0]
         self._tick_frac = [0.0, 0.0]
+
+    @classmethod
+    def from_settings(cls, settings: object, *, state: WalkerState | None = None, walls: Walls | None = None,
+                      seed: int | None = None) -> Walker:
+        w, sim = settings.walker, settings.sim  # type: ignore[attr-defined]
+        params = WalkerParams(
+            wheelbase_m=w.wheelbase_m, track_m=w.track_m, rear_track_m=w.rear_track_m,
+            rear_wheel_radius_m=w.rear_wheel_radius_m, ticks_per_rev=w.encoder_ticks_per_rev,
+            alpha_limit_rad=w.alpha_limit_rad, inertia=w.steer_inertia, friction=w.steer_friction,
+            encoder_sigma=sim.encoder_sigma, body_radius_m=w.body_radius_m, body_offset_m=w.body_offset_m,
+        )  # fmt: skip
+        return cls(params, state or WalkerState(), sim.seed if seed is None else seed, walls)
+
+    def body_centre(self, x: float | None = None, y: float | None = None, theta: float | None = None) -> tuple[float, float]:
+        s, off = self.state, self.params.body_offset_m
+        x = s.x if x is None else x
+        y = s.y if y is None else y
+        th = s.theta if theta is None else theta
+        return x + off * math.cos(th), y + off * math.sin(th)
+
+    def central_angle(self) -> float:
+        return central_angle(self.state.alpha_l, self.state.alpha_r, self.params.wheelbase_m, self.params.track_m)
 
     def step(self, dt: float, v: float, torque_l: float, torque_r: float, effort_l: float, effort_r: float) -> WalkerStep:
         p, s = self.params, self.state
@@ -107,18 +184,41 @@ class Walker:
         omega = v * math.tan(ac) / p.wheelbase_m
         # exact integration of the unicycle over dt (arc)
         dth = omega * dt
+        x0, y0, th0 = s.x, s.y, s.theta
         if abs(dth) > 1e-9:
             rad = v / omega
-            s.x += rad * (math.sin(s.theta + dth) - math.sin(s.theta))
-            s.y += -rad * (math.cos(s.theta + dth) - math.cos(s.theta))
+            x1 = x0 + rad * (math.sin(th0 + dth) - math.sin(th0))
+            y1 = y0 - rad * (math.cos(th0 + dth) - math.cos(th0))
         else:
-            s.x += v * dt * math.cos(s.theta + dth / 2)
-            s.y += v * dt * math.sin(s.theta + dth / 2)
-        s.theta += dth
+            x1 = x0 + v * dt * math.cos(th0 + dth / 2)
+            y1 = y0 + v * dt * math.sin(th0 + dth / 2)
+        collided = False
+        if self.walls is not None:
+            c0 = self.body_centre(x0, y0, th0)
+            c1 = self.body_centre(x1, y1, th0 + dth)
+            f = self.walls.free_fraction(c0[0], c0[1], c1[0], c1[1])
+            if f < 1.0:  # stop at the last free point of this step
+                collided = True
+                f = max(0.0, f - 1e-3)
+                x1, y1, dth = x0 + f * (x1 - x0), y0 + f * (y1 - y0), f * dth
+                sign = 1.0 if v >= 0 else -1.0
+                v, omega = 0.0, 0.0
+        s.x, s.y = x1, y1
+        s.theta = wrap(th0 + dth)
         s.v, s.omega = v, omega
+        if collided:
+            # rear wheels turned only over the free part of the step
+            travel = sign * math.hypot(x1 - x0, y1 - y0)
+            dl = travel - dth * p.rear_track_m / 2.0
+            dr = travel + dth * p.rear_track_m / 2.0
+            return self._encoders(dl, dr, collided=True)
         # passive rear wheels → encoders
         dl = (v - omega * p.rear_track_m / 2.0) * dt
         dr = (v + omega * p.rear_track_m / 2.0) * dt
+        return self._encoders(dl, dr)
+
+    def _encoders(self, dl: float, dr: float, collided: bool = False) -> WalkerStep:
+        p = self.params
         out = []
         per_tick = 2 * math.pi * p.rear_wheel_radius_m / p.ticks_per_rev
         for i, d in enumerate((dl, dr)):
@@ -129,4 +229,4 @@ class Walker:
             self._tick_frac[i] -= whole
             self._ticks[i] += int(whole)
             out.append(whole * per_tick)
-        return WalkerStep(out[0], out[1], self._ticks[0], self._ticks[1])
+        return WalkerStep(out[0], out[1], self._ticks[0], self._ticks[1], collided)

@@ -1,0 +1,82 @@
+"""The full ``sim`` motor driver: walker + simulated person + floor camera + walls.
+
+Registered as ``register_driver("sim", factory)`` when imported (``make_driver`` imports
+this module for ``motor.driver = sim``). The scenario comes from settings — nothing on the
+bus: ``sim.scenario`` (env ``HUMANAV_SIM__SCENARIO`` as JSON, e.g.
+``{"map": "cross", "start": [1.5, 10, 0], "goal": [10, 18], "profile": "deviating",
+"wrong_goal": [18, 10]}``). Without a scenario the driver is the minimal straight-push
+simulator of :mod:`services.motor_bridge.drivers`.
+
+Each bridge tick (``dt`` of wall time, typically 10 ms) is integrated in sub-steps of at
+most ``1 / sim.rate_hz``; the applied torque is held over the tick. The reading carries the
+rear-wheel odometry of the tick, the front wheels, the person's steering effort (what the
+handle sensors would measure), the camera's marker sightings, the ground truth (published
+on ``sim/person``) and the events of :class:`shared.scenario.SimWorld` (``start``,
+``collision``, ``goal``, ``stop`` on ``sim/event``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+from services.motor_bridge.drivers import Driver, KinematicSimDriver, MarkerSighting, Reading, register_driver
+from shared.scenario import SimWorld
+from shared.settings import Settings
+from shared.walker_model import WalkerState
+
+log = logging.getLogger("humanav.motor-bridge.sim")
+
+
+class SimDriver:
+    name = "sim"
+
+    def __init__(self, settings: Settings) -> None:
+        sc = settings.sim.scenario
+        if sc is None:
+            raise ValueError("SimDriver needs settings.sim.scenario (HUMANAV_SIM__SCENARIO)")
+        self.world = SimWorld(settings, sc)
+        self.profile = self.world.profile.name
+        self.sub_dt = 1.0 / settings.sim.rate_hz
+        s = self.world.state
+        log.info("sim scenario: map %s, profile %s, start (%.2f, %.2f, %.2f), goal (%.2f, %.2f), person's goal (%.2f, %.2f)",
+                 self.world.fmap.name, self.profile, s.x, s.y, s.theta, *self.world.goal, *self.world.person.goal)  # fmt: skip
+
+    def step(self, dt: float, torque_left_nm: float, torque_right_nm: float) -> Reading:
+        n = max(1, math.ceil(dt / self.sub_dt - 1e-9))
+        h = dt / n
+        dl = dr = 0.0
+        markers: list[MarkerSighting] = []
+        events: list[tuple[str, str]] = []
+        r = None
+        for _ in range(n):
+            r = self.world.step(h, torque_left_nm, torque_right_nm)
+            dl += r.walker.d_left_m
+            dr += r.walker.d_right_m
+            markers.extend(MarkerSighting(m.marker_id, m.dx_m, m.dy_m, m.dtheta_rad, m.sigma_m, m.sigma_rad)
+                           for m in r.sightings)  # fmt: skip
+            events.extend(r.events)
+        assert r is not None
+        s = self.world.state
+        return Reading(
+            d_left_m=dl, d_right_m=dr, ticks_left=r.walker.ticks_left, ticks_right=r.walker.ticks_right,
+            alpha_left_rad=s.alpha_l, alpha_right_rad=s.alpha_r, rate_left_rps=s.rate_l, rate_right_rps=s.rate_r,
+            effort_left_nm=r.act.effort_l, effort_right_nm=r.act.effort_r, markers=markers,
+            truth=WalkerState(**vars(s)), events=events,
+        )  # fmt: skip
+
+    def close(self) -> None:
+        w = self.world
+        log.info("sim done: t=%.1f s, collisions %d, goal %s, camera frames %d, sightings %d",
+                 w.t, w.collisions, "reached" if w.goal_reached_t is not None else "not reached", w.camera.frames,
+                 w.camera.seen)  # fmt: skip
+
+
+def make_sim_driver(settings: Settings) -> Driver:
+    """The full simulator for a scenario, else the straight-push simulator."""
+    if settings.sim.scenario is None:
+        return KinematicSimDriver(settings)
+    return SimDriver(settings)
+
+
+register_driver("sim", make_sim_driver)
