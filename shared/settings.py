@@ -76,6 +76,15 @@ class PathSettings(_Section):
     sample_ds_m: float = Field(0.1, gt=0, description="arc-length sampling step δs (paper: 0.1 m)")
     shortcut_clearance_m: float = Field(0.5, ge=0, description="clearance a shortcut segment must keep from walls")
     check_margin_m: float = Field(0.1, ge=0, description="every spline sample must be this far inside free space")
+    lazy_densify: bool = Field(
+        True, description="densify only spans that collided (wider, more human turns); false: densify every long span"
+    )
+    max_swing_m: float = Field(
+        1.0, ge=0, description="a spline span may leave its chord by at most this much before it is split (0: off)"
+    )
+    jitter_m: float = Field(
+        0.3, ge=0, description="generated paths: random offset (std) of the kept turn waypoints, varies the turns"
+    )
 
 
 class WindowSettings(_Section):
