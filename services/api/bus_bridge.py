@@ -1,0 +1,224 @@
+"""The API's bus side: what the HTTP routes know about robots, and how missions leave.
+
+:class:`BusBridge` subscribes (for every robot, by wildcard) to ``pose``, ``controller/diag``,
+``motor/state``, ``confidence``, ``status/*`` and the liveliness tokens ``alive/*``, keeps the
+latest of each per robot in a :class:`RobotStates`, and publishes :class:`Mission` /
+:class:`MissionCancel` on ``humanav/<robot>/mission`` and ``…/mission/cancel``.
+
+Routes only use the small :class:`Bridge` interface, so unit tests inject a double for the
+bus side (:class:`NullBridge` is one that never sees anything and drops what it publishes).
+A sample whose ``robot_id`` differs from the robot in its key is counted as rejected.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from shared.keys import PREFIX, Keys
+from shared.messages import (
+    Confidence,
+    ControllerDiagnostics,
+    DecodeError,
+    Message,
+    Mission,
+    MissionCancel,
+    MotorState,
+    Pose,
+    ServiceStatus,
+    decode,
+)
+
+log = logging.getLogger("humanav.api.bus")
+
+
+@dataclass
+class RobotState:
+    """The latest of everything seen for one robot (``*_rx`` = monotonic receive time)."""
+
+    robot_id: str
+    configured: bool = False
+    pose: Pose | None = None
+    pose_rx: float = 0.0
+    diag: ControllerDiagnostics | None = None
+    diag_rx: float = 0.0
+    motor: MotorState | None = None
+    motor_rx: float = 0.0
+    confidence: Confidence | None = None
+    confidence_rx: float = 0.0
+    services: set[str] = field(default_factory=set)
+    statuses: dict[str, ServiceStatus] = field(default_factory=dict)
+    seen: bool = False
+
+
+class RobotStates:
+    """Thread-safe per-robot latest state (shared by the real bridge and test doubles)."""
+
+    def __init__(self, configured: list[str] | tuple[str, ...] = ()) -> None:
+        self._lock = threading.Lock()
+        self._robots: dict[str, RobotState] = {r: RobotState(r, configured=True) for r in configured}
+        self.version = 0
+
+    def _get(self, robot_id: str) -> RobotState:
+        st = self._robots.get(robot_id)
+        if st is None:
+            st = self._robots[robot_id] = RobotState(robot_id)
+        return st
+
+    def update(self, robot_id: str, msg: Message) -> None:
+        now = time.monotonic()
+        with self._lock:
+            st = self._get(robot_id)
+            st.seen = True
+            if isinstance(msg, Pose):
+                st.pose, st.pose_rx = msg, now
+            elif isinstance(msg, ControllerDiagnostics):
+                st.diag, st.diag_rx = msg, now
+            elif isinstance(msg, MotorState):
+                st.motor, st.motor_rx = msg, now
+            elif isinstance(msg, Confidence):
+                st.confidence, st.confidence_rx = msg, now
+            elif isinstance(msg, ServiceStatus):
+                st.statuses[msg.service] = msg
+            self.version += 1
+
+    def liveliness(self, robot_id: str, service: str, alive: bool) -> None:
+        with self._lock:
+            st = self._get(robot_id)
+            st.seen = True
+            if alive:
+                st.services.add(service)
+            else:
+                st.services.discard(service)
+            self.version += 1
+
+    def robots(self) -> list[str]:
+        with self._lock:
+            return sorted(r for r, s in self._robots.items() if s.configured or s.seen)
+
+    def get(self, robot_id: str) -> RobotState | None:
+        """A copy of the robot's state, or None if the robot is neither configured nor seen."""
+        with self._lock:
+            st = self._robots.get(robot_id)
+            if st is None:
+                return None
+            return RobotState(
+                robot_id=st.robot_id, configured=st.configured, pose=st.pose, pose_rx=st.pose_rx, diag=st.diag,
+                diag_rx=st.diag_rx, motor=st.motor, motor_rx=st.motor_rx, confidence=st.confidence,
+                confidence_rx=st.confidence_rx, services=set(st.services), statuses=dict(st.statuses), seen=st.seen,
+            )  # fmt: skip
+
+
+class Bridge(Protocol):
+    """What the routes need from the bus."""
+
+    states: RobotStates
+
+    @property
+    def connected(self) -> bool: ...
+
+    def publish_mission(self, mission: Mission) -> None: ...
+
+    def publish_cancel(self, cancel: MissionCancel) -> None: ...
+
+
+class NullBridge:
+    """No bus: robots are only the configured ones, nothing is ever seen, publications are dropped."""
+
+    def __init__(self, robots: list[str] | tuple[str, ...] = ("walker1",)) -> None:
+        self.states = RobotStates(robots)
+        self.published: list[Message] = []
+
+    @property
+    def connected(self) -> bool:
+        return False
+
+    def publish_mission(self, mission: Mission) -> None:
+        self.published.append(mission)
+
+    def publish_cancel(self, cancel: MissionCancel) -> None:
+        self.published.append(cancel)
+
+
+_TOPICS: tuple[tuple[str, type[Message]], ...] = (
+    ("pose", Pose),
+    ("controller/diag", ControllerDiagnostics),
+    ("motor/state", MotorState),
+    ("confidence", Confidence),
+    ("status/*", ServiceStatus),
+)
+
+
+class BusBridge:
+    """The real bridge over an open :class:`shared.bus.Bus` (the api service's session)."""
+
+    def __init__(self, bus: Any, robots: list[str] | tuple[str, ...] = ("walker1",)) -> None:
+        self.bus = bus
+        self.states = RobotStates(robots)
+        self._pubs: dict[tuple[str, str], Any] = {}
+        self._lock = threading.Lock()
+        self._decls: list[Any] = []
+
+    @property
+    def connected(self) -> bool:
+        return self.bus is not None
+
+    def start(self) -> BusBridge:
+        session = self.bus.session
+        for topic, model in _TOPICS:
+            key = f"{PREFIX}/*/{topic}"
+            self._decls.append(session.declare_subscriber(key, self._handler(topic.split("/")[0], model)))
+        self._decls.append(self.bus.watch_liveliness(f"{PREFIX}/*/alive/*", self._on_alive))
+        return self
+
+    def _handler(self, topic: str, model: type[Message]) -> Any:
+        counters = self.bus.counters
+
+        def on_sample(sample: Any) -> None:
+            key = str(sample.key_expr)
+            parts = key.split("/")
+            robot = parts[1] if len(parts) > 2 else ""
+            try:
+                msg = decode(sample.payload.to_bytes(), model)
+                if msg.robot_id != robot:
+                    raise DecodeError(model.__name__, f"robot_id {msg.robot_id!r} does not match the key {key!r}")
+            except DecodeError as exc:
+                counters.inc(f"rejected.{topic}")
+                log.debug("dropped bad message on %s: %s", key, exc.reason)
+                return
+            except Exception:  # noqa: BLE001 - bad input never kills the API
+                counters.inc(f"rejected.{topic}")
+                return
+            counters.inc(f"received.{topic}")
+            self.states.update(robot, msg)
+
+        return on_sample
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        parts = key.split("/")
+        if len(parts) == 4 and parts[0] == PREFIX and parts[2] == "alive":
+            self.states.liveliness(parts[1], parts[3], alive)
+
+    def _publisher(self, robot_id: str, which: str, model: type[Message]) -> Any:
+        with self._lock:
+            k = (robot_id, which)
+            if k not in self._pubs:
+                keys = Keys(robot_id)
+                self._pubs[k] = self.bus.publisher(getattr(keys, which), model, drop=False)
+            return self._pubs[k]
+
+    def publish_mission(self, mission: Mission) -> None:
+        self._publisher(mission.robot_id, "mission", Mission).put(mission)
+
+    def publish_cancel(self, cancel: MissionCancel) -> None:
+        self._publisher(cancel.robot_id, "mission_cancel", MissionCancel).put(cancel)
+
+    def close(self) -> None:
+        for d in self._decls:
+            with contextlib.suppress(Exception):
+                d.undeclare()
+        self._decls.clear()

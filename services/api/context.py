@@ -1,0 +1,284 @@
+"""Everything a request handler needs, created once per app: settings, store, bus bridge, jobs,
+caches, and the operations that combine them (map info, active behavioural map, planning)."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import secrets
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from services.api.bmap_access import BmapCache, geometry_key
+from services.api.bus_bridge import Bridge
+from services.api.jobs import JobManager
+from services.api.store import ArtefactRecord, Conflict, NotFound, Store, StoreError
+from shared.maps import FloorMap, MapError
+from shared.messages import MissionCancel
+from shared.settings import Settings
+
+log = logging.getLogger("humanav.api")
+
+PLOT_LOCK = threading.Lock()  # matplotlib is not thread-safe
+
+
+class ApiError(Exception):
+    """An error with an HTTP status and a reason the user can act on."""
+
+    def __init__(self, status: int, reason: str, kind: str | None = None) -> None:
+        self.status = status
+        self.reason = reason
+        self.kind = kind
+        super().__init__(reason)
+
+
+def _api_error(exc: StoreError) -> ApiError:
+    return ApiError(exc.status, exc.reason)
+
+
+@dataclass
+class ApiContext:
+    settings: Settings
+    store: Store
+    bridge: Bridge
+    jobs: JobManager
+    bmaps: BmapCache = field(default_factory=BmapCache)
+    started: float = field(default_factory=time.time)
+    owns: list[Any] = field(default_factory=list)
+
+    # ------------------------------------------------------------------ maps
+    def map_or_404(self, map_id: str) -> FloorMap:
+        try:
+            return self.store.load_map(map_id)
+        except StoreError as exc:
+            raise _api_error(exc) from None
+
+    def map_info(self, map_id: str) -> dict[str, Any]:
+        rec = self.store.get_map(map_id)
+        fmap = self.store.load_map(map_id)
+        users = [m.robot_id for m in self.store.active_missions(map_id)]
+        return {
+            "id": rec.id, "name": rec.name, "content_hash": rec.content_hash, "source_format": rec.source_format,
+            "bundled": rec.bundled, "version": rec.version, "bounds": [float(v) for v in fmap.bounds],
+            "free_area_m2": round(float(fmap.free_area), 3), "obstacles": len(fmap.obstacles),
+            "places": [{"name": p.name, "x": p.x, "y": p.y} for p in fmap.places],
+            "danger_zones": [{"name": d.name, "ring": [list(v) for v in d.ring]} for d in fmap.danger_zones],
+            "markers": len(fmap.markers), "active_bmap_id": rec.active_bmap_id, "in_use_by": users,
+            "created_s": rec.created_s, "updated_s": rec.updated_s,
+        }  # fmt: skip
+
+    def map_png(self, map_id: str) -> Path:
+        rec = self.store.get_map(map_id)
+        out = self.store.root / "cache" / f"map-{rec.content_hash[:20]}.png"
+        if out.is_file():
+            return out
+        fmap = self.store.load_map(map_id)
+        with PLOT_LOCK:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            from shared.map_io import plot_map
+
+            fig, ax = plt.subplots(figsize=(7, 7))
+            try:
+                plot_map(fmap, ax)
+                out = self._save_fig(fig, out)
+            finally:
+                plt.close(fig)
+        return out
+
+    def _save_fig(self, fig: Any, out: Path) -> Path:
+        import io
+
+        from services.api.store import atomic_write
+
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+        return atomic_write(out, buf.getvalue(), tmp_dir=self.store.tmp_dir)
+
+    # ------------------------------------------------------------------ behavioural maps
+    def artefact_matches(self, art: ArtefactRecord, fmap: FloorMap) -> bool:
+        return art.map_hash == fmap.content_hash() or art.summary.get("geometry_key") == geometry_key(fmap)
+
+    def load_bmap(self, art: ArtefactRecord) -> Any:
+        from shared.behavioural_map import BehaviouralMapError
+
+        try:
+            return self.bmaps.load(self.store.root / art.path)
+        except BehaviouralMapError as exc:
+            raise ApiError(500, f"behavioural map {art.id} cannot be read: {exc}") from None
+
+    def active_bmap(self, map_id: str, fmap: FloorMap) -> tuple[ArtefactRecord, Any]:
+        rec = self.store.get_map(map_id)
+        if rec.active_bmap_id is None:
+            raise ApiError(
+                409, f"map {map_id!r} has no behavioural map yet; build one with POST /maps/{map_id}/behavioural-maps",
+                "no_bmap",
+            )  # fmt: skip
+        art = self.store.get_artefact(rec.active_bmap_id)
+        if not self.artefact_matches(art, fmap):
+            raise ApiError(
+                409, f"the active behavioural map {art.id} of map {map_id!r} was built for other walls; build a new one "
+                f"with POST /maps/{map_id}/behavioural-maps", "stale_bmap",
+            )  # fmt: skip
+        return art, self.load_bmap(art)
+
+    def bmap_png(self, art: ArtefactRecord) -> Path:
+        out = self.store.root / "cache" / f"{art.id}.png"
+        if out.is_file():
+            return out
+        fmap = self.store.load_map(art.map_id)
+        bmap = self.load_bmap(art)
+        with PLOT_LOCK:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            from shared.behavioural_map import plot_behavioural_map
+
+            fig, ax = plt.subplots(figsize=(8, 8))
+            try:
+                plot_behavioural_map(bmap, fmap, ax)
+                out = self._save_fig(fig, out)
+            finally:
+                plt.close(fig)
+        return out
+
+    # ------------------------------------------------------------------ robots
+    def robot_or_404(self, robot_id: str) -> Any:
+        st = self.bridge.states.get(robot_id)
+        if st is None or not (st.seen or st.configured):
+            known = ", ".join(self.bridge.states.robots()) or "none"
+            raise ApiError(404, f"unknown robot {robot_id!r}: not configured (api.robots) and never seen on the bus (known: {known})", "unknown_robot")
+        return st
+
+    def robot_map_id(self, robot_id: str, requested: str | None) -> str:
+        if requested:
+            return requested
+        last = self.store.last_mission(robot_id)
+        if last is not None and self.store.has_map(last.map_id):
+            return last.map_id
+        if self.settings.api.default_map:
+            return self.settings.api.default_map
+        active = self.settings.maps.active
+        return Path(active).stem if ("/" in active or "." in active) else active
+
+    def set_destination(self, robot_id: str, body: Any) -> dict[str, Any]:
+        st = self.robot_or_404(robot_id)
+        map_id = self.robot_map_id(robot_id, body.map_id)
+        fmap = self.map_or_404(map_id)
+        if body.place is not None:
+            try:
+                fmap.place(body.place)
+            except MapError as exc:
+                raise ApiError(404, exc.reason, "unknown_place") from None
+        if st.pose is None:
+            raise ApiError(
+                409, f"no pose known for robot {robot_id!r}: nothing has been received on humanav/{robot_id}/pose yet "
+                "(is the localiser running?); a route is planned from the robot's current pose", "no_pose",
+            )  # fmt: skip
+        max_age = self.settings.api.pose_max_age_s
+        age = time.monotonic() - st.pose_rx
+        if max_age > 0 and age > max_age:
+            raise ApiError(
+                409, f"the last pose of robot {robot_id!r} is {age:.1f} s old (limit api.pose_max_age_s = {max_age:g} s); "
+                "is the localiser running?", "stale_pose",
+            )  # fmt: skip
+        art, bmap = self.active_bmap(map_id, fmap)
+        from shared.route_reference import RouteError, route_reference
+
+        start = (float(st.pose.x_m), float(st.pose.y_m))
+        goal: Any = body.place if body.place is not None else (float(body.x), float(body.y))
+        try:
+            rr = route_reference(bmap, fmap, start, goal)
+        except RouteError as exc:
+            kind = getattr(exc, "kind", "route")
+            status = 404 if kind == "unknown_place" else 422
+            raise ApiError(status, str(exc), kind) from None
+        mission_id = f"m-{time.strftime('%H%M%S')}-{secrets.token_hex(4)}"
+        mission = rr.to_mission(mission_id, robot_id)
+        if not mission.bmap_id:
+            mission = mission.model_copy(update={"bmap_id": art.id[:128]})
+        route = rr.to_geojson()
+        gx, gy = float(mission.goal_x_m), float(mission.goal_y_m)
+        rec = self.store.add_mission(mission_id, robot_id, map_id, art.id, (gx, gy), body.place, route)
+        self.bridge.publish_mission(mission)
+        return self.mission_out(rec, start=start)
+
+    def mission_out(self, rec: Any, start: tuple[float, float] | None = None) -> dict[str, Any]:
+        return {
+            "mission_id": rec.id, "robot_id": rec.robot_id, "map_id": rec.map_id, "bmap_id": rec.bmap_id,
+            "state": rec.state, "goal": {"x": rec.goal_x, "y": rec.goal_y}, "place": rec.place,
+            "start": {"x": start[0], "y": start[1]} if start else None, "route": rec.route, "created_s": rec.created_s,
+        }  # fmt: skip
+
+    def cancel_destination(self, robot_id: str) -> dict[str, Any]:
+        self.robot_or_404(robot_id)
+        cur = self.store.current_mission(robot_id)
+        if cur is None:
+            raise ApiError(409, f"robot {robot_id!r} has no active mission to cancel", "no_mission")
+        self.bridge.publish_cancel(MissionCancel(robot_id=robot_id, mission_id=cur.id))
+        self.store.end_mission(cur.id, "cancelled")
+        return {"mission_id": cur.id, "robot_id": robot_id, "state": "cancelled"}
+
+    def robot_status(self, robot_id: str) -> dict[str, Any]:
+        from services import registry
+
+        st = self.robot_or_404(robot_id)
+        now = time.monotonic()
+        d, c, m, p = st.diag, st.confidence, st.motor, st.pose
+        cur = self.store.current_mission(robot_id)
+        services = {s.name: s.name in st.services for s in registry.SERVICES}
+        services.update({s: True for s in st.services})
+
+        def fin(v: float) -> float:
+            return float(v) if math.isfinite(v) else 0.0
+
+        return {
+            "robot_id": robot_id,
+            "configured": st.configured,
+            "seen": st.seen,
+            "pose": None if p is None else {
+                "x": fin(p.x_m), "y": fin(p.y_m), "theta": fin(p.theta_rad), "v": fin(p.v_mps),
+                "age_s": round(now - st.pose_rx, 3),
+            },
+            "cell": None if d is None or d.cell_ix < 0 else {"ix": d.cell_ix, "iy": d.cell_iy},
+            "ref_class": None if d is None else d.ref_class,
+            "confidence": None if c is None else {
+                "left": c.p_left, "right": c.p_right, "straight": c.p_straight, "age_s": round(now - st.confidence_rx, 3),
+            },
+            "epsilon": None if d is None else d.epsilon,
+            "lambda": None if d is None else d.lambda_,
+            "torques": None if d is None and m is None else {
+                "command_left_nm": d.torque_left_nm if d else 0.0, "command_right_nm": d.torque_right_nm if d else 0.0,
+                "applied_left_nm": m.applied_left_nm if m else 0.0, "applied_right_nm": m.applied_right_nm if m else 0.0,
+            },
+            "mode": None if d is None else d.mode,
+            "reason": None if d is None else d.reason,
+            "in_danger_zone": None if d is None else d.in_danger_zone,
+            "deviation_m": None if d is None else d.deviation_m,
+            "motor_state": None if m is None else m.state,
+            "mission": None if cur is None else {
+                "mission_id": cur.id, "map_id": cur.map_id, "goal": {"x": cur.goal_x, "y": cur.goal_y}, "place": cur.place,
+            },
+            "services": services,
+            "map_id": self.robot_map_id(robot_id, None),
+        }  # fmt: skip
+
+    # ------------------------------------------------------------------ lifecycle
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.jobs.shutdown()
+        for o in self.owns:
+            with contextlib.suppress(Exception):
+                o.close()
+
+
+__all__ = ["ApiContext", "ApiError", "Conflict", "NotFound"]

@@ -1,0 +1,184 @@
+"""Request and response models of the HTTP API (pydantic v2; they generate the OpenAPI schema)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Coord = Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False)]
+Ident = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
+PlaceName = Annotated[str, Field(min_length=1, max_length=64)]
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Problem(BaseModel):
+    """Every 4xx/5xx body: ``detail`` says what is wrong; ``kind`` classifies it where useful."""
+
+    detail: Any
+    kind: str | None = None
+
+
+# ---------------------------------------------------------------------- maps
+class PlaceIO(_In):
+    name: PlaceName
+    x: Coord
+    y: Coord
+
+
+class DangerZoneIO(_In):
+    name: PlaceName
+    ring: list[Annotated[list[Coord], Field(min_length=2, max_length=2)]] = Field(
+        min_length=4, max_length=10000, description="closed ring [[x, y], ...]: the last vertex repeats the first"
+    )
+
+
+class MapPatch(_In):
+    """Edit a map's named places and danger zones (each list, when given, replaces the old one)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=128)] | None = None
+    places: list[PlaceIO] | None = Field(None, max_length=1000)
+    danger_zones: list[DangerZoneIO] | None = Field(None, max_length=1000)
+
+
+class MapInfo(BaseModel):
+    id: str
+    name: str
+    content_hash: str
+    source_format: str
+    bundled: bool
+    version: int
+    bounds: list[float] = Field(description="[minx, miny, maxx, maxy] in metres")
+    free_area_m2: float
+    obstacles: int
+    places: list[PlaceIO]
+    danger_zones: list[DangerZoneIO]
+    markers: int
+    active_bmap_id: str | None
+    in_use_by: list[str] = Field(description="robots whose current mission uses this map")
+    created_s: float
+    updated_s: float
+
+
+# ---------------------------------------------------------------------- behavioural maps
+class BuildRequest(_In):
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    workers: int | None = Field(None, ge=1, le=64, description="build processes (None = builder default)")
+    model: Ident | None = Field(None, description="classifier model name under models/ (None = settings.classifier.model)")
+
+
+class JobInfo(BaseModel):
+    id: str
+    map_id: str
+    state: Literal["queued", "running", "done", "failed", "cancelled"]
+    fraction: float
+    stage: str
+    artefact_id: str | None
+    error: str | None
+    params: dict[str, Any]
+    created_s: float
+    updated_s: float
+
+
+class BmapInfo(BaseModel):
+    id: str
+    map_id: str
+    active: bool
+    map_hash: str
+    matches_map: bool = Field(description="built for the map's current content")
+    model_id: str
+    summary: dict[str, Any]
+    job_id: str | None
+    created_s: float
+
+
+class BmapList(BaseModel):
+    active_bmap_id: str | None
+    behavioural_maps: list[BmapInfo]
+    jobs: list[JobInfo]
+
+
+# ---------------------------------------------------------------------- robots
+class DestinationIn(_In):
+    """A destination: either a point (``x``, ``y`` in metres) or a named ``place`` of the map."""
+
+    x: Coord | None = None
+    y: Coord | None = None
+    place: PlaceName | None = None
+    map_id: Ident | None = Field(None, description="map to plan on (default: the robot's mission map, else settings)")
+
+    @model_validator(mode="after")
+    def _one_goal(self) -> DestinationIn:
+        has_xy = self.x is not None or self.y is not None
+        if self.place is not None and has_xy:
+            raise ValueError("give either x and y, or place, not both")
+        if self.place is None:
+            if self.x is None or self.y is None:
+                raise ValueError("a destination needs both x and y (metres), or a place name")
+        return self
+
+
+class XY(BaseModel):
+    x: float
+    y: float
+
+
+class MissionOut(BaseModel):
+    mission_id: str
+    robot_id: str
+    map_id: str
+    bmap_id: str
+    state: str
+    goal: XY
+    place: str | None
+    start: XY | None = None
+    route: dict[str, Any] = Field(description="GeoJSON FeatureCollection of the route (LineString)")
+    created_s: float
+
+
+class CancelOut(BaseModel):
+    mission_id: str
+    robot_id: str
+    state: str
+
+
+class RobotInfo(BaseModel):
+    robot_id: str
+    configured: bool
+    seen: bool
+    services: list[str]
+
+
+class RobotStatus(BaseModel):
+    robot_id: str
+    configured: bool
+    seen: bool
+    pose: dict[str, float] | None = Field(description="x, y, theta (rad), v, age_s")
+    cell: dict[str, int] | None
+    ref_class: str | None
+    confidence: dict[str, float] | None = Field(description="left, right, straight, age_s")
+    epsilon: float | None
+    lambda_: float | None = Field(alias="lambda", serialization_alias="lambda")
+    torques: dict[str, float] | None = Field(description="commanded (controller) and applied (motor) torques, N·m")
+    mode: str | None
+    reason: str | None
+    in_danger_zone: bool | None
+    deviation_m: float | None
+    motor_state: str | None
+    mission: dict[str, Any] | None
+    services: dict[str, bool]
+    map_id: str = Field(description="the map destinations are planned on by default")
+
+    model_config = ConfigDict(populate_by_name=True)
+
+
+class Health(BaseModel):
+    status: Literal["ok", "degraded"]
+    store: str
+    bus: bool
+    maps: int
+    jobs_running: int
+    version: str

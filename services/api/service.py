@@ -1,0 +1,75 @@
+"""The ``api`` process: the FastAPI app served by uvicorn in a background thread, on the bus
+through :class:`services.api.bus_bridge.BusBridge` (``humanav run api``).
+
+``setup`` returns only once the HTTP server is listening (so the liveliness token means the
+API answers); ``teardown`` stops uvicorn (open event streams get 1 s) and the build jobs.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from services.base import Service
+
+
+class ApiService(Service):
+    name = "api"
+
+    def setup(self) -> None:
+        import uvicorn
+
+        from services.api.app import create_app
+        from services.api.bus_bridge import BusBridge
+        from services.api.store import Store
+
+        cfg = self.settings.api
+        if cfg.token == "change-me":
+            self.log.warning("api.token is the default 'change-me': set HUMANAV_API__TOKEN before exposing the API")
+        self.store = Store(cfg.data_dir)
+        self.bridge = BusBridge(self.bus, tuple(cfg.robots)).start()
+        self.app = create_app(self.settings, self.bridge, store=self.store)
+        config = uvicorn.Config(
+            self.app, host=cfg.host, port=cfg.port, log_level="warning", access_log=False, lifespan="on",
+            timeout_graceful_shutdown=1, loop="asyncio", http="h11",
+        )  # fmt: skip
+        self.server = uvicorn.Server(config)
+        self._error: BaseException | None = None
+
+        def serve() -> None:
+            try:
+                self.server.run()
+            except BaseException as exc:  # noqa: BLE001 - e.g. SystemExit when the port is taken
+                self._error = exc
+
+        self.thread = threading.Thread(target=serve, name="uvicorn", daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + 30.0
+        while not self.server.started:
+            if not self.thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError(
+                    f"the HTTP server did not start on {cfg.host}:{cfg.port} (port in use? set HUMANAV_API__PORT)"
+                    + (f": {self._error!r}" if self._error else "")
+                )
+            time.sleep(0.02)
+        self.log.info("HTTP API on http://%s:%d/ (data %s)", cfg.host, cfg.port, self.store.root)
+
+    def tick(self, now: float) -> None:
+        if not self.thread.is_alive():
+            self.state = "http-stopped"
+            self.ctx.stop.set()
+
+    tick_hz = 2.0
+
+    def info(self) -> dict[str, str]:
+        return {"url": f"http://{self.settings.api.host}:{self.settings.api.port}/", "data_dir": str(self.store.root)}
+
+    def teardown(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(5.0)
+        if self.thread.is_alive():
+            self.server.force_exit = True
+            self.thread.join(2.0)
+        self.app.state.ctx.close()
+        self.bridge.close()
+        self.store.close()

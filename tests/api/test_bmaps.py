@@ -1,0 +1,80 @@
+"""/maps/{id}/behavioural-maps: build jobs in separate processes (progress, cancel, failure),
+registration of the result as the active behavioural map."""
+
+from __future__ import annotations
+
+import time
+
+import psutil
+
+from tests.api.conftest import AUTH
+
+
+def wait_job(client, map_id, job_id, pred, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    seen = []
+    while True:
+        j = client.get(f"/maps/{map_id}/behavioural-maps/jobs/{job_id}").json()
+        seen.append(j)
+        if pred(j):
+            return j, seen
+        assert time.monotonic() < deadline, f"job never matched; last {j}"
+        time.sleep(0.05)
+
+
+def test_build_job_runs_in_a_process_reports_progress_and_activates(client):
+    r = client.post("/maps/cross/behavioural-maps", json={"seed": 15}, headers=AUTH)  # ~1.5 s build
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["state"] in ("queued", "running") and job["map_id"] == "cross"
+    # the API answers while the job runs
+    running, _ = wait_job(client, "cross", job["id"], lambda j: j["state"] == "running" and j["fraction"] > 0)
+    assert client.get("/health").status_code == 200
+    assert "step" in running["stage"]
+    assert client.post("/maps/cross/behavioural-maps", json={}, headers=AUTH).status_code == 409  # one at a time
+    done, seen = wait_job(client, "cross", job["id"], lambda j: j["state"] in ("done", "failed", "cancelled"))
+    assert done["state"] == "done", done
+    fractions = [j["fraction"] for j in seen if j["state"] == "running"]
+    assert fractions == sorted(fractions) and len(set(fractions)) >= 2
+    listing = client.get("/maps/cross/behavioural-maps").json()
+    assert listing["active_bmap_id"] == done["artefact_id"]
+    assert [b["id"] for b in listing["behavioural_maps"]][-1] == done["artefact_id"]
+    info = client.get(f"/maps/cross/behavioural-maps/{done['artefact_id']}").json()
+    assert info["active"] and info["matches_map"] and info["summary"] == {"steps": 10}
+    assert client.get("/maps/cross").json()["active_bmap_id"] == done["artefact_id"]
+    assert client.app.state.ctx.store.check() == []
+
+
+def test_cancel_terminates_the_build_process(client):
+    job = client.post("/maps/cross/behavioural-maps", json={"seed": 600}, headers=AUTH).json()  # 60 s
+    running, _ = wait_job(client, "cross", job["id"], lambda j: j["state"] == "running" and j["fraction"] > 0)
+    pid = client.app.state.ctx.store.get_job(job["id"]).pid
+    assert pid and psutil.pid_exists(pid)
+    r = client.delete(f"/maps/cross/behavioural-maps/jobs/{job['id']}", headers=AUTH)
+    assert r.status_code == 200 and r.json()["state"] == "cancelled"
+    deadline = time.monotonic() + 5
+    while psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
+        assert time.monotonic() < deadline, "build process still running after cancel"
+        time.sleep(0.05)
+    r = client.delete(f"/maps/cross/behavioural-maps/jobs/{job['id']}", headers=AUTH)
+    assert r.status_code == 409 and "already finished" in r.json()["detail"]
+    assert client.get("/maps/cross").json()["active_bmap_id"] is None
+    assert client.get("/maps/cross/behavioural-maps/active").status_code == 404
+
+
+def test_failed_build_reports_the_error(client):
+    ctx = client.app.state.ctx
+    job = ctx.jobs.start("povo2Atrium", {}, target="tests.api.fakes:failing_target")
+    done, _ = wait_job(client, "povo2Atrium", job.id, lambda j: j["state"] in ("done", "failed", "cancelled"))
+    assert done["state"] == "failed"
+    assert "could not cover the map" in done["error"]
+
+
+def test_bad_build_requests(client):
+    assert client.post("/maps/nope/behavioural-maps", json={}, headers=AUTH).status_code == 404
+    r = client.post("/maps/cross/behavioural-maps", json={"seed": -1}, headers=AUTH)
+    assert r.status_code == 422 and "seed" in r.text
+    r = client.post("/maps/cross/behavioural-maps", json={"model": "../../etc"}, headers=AUTH)
+    assert r.status_code == 422
+    assert client.get("/maps/cross/behavioural-maps/jobs/job-none").status_code == 404
+    assert client.get("/maps/cross/behavioural-maps/bmap-none").status_code == 404
