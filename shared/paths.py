@@ -9,9 +9,10 @@
   labelled with an index into ``CLASSES = ("left", "right", "straight")``; optionally the
   whole protocol is rotated by 0/90/180/270° about the map centre.
 
-Generation uses every core through a ``spawn`` process pool (never fork): each worker
-rebuilds the roadmap from (map, parameters, seed) in its initializer and handles chunks
-of path indices. Path i draws its random numbers from ``default_rng([seed, i, attempt])``,
+Generation uses every core: ``workers`` processes = the calling process plus a ``spawn``
+process pool of workers - 1 (never fork). Each pool worker rebuilds the roadmap from
+(map, parameters, seed) in its initializer; the parent generates chunks of path indices
+itself while the pool starts and keeps it fed. Path i draws its random numbers from ``default_rng([seed, i, attempt])``,
 so the result is the same for any number of workers. A path that cannot be planned or
 repaired is dropped and counted in :class:`GenerationStats` (and retried with the next
 attempt number), never returned.
@@ -25,6 +26,7 @@ import time
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -50,7 +52,8 @@ class GenerationStats:
     dropped: int = 0
     reasons: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0  # wall clock of the whole generation (roadmap, pool start-up, paths)
-    startup_s: float = 0.0  # roadmap build + process pool start-up (workers ready)
+    startup_s: float = 0.0  # until the first pool result (the parent generates meanwhile)
+    cpu_s: float = 0.0  # process CPU time spent generating paths, summed over processes
     workers: int = 1
     failed: int = 0  # path indices given up after every attempt (random pairs only)
     max_kappa_jump: float = 0.0  # max |κ jump| at spline nodes over every returned path (1/m)
@@ -149,11 +152,19 @@ class CrossLayout:
 
     def region(self, arm: str, rotation_deg: int) -> Polygon:
         """End region of arm (south/east/north/west of the unrotated protocol), rotated."""
+        return _region(self, arm, int(rotation_deg) % 360)
+
+    def _make_region(self, arm: str, rotation_deg: int) -> Polygon:
         ry0 = self.y_min + 0.5
         ry1 = self.y_min + self.end_depth
         south = box(self.lo + self.lateral_margin, ry0, self.hi - self.lateral_margin, ry1)
         turns = {"south": 0, "east": 90, "north": 180, "west": 270}[arm] + rotation_deg
         return shapely.affinity.rotate(south, turns, origin=(self.cx, self.cy))
+
+
+@lru_cache(maxsize=256)
+def _region(layout: CrossLayout, arm: str, rotation_deg: int) -> Polygon:
+    return layout._make_region(arm, rotation_deg)
 
 
 def cross_layout(fmap: FloorMap, *, end_depth: float = 3.0, lateral_margin: float = 0.5) -> CrossLayout:
@@ -186,9 +197,15 @@ _GOAL_ARM = {0: "west", 1: "east", 2: "north"}  # left, right, straight
 _EXPECTED_TURN = {0: math.pi / 2, 1: -math.pi / 2, 2: 0.0}
 
 
-def _uniform_in(poly: Polygon, rng: np.random.Generator) -> np.ndarray:
+@lru_cache(maxsize=1024)
+def _box_bounds(poly: Polygon) -> tuple[float, float, float, float, bool]:
     x0, y0, x1, y1 = poly.bounds
-    if abs(poly.area - (x1 - x0) * (y1 - y0)) < 1e-9:  # axis-aligned box (cross end regions)
+    return x0, y0, x1, y1, abs(poly.area - (x1 - x0) * (y1 - y0)) < 1e-9
+
+
+def _uniform_in(poly: Polygon, rng: np.random.Generator) -> np.ndarray:
+    x0, y0, x1, y1, is_box = _box_bounds(poly)
+    if is_box:  # axis-aligned box (cross end regions)
         return rng.uniform((x0, y0), (x1, y1))
     for _ in range(1000):
         p = rng.uniform((x0, y0), (x1, y1))
@@ -279,18 +296,17 @@ def _init_worker(fmap: FloorMap, seed: int, params: dict[str, Any], job: _Job) -
     _W["job"] = job
 
 
-def _ready(_: int) -> bool:
-    return "prm" in _W
-
-
-def _run_chunk(indices: Sequence[int]) -> list[tuple[int, tuple[np.ndarray, ...] | None, int, dict[str, int], float]]:
+def _run_chunk(
+    indices: Sequence[int],
+) -> tuple[list[tuple[int, tuple[np.ndarray, ...] | None, int, dict[str, int], float]], float]:
     prm, job = _W["prm"], _W["job"]
+    c0 = time.process_time()
     out = []
     for i in indices:
         path, label, reasons, jump = _one_path(prm, job, i)
         arrs = None if path is None else (path.s, path.x, path.y, path.theta, path.kappa)
         out.append((i, arrs, label, dict(reasons), jump))
-    return out
+    return out, time.process_time() - c0
 
 
 def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
@@ -301,7 +317,7 @@ def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
         workers = os.cpu_count() or 1
     workers = max(1, min(int(workers), max(1, job.count // 16)))
     n = job.count
-    chunk = max(4, min(64, math.ceil(n / (workers * 8))))
+    chunk = max(4, min(16, math.ceil(n / (workers * 8))))
     chunks = [list(range(a, min(n, a + chunk))) for a in range(0, n, chunk)]
     results: list[Any] = []
     bar = None
@@ -311,25 +327,50 @@ def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
         from tqdm import tqdm
 
         bar = tqdm(total=n, unit="path", file=sys.stderr, disable=not sys.stderr.isatty())
+
+    cpu = [0.0]
+
+    def done(rc: tuple[list[Any], float]) -> None:
+        r, c = rc
+        results.extend(r)
+        cpu[0] += c
+        if bar is not None:
+            bar.update(len(r))
+
+    startup = 0.0
     if workers == 1:
         _init_worker(fmap, job.seed, params, job)
         startup = time.perf_counter() - t0
         for c in chunks:
-            r = _run_chunk(c)
-            results.extend(r)
-            if bar is not None:
-                bar.update(len(r))
+            done(_run_chunk(c))
     else:
+        # workers - 1 spawned processes plus this one: the parent generates paths while the
+        # pool starts (a spawn worker needs ~0.5-1 s to import and build its roadmap) and
+        # keeps feeding the pool two chunks per process ahead.
         import multiprocessing as mp
+        from collections import deque
 
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(fmap, job.seed, params, job)) as pool:
-            pool.map(_ready, range(workers), chunksize=1)
-            startup = time.perf_counter() - t0
-            for r in pool.imap_unordered(_run_chunk, chunks):
-                results.extend(r)
-                if bar is not None:
-                    bar.update(len(r))
+        pending = deque(chunks)
+        with ctx.Pool(workers - 1, initializer=_init_worker, initargs=(fmap, job.seed, params, job)) as pool:
+            inflight: list[Any] = []
+            for _ in range(min(len(pending), 2 * (workers - 1))):
+                inflight.append(pool.apply_async(_run_chunk, (pending.pop(),)))
+            _init_worker(fmap, job.seed, params, job)
+            first_remote = None
+            while pending or inflight:
+                for f in [f for f in inflight if f.ready()]:
+                    inflight.remove(f)
+                    done(f.get())
+                    if first_remote is None:
+                        first_remote = time.perf_counter() - t0
+                    if pending:
+                        inflight.append(pool.apply_async(_run_chunk, (pending.pop(),)))
+                if pending:
+                    done(_run_chunk(pending.popleft()))
+                elif inflight:
+                    inflight[0].wait(0.005)
+            startup = first_remote if first_remote is not None else time.perf_counter() - t0
     if bar is not None:
         bar.close()
     results.sort(key=lambda r: r[0])
@@ -353,7 +394,7 @@ def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
         )
     stats = GenerationStats(
         generated=len(paths), dropped=int(sum(reasons.values())), reasons=dict(reasons),
-        seconds=time.perf_counter() - t0, startup_s=startup, workers=workers, failed=len(failed),
+        seconds=time.perf_counter() - t0, startup_s=startup, cpu_s=cpu[0], workers=workers, failed=len(failed),
         max_kappa_jump=max_jump,
     )
     from shared.settings import get_settings

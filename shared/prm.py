@@ -88,12 +88,15 @@ class FreeSpaceChecker:
             out[ins] = self.segments_clear(p0[ins], p1[ins])
         return out
 
-    def distance(self, pts: np.ndarray) -> np.ndarray:
-        """Distance of each point to the space's boundary (0 if there is no boundary)."""
+    def distance(self, pts: np.ndarray, max_distance: float | None = None) -> np.ndarray:
+        """Distance of each point to the space's boundary (inf if there is no boundary, or
+        none within ``max_distance``)."""
         pts = np.atleast_2d(np.asarray(pts, float))
         if len(self.segments) == 0 or len(pts) == 0:
             return np.full(len(pts), np.inf)
-        idx, dist = self.tree.query_nearest(shapely.points(pts), return_distance=True, all_matches=False)
+        idx, dist = self.tree.query_nearest(
+            shapely.points(pts), max_distance=max_distance, return_distance=True, all_matches=False
+        )
         out = np.full(len(pts), np.inf)
         np.minimum.at(out, idx[0], dist)
         return out
@@ -227,7 +230,10 @@ class PRM:
         if wall_penalty <= 0 or comfort <= 0 or len(p0) == 0:
             return length
         # clearance of an edge ≈ min over its ends and midpoint (edges are short)
-        d = np.minimum(np.minimum(chk.distance(p0), chk.distance(p1)), chk.distance(0.5 * (p0 + p1)))
+        # nodes first (few), then edge midpoints; searches bounded by the comfort distance
+        nodes, inv = np.unique(np.concatenate([p0, p1]), axis=0, return_inverse=True)
+        dn = chk.distance(nodes, max_distance=comfort)[inv.ravel()]
+        d = np.minimum(np.minimum(dn[: len(p0)], dn[len(p0) :]), chk.distance(0.5 * (p0 + p1), max_distance=comfort))
         f = np.clip(1.0 - d / comfort, 0.0, 1.0)
         return length * (1.0 + wall_penalty * f) + 1e-12
 
@@ -287,26 +293,26 @@ class PRM:
     def _check_point(self, p: np.ndarray, what: str) -> None:
         if not np.all(np.isfinite(p)):
             raise PRMError(f"{what} {tuple(p)} is not a finite point")
+        if self._raw_checker.inside(p[0], p[1]):
+            return
         if not shapely.contains_xy(self.fmap.boundary_polygon, p[0], p[1]):
             b = tuple(round(v, 3) for v in self.fmap.bounds)
             raise PRMError(f"{what} ({p[0]:.3f}, {p[1]:.3f}) is outside the map {self.fmap.name!r} (bounds {b})")
-        if not self.fmap.contains(p[0], p[1]):
-            raise PRMError(f"{what} ({p[0]:.3f}, {p[1]:.3f}) is inside a wall or obstacle of map {self.fmap.name!r}")
+        raise PRMError(f"{what} ({p[0]:.3f}, {p[1]:.3f}) is inside a wall or obstacle of map {self.fmap.name!r}")
 
     def _point_cost_factor(self, d: np.ndarray) -> np.ndarray:
         if self.wall_penalty <= 0 or self.comfort <= 0:
             return np.ones_like(d)
         return 1.0 + self.wall_penalty * np.clip(1.0 - d / self.comfort, 0.0, 1.0)
 
-    def _attach_cost(self, p: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        """Cost of the segments p → nodes[idx]: length × penalty at the nearer end to a wall."""
-        dp = self.checker.distance(p[None])[0] if self.checker.inside(p[0], p[1]) else 0.0
+    def _attach_cost(self, p: np.ndarray, idx: np.ndarray, dp: float) -> np.ndarray:
+        """Cost of the segments p → nodes[idx]: length × penalty at the nearer end to a wall
+        (dp: clearance of p beyond the inflation, 0 when p is inside it)."""
         d = np.minimum(self.node_clearance[idx], dp)
         return np.hypot(*(self.nodes[idx] - p).T) * self._point_cost_factor(d) + 1e-12
 
-    def _attach(self, p: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    def _attach(self, p: np.ndarray, what: str, inflated: bool, dp: float) -> tuple[np.ndarray, np.ndarray]:
         """Visible roadmap nodes from p and the costs of the connecting segments."""
-        inflated = bool(self.checker.inside(p[0], p[1]))
         chk = self.checker if inflated else self._raw_checker
         n = len(self.nodes)
         for kq, radius in ((min(16, n), 3.0 * self.max_edge), (min(96, n), np.inf)):
@@ -320,7 +326,7 @@ class PRM:
                 vis &= chk.inside(q[:, 0], q[:, 1])
             if vis.any():
                 idx = idx[vis]
-                return idx, self._attach_cost(p, idx)
+                return idx, self._attach_cost(p, idx, dp)
         raise PRMError(
             f"{what} ({p[0]:.3f}, {p[1]:.3f}) cannot see any roadmap node (enclosed area, or too close to walls)"
         )
@@ -336,8 +342,12 @@ class PRM:
         g = np.asarray(goal, float).reshape(2)
         self._check_point(s, "start")
         self._check_point(g, "goal")
-        si, sc = self._attach(s, "start")
-        gi, gc = self._attach(g, "goal")
+        s_in, g_in = self.checker.inside(np.array([s[0], g[0]]), np.array([s[1], g[1]])).tolist()
+        dsg = self.checker.distance(np.array([s, g]))
+        ds_ = float(dsg[0]) if s_in else 0.0
+        dg_ = float(dsg[1]) if g_in else 0.0
+        si, sc = self._attach(s, "start", s_in, ds_)
+        gi, gc = self._attach(g, "goal", g_in, dg_)
         common = np.intersect1d(self.components[si], self.components[gi])
         if len(common) == 0:
             raise PRMError(
@@ -345,10 +355,10 @@ class PRM:
                 f"roadmap components (components {sorted(set(self.components[si].tolist()))} vs "
                 f"{sorted(set(self.components[gi].tolist()))}); no path in map {self.fmap.name!r}"
             )
-        chk = self.checker if (self.checker.inside(s[0], s[1]) and self.checker.inside(g[0], g[1])) else self._raw_checker
+        chk = self.checker if (s_in and g_in) else self._raw_checker
         direct = np.inf
         if chk.segments_clear(s[None], g[None])[0]:
-            dd = min(self.checker.distance(s[None])[0], self.checker.distance(g[None])[0]) if chk is self.checker else 0.0
+            dd = min(ds_, dg_)
             direct = float(np.hypot(*(g - s)) * self._point_cost_factor(np.array([dd]))[0])
         apsp = self._apsp
         if apsp is not None:
@@ -399,10 +409,19 @@ class PRM:
 
         ``region`` (optional shapely geometry) restricts the draw to its intersection.
         """
-        geom = self.checker.geom if region is None else self.checker.geom.intersection(region)
+        if region is None:
+            geom = self.checker.geom
+        else:
+            cache = self.__dict__.setdefault("_regions", {})
+            geom = cache.get(region)
+            if geom is None:
+                if len(cache) > 4096:
+                    cache.clear()
+                geom = self.checker.geom.intersection(region)
+                shapely.prepare(geom)
+                cache[region] = geom
         if geom.is_empty or geom.area <= 0:
             raise PRMError("random_free_points: the region has no inflated free space")
-        shapely.prepare(geom)
         x0, y0, x1, y1 = geom.bounds
         frac = max(geom.area / max((x1 - x0) * (y1 - y0), 1e-12), 1e-3)
         out: list[np.ndarray] = []

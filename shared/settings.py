@@ -80,7 +80,7 @@ class PathSettings(_Section):
         True, description="densify only spans that collided (wider, more human turns); false: densify every long span"
     )
     max_swing_m: float = Field(
-        1.0, ge=0, description="a spline span may leave its chord by at most this much before it is split (0: off)"
+        1.5, ge=0, description="a spline span may leave its chord by at most this much before it is split (0: off)"
     )
     jitter_m: float = Field(
         0.3, ge=0, description="generated paths: random offset (std) of the kept turn waypoints, varies the turns"

@@ -200,10 +200,9 @@ def bench_paths(args: argparse.Namespace) -> int:
     st = ps.meta["stats"]
     ok = sum(bool(fmap.contains(sp.x, sp.y).all()) for sp in ps.paths)  # independent check
     max_jump = float(st["max_kappa_jump"])
-    steady = max(total - st["startup_s"], 1e-9)
     res = {
-        "paths_per_s": round(len(ps) / total, 1),
-        "paths_per_s_after_startup": round(len(ps) / steady, 1),
+        "paths_per_s": round(len(ps) / total, 1),  # wall clock, everything included
+        "cpu_ms_per_path": round(1e3 * st["cpu_s"] / max(1, len(ps)), 3),  # load-independent cost
         "collision_free_fraction": ok / max(1, len(ps)),
         "max_kappa_jump": max_jump,
         "workers": st["workers"],
@@ -211,7 +210,7 @@ def bench_paths(args: argparse.Namespace) -> int:
         "reasons": st["reasons"],
         "paths": len(ps),
         "total_s": round(total, 3),
-        "startup_s": round(st["startup_s"], 3),
+        "first_pool_result_s": round(st["startup_s"], 3),
         "protocol": protocol,
         "map": fmap.name,
         "cpu_count": os.cpu_count(),
