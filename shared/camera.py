@@ -100,7 +100,7 @@ class FloorCamera:
         self._t += dt
         period = 1.0 / self.p.rate_hz
         out: list[Sighting] = []
-        if self._t >= period:
-            self._t %= period
+        if self._t >= period - 1e-9:
+            self._t = max(0.0, self._t - period) % period
             out = self.observe(x, y, theta)
         return out

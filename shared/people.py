@@ -18,7 +18,11 @@ forward speed. Per control step (:meth:`Person.act`):
    wrong exit is also *persuaded*: the felt opposition accumulates
    (c += yielding · s · dt / convince_s) and at c ≥ 1 they give up their wrong goal and walk
    to the mission goal (their own new path, planned from where they are).
-4. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
+4. **Walls** — people keep the walker off the walls: when the walker's footprint would come
+   closer than ``wall_margin_m`` to a wall within ``wall_look_m`` along the intended arc, the
+   person picks the nearest steering angle (in steps up to ±0.6 rad) whose arc stays clear,
+   or the clearest one.
+5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
    ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival).
 
 Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_file``, then
@@ -72,6 +76,8 @@ class Profile:
     alt_seed: int = 11
     alt_clearance_m: float = 0.6
     stop_m: float = 0.8
+    wall_margin_m: float = 0.12
+    wall_look_m: float = 1.0
 
     def __post_init__(self) -> None:
         if self.intent not in INTENTS:
@@ -218,6 +224,8 @@ class Person:
         seed: int = 0,
         replan: Callable[[float, float, float], Any] | None = None,
         true_goal: tuple[float, float] | None = None,
+        clearance: Callable[[float, float], float] | None = None,
+        body_offset: float = 0.3,
     ) -> None:
         self.profile = profile
         self.path = IntentPath.of(path)
@@ -226,6 +234,9 @@ class Person:
         self.L, self.T, self.alpha_limit = wheelbase, track, alpha_limit
         self.rng = np.random.default_rng(seed)
         self.replan = replan
+        self.clearance = clearance
+        self.body_offset = body_offset
+        self.avoiding = False
         self.i = 0
         self.v = 0.0
         self.noise = 0.0
@@ -246,6 +257,39 @@ class Person:
             dd = np.hypot(p.x[self.i:] - x, p.y[self.i:] - y)
             j = self.i + int(np.argmin(dd))
         return max(self.i, j)
+
+    def _arc_clearance(self, st: WalkerState, alpha_c: float) -> float:
+        assert self.clearance is not None
+        k = math.tan(alpha_c) / self.L
+        worst = math.inf
+        n = 4
+        for i in range(1, n + 1):
+            d = self.profile.wall_look_m * i / n
+            th = st.theta + k * d
+            if abs(k) > 1e-6:
+                x = st.x + (math.sin(th) - math.sin(st.theta)) / k
+                y = st.y - (math.cos(th) - math.cos(st.theta)) / k
+            else:
+                x, y = st.x + d * math.cos(st.theta), st.y + d * math.sin(st.theta)
+            worst = min(worst, self.clearance(x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)))
+        return worst
+
+    def _avoid_walls(self, st: WalkerState, alpha_c: float) -> float:
+        margin = self.profile.wall_margin_m
+        if self._arc_clearance(st, alpha_c) >= margin:
+            self.avoiding = False
+            return alpha_c
+        self.avoiding = True
+        best, best_c = alpha_c, -math.inf
+        for step in (0.1, 0.2, 0.3, 0.45, 0.6):
+            for sgn in (1.0, -1.0):
+                a = max(-self.alpha_limit, min(self.alpha_limit, alpha_c + sgn * step))
+                c = self._arc_clearance(st, a)
+                if c >= margin:
+                    return a
+                if c > best_c:
+                    best, best_c = a, c
+        return best
 
     def _switch_to_true_goal(self, st: WalkerState) -> None:
         self.convinced = True
@@ -273,6 +317,8 @@ class Person:
             self.noise += -a * self.noise + pr.heading_noise_rad * math.sqrt(2 * a) * float(self.rng.normal())
         alpha_c = math.atan(self.L * kappa) + self.noise + pr.drift_rad
         alpha_c = max(-self.alpha_limit, min(self.alpha_limit, alpha_c))
+        if self.clearance is not None:
+            alpha_c = self._avoid_walls(st, alpha_c)
         k_c = math.tan(alpha_c) / self.L
         vref = max(self.v, 0.1)
         a_l, a_r = ackermann_angles(vref * k_c, vref, self.L, self.T)

@@ -92,9 +92,11 @@ class SimWorld:
                                            seed=settings.sim.seed + scenario.seed)  # fmt: skip
         self.person = Person(self.profile, path, own_goal, wheelbase=w.wheelbase_m, track=w.track_m,
                              alpha_limit=w.alpha_limit_rad, seed=scenario.seed, replan=self._replan,
-                             true_goal=self.goal)  # fmt: skip
+                             true_goal=self.goal, clearance=self.walls.clearance, body_offset=w.body_offset_m)  # fmt: skip
         self.camera = FloorCamera(self.fmap.markers, CameraParams.from_settings(settings.sim), seed=settings.sim.seed + 7919)
         self.t = 0.0
+        self.t_start = 0.0
+        self.started = False
         self.steps = 0
         self.collisions = 0
         self._in_contact = False
@@ -117,7 +119,15 @@ class SimWorld:
 
     def step(self, dt: float, torque_l: float, torque_r: float) -> WorldStep:
         events: list[tuple[str, str]] = []
-        if self.steps == 0:
+        if not self.started:
+            if self.t + 1e-9 < self.scenario.start_delay_s:  # the person waits (the walker stands still)
+                self.t += dt
+                self.steps += 1
+                ws = self.walker.step(dt, 0.0, torque_l, torque_r, 0.0, 0.0)
+                s = self.walker.state
+                return WorldStep(ws, PersonAct(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False), self.camera.step(dt, s.x, s.y, s.theta))
+            self.started = True
+            self.t_start = self.t
             s = self.walker.state
             events.append(("start", f"profile={self.profile.name} start=({s.x:.2f},{s.y:.2f},{s.theta:.2f}) "
                                     f"goal=({self.goal[0]:.2f},{self.goal[1]:.2f})"))  # fmt: skip
@@ -129,15 +139,15 @@ class SimWorld:
             if not self._in_contact:
                 self.collisions += 1
                 s = self.walker.state
-                events.append(("collision", f"wall contact at ({s.x:.2f},{s.y:.2f}) t={self.t:.2f}s"))
+                events.append(("collision", f"wall contact at ({s.x:.2f},{s.y:.2f}) t={self.t - self.t_start:.2f}s"))
         self._in_contact = ws.collided
         s = self.walker.state
         sightings = self.camera.step(dt, s.x, s.y, s.theta)
         self.t += dt
         self.steps += 1
         if self.goal_reached_t is None and self.goal_distance() < GOAL_TOLERANCE_M:
-            self.goal_reached_t = self.t
-            events.append(("goal", f"goal reached t={self.t:.2f}s"))
+            self.goal_reached_t = self.t - self.t_start
+            events.append(("goal", f"goal reached t={self.goal_reached_t:.2f}s"))
         if self.person.arrived and not self._stopped:
             self._stopped = True
             events.append(("stop", f"person arrived at own goal ({self.person.goal[0]:.2f},{self.person.goal[1]:.2f})"))
@@ -184,7 +194,7 @@ def run_offline(world: SimWorld, duration_s: float, *, dt: float = 0.01, torque:
         evs.extend((world.t, k, d) for k, d in r.events)
         if world.person.arrived and world.person.v == 0.0:
             break
-        if stop_at_goal and world.goal_reached_t is not None and world.t - world.goal_reached_t > 1.0:
+        if stop_at_goal and world.goal_reached_t is not None and world.t - world.t_start - world.goal_reached_t > 1.0:
             break
     return OfflineTrace(np.array(ts), np.array(xs), np.array(ys), np.array(ths), np.array(tq).reshape(-1, 2),
                         np.array(ef).reshape(-1, 2), evs, world)  # fmt: skip

@@ -1,0 +1,230 @@
+"""Evaluation metrics of one simulated run, and the summary over runs (the paper's study as numbers).
+
+A run is recorded as time series (:class:`RunRecord`, times in seconds from the person's
+start): the torque applied to each front wheel (motor bridge), the ground truth (sim), the
+localiser's pose matched to the ground truth sample it was computed from, the controller's
+mode / λ / confidence, the route of the mission and the simulator's events.
+
+Per-run metrics (:func:`run_metrics`):
+
+- ``goal_reached`` / ``goal_time_s`` — the walker came within the goal tolerance (0.5 m)
+  of the mission goal, and when (s after the person started).
+- ``intervention_fraction`` — share of the run's time with max(|τ_l|, |τ_r|) above the
+  perception threshold ``sim.perception_threshold_nm`` (default 0.5 N·m): the time the
+  person feels the walker steer.
+- ``rms_torque_nm`` — √mean((τ_l² + τ_r²)/2) over the run.
+- ``max_route_distance_m`` — largest distance of the walker (ground truth) from the
+  mission's route.
+- ``disengagements`` — entries of the controller into mode ``disengaged``;
+  ``disengaged_in_danger_s`` — time disengaged while inside a danger zone (must be 0).
+- ``collisions`` — wall contacts reported by the simulator (``collision`` events).
+- ``localisation_rms_m`` / ``localisation_max_m`` — position error of the localiser's pose
+  against the ground truth sample of the same odometry sequence number.
+
+The run ends at the goal (plus a short settle), when the person stops at their own goal,
+or at ``sim.mission_timeout_s``; only samples up to that end are counted.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+COMPLIANT = ("diligent", "alternative")
+
+
+@dataclass
+class RunRecord:
+    map: str
+    profile: str
+    controller: str
+    # motor bridge applied torque: (t, τ_l, τ_r)
+    torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # ground truth (t, x, y, θ)
+    truth: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    # localiser error samples (t, |e_xy|)
+    loc_err: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    # controller diagnostics (t, mode code, λ, ε, in_danger)
+    diag: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    route: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    goal: tuple[float, float] | None = None
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+    duration_s: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+
+MODES = ("idle", "guiding", "disengaged", "degraded")
+
+
+def mode_code(mode: str) -> int:
+    return MODES.index(mode) if mode in MODES else -1
+
+
+def _route_distance(route: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Distance of each point to the route polyline."""
+    if len(route) < 2 or len(pts) == 0:
+        return np.zeros(len(pts))
+    a = route[:-1][None, :, :]
+    b = route[1:][None, :, :]
+    p = pts[:, None, :]
+    ab = b - a
+    denom = np.maximum((ab**2).sum(-1), 1e-12)
+    t = np.clip(((p - a) * ab).sum(-1) / denom, 0.0, 1.0)
+    proj = a + t[..., None] * ab
+    return np.sqrt(((p - proj) ** 2).sum(-1)).min(axis=1)
+
+
+def _time_weights(t: np.ndarray) -> np.ndarray:
+    if len(t) < 2:
+        return np.ones(len(t))
+    dt = np.diff(t, append=t[-1])
+    dt[-1] = np.median(dt[:-1]) if len(dt) > 1 else 0.0
+    return np.clip(dt, 0.0, 0.2)
+
+
+def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5, goal_tolerance_m: float = 0.5) -> dict[str, Any]:
+    """The metrics of one run (see module docstring)."""
+    out: dict[str, Any] = {"map": rec.map, "profile": rec.profile, "controller": rec.controller}
+    end = rec.duration_s
+    goal_t = next((t for t, k, _ in rec.events if k == "goal"), None)
+    if goal_t is None and rec.goal is not None and len(rec.truth):
+        d = np.hypot(rec.truth[:, 1] - rec.goal[0], rec.truth[:, 2] - rec.goal[1])
+        hit = np.nonzero(d < goal_tolerance_m)[0]
+        goal_t = float(rec.truth[hit[0], 0]) if len(hit) else None
+    out["goal_reached"] = goal_t is not None
+    out["goal_time_s"] = None if goal_t is None else round(float(goal_t), 2)
+    tq = rec.torque[rec.torque[:, 0] <= end] if len(rec.torque) else rec.torque
+    if len(tq):
+        w = _time_weights(tq[:, 0])
+        mag = np.maximum(np.abs(tq[:, 1]), np.abs(tq[:, 2]))
+        out["intervention_fraction"] = round(float((w * (mag > perception_threshold_nm)).sum() / max(w.sum(), 1e-9)), 4)
+        out["rms_torque_nm"] = round(float(np.sqrt((w * (tq[:, 1] ** 2 + tq[:, 2] ** 2) / 2).sum() / max(w.sum(), 1e-9))), 4)
+        out["max_torque_nm"] = round(float(mag.max()), 3)
+    else:
+        out.update(intervention_fraction=None, rms_torque_nm=None, max_torque_nm=None)
+    tr = rec.truth[rec.truth[:, 0] <= end] if len(rec.truth) else rec.truth
+    out["max_route_distance_m"] = round(float(_route_distance(rec.route, tr[:, 1:3]).max()), 3) if len(tr) and len(rec.route) >= 2 else None
+    dg = rec.diag[rec.diag[:, 0] <= end] if len(rec.diag) else rec.diag
+    dis = mode_code("disengaged")
+    if len(dg):
+        is_dis = dg[:, 1] == dis
+        out["disengagements"] = int(np.sum(is_dis[1:] & ~is_dis[:-1]) + (1 if is_dis[0] else 0))
+        w = _time_weights(dg[:, 0])
+        out["disengaged_s"] = round(float((w * is_dis).sum()), 2)
+        out["disengaged_in_danger_s"] = round(float((w * (is_dis & (dg[:, 4] > 0.5))).sum()), 2)
+        out["danger_zone_s"] = round(float((w * (dg[:, 4] > 0.5)).sum()), 2)
+        guiding = dg[:, 1] == mode_code("guiding")
+        out["guiding_fraction"] = round(float((w * guiding).sum() / max(w.sum(), 1e-9)), 3)
+        out["mean_lambda"] = round(float((w * guiding * dg[:, 2]).sum() / max((w * guiding).sum(), 1e-9)), 3)
+    else:
+        out.update(disengagements=0, disengaged_s=0.0, disengaged_in_danger_s=0.0, danger_zone_s=0.0,
+                   guiding_fraction=0.0, mean_lambda=None)  # fmt: skip
+    out["collisions"] = sum(1 for t, k, _ in rec.events if k == "collision" and t <= end)
+    le = rec.loc_err[rec.loc_err[:, 0] <= end] if len(rec.loc_err) else rec.loc_err
+    if len(le):
+        out["localisation_rms_m"] = round(float(np.sqrt(np.mean(le[:, 1] ** 2))), 4)
+        out["localisation_max_m"] = round(float(le[:, 1].max()), 4)
+    else:
+        out["localisation_rms_m"] = out["localisation_max_m"] = None
+    out["duration_s"] = round(float(end), 2)
+    if rec.notes:
+        out["notes"] = list(rec.notes)
+    return out
+
+
+def _mean(vals: Iterable[float | None]) -> float | None:
+    v = [x for x in vals if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
+            loc_sq: Sequence[tuple[float, int]] | None = None) -> dict[str, Any]:
+    """The study's numbers over runs (dicts of :func:`run_metrics`).
+
+    - ``intervention_ratio_ours_vs_baseline_compliant``: mean intervention fraction of the
+      behavioural law over the compliant profiles (diligent, alternative) ÷ the baseline's.
+    - ``deviating_vs_diligent_intervention_ours``: intervention fraction of ``deviating`` ÷
+      that of ``diligent`` with the behavioural law (the denominator floored at
+      ``diligent_floor`` = 1 % of the time, so a zero does not divide).
+    - ``goal_reached_fraction``: per controller, the share of runs that reached the goal.
+    - ``localisation_rms_m``: RMS position error pooled over every run.
+    """
+
+    def sel(ctrl: str, profiles: Iterable[str]) -> list[dict[str, Any]]:
+        ps = set(profiles)
+        return [r for r in runs if r["controller"] == ctrl and r["profile"] in ps]
+
+    ours_c = _mean(r["intervention_fraction"] for r in sel("behavioural", COMPLIANT))
+    base_c = _mean(r["intervention_fraction"] for r in sel("baseline", COMPLIANT))
+    ratio = None if ours_c is None or not base_c else round(ours_c / base_c, 4)
+    dev = _mean(r["intervention_fraction"] for r in sel("behavioural", ["deviating"]))
+    dil = _mean(r["intervention_fraction"] for r in sel("behavioural", ["diligent"]))
+    dev_ratio = None if dev is None or dil is None else round(dev / max(dil, diligent_floor), 3)
+    grf: dict[str, float] = {}
+    for ctrl in sorted({r["controller"] for r in runs}):
+        rs = [r for r in runs if r["controller"] == ctrl]
+        grf[ctrl] = round(sum(bool(r["goal_reached"]) for r in rs) / len(rs), 3)
+    if loc_sq:
+        tot = sum(n for _, n in loc_sq)
+        loc = round(math.sqrt(sum(s for s, _ in loc_sq) / tot), 4) if tot else None
+    else:
+        vals = [r["localisation_rms_m"] for r in runs if r.get("localisation_rms_m") is not None]
+        loc = round(float(np.sqrt(np.mean(np.square(vals)))), 4) if vals else None
+    out: dict[str, Any] = {
+        "intervention_ratio_ours_vs_baseline_compliant": ratio,
+        "deviating_vs_diligent_intervention_ours": dev_ratio,
+        "goal_reached_fraction": grf,
+        "localisation_rms_m": loc,
+        "intervention_compliant": {"behavioural": None if ours_c is None else round(ours_c, 4),
+                                   "baseline": None if base_c is None else round(base_c, 4)},  # fmt: skip
+        "collisions": int(sum(r["collisions"] for r in runs)),
+    }
+    out["goals"] = goal_checks(runs, out)
+    return out
+
+
+def goal_checks(runs: Sequence[dict[str, Any]], s: dict[str, Any]) -> dict[str, bool | None]:
+    """The issue's goals as booleans (None = not measured in these runs)."""
+
+    def one(ctrl: str, prof: str) -> dict[str, Any] | None:
+        return next((r for r in runs if r["controller"] == ctrl and r["profile"] == prof), None)
+
+    dev = one("behavioural", "deviating")
+    forc = one("behavioural", "forcing")
+    ratio = s["intervention_ratio_ours_vs_baseline_compliant"]
+    dvr = s["deviating_vs_diligent_intervention_ours"]
+    return {
+        "ratio_le_0.2": None if ratio is None else ratio <= 0.2,
+        "deviating_vs_diligent_ge_3": None if dvr is None else dvr >= 3.0,
+        "yielding_deviating_reaches_goal": None if dev is None else bool(dev["goal_reached"]),
+        "forcing_disengages_outside_danger": None if forc is None else (forc["disengagements"] > 0 and forc["disengaged_in_danger_s"] == 0.0),
+        "no_collisions": s["collisions"] == 0,
+        "localisation_rms_le_0.10": None if s["localisation_rms_m"] is None else s["localisation_rms_m"] <= 0.10,
+    }
+
+
+TABLE_COLUMNS = (
+    ("profile", "profile", "{}"), ("controller", "controller", "{}"), ("goal", "goal_reached", "{}"),
+    ("t_goal[s]", "goal_time_s", "{:.1f}"), ("interv", "intervention_fraction", "{:.3f}"),
+    ("rms τ[Nm]", "rms_torque_nm", "{:.2f}"), ("max dev[m]", "max_route_distance_m", "{:.2f}"),
+    ("diseng", "disengagements", "{}"), ("coll", "collisions", "{}"), ("loc rms[m]", "localisation_rms_m", "{:.3f}"),
+)  # fmt: skip
+
+
+def table(runs: Sequence[dict[str, Any]]) -> str:
+    """A fixed-width table of the runs (stdout summary)."""
+    rows = [[h for h, _, _ in TABLE_COLUMNS]]
+    for r in runs:
+        row = []
+        for _, k, fmt in TABLE_COLUMNS:
+            v = r.get(k)
+            row.append("-" if v is None else (("yes" if v else "no") if isinstance(v, bool) else fmt.format(v)))
+        rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
