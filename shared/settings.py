@@ -94,6 +94,11 @@ class WindowSettings(_Section):
     label_protocol: Literal["geometric", "paper"] = Field("geometric", description="default window label protocol")
     turn_threshold_rad: float = Field(0.12, gt=0, description="geometric labels: |Δθ| over a window above this is a turn")
     straight_threshold_rad: float = Field(0.06, gt=0, description="geometric labels: |Δθ| below this is straight")
+    min_step_m: float = Field(0.05, ge=0, description="live reconstruction: poses closer than this to the last kept one are dropped")
+    smooth_span_m: float = Field(1.0, gt=0, description="live reconstruction: Savitzky–Golay span on x(s), y(s) (too long kills turns, too short amplifies noise)")
+    smooth_order: int = Field(3, ge=2, le=5, description="live reconstruction: Savitzky–Golay polynomial order")
+    max_gap_m: float = Field(2.0, gt=0, description="live reconstruction: a pose jump longer than this restarts the path")
+    max_dt_s: float = Field(2.0, gt=0, description="live reconstruction: no pose for this long restarts the path")
 
 
 class ClassifierSettings(_Section):
@@ -104,6 +109,10 @@ class ClassifierSettings(_Section):
     batch_paper: int = Field(64, gt=0)
     lr: float = Field(1e-3, gt=0)
     seed: int = Field(0)
+    train_threads: int = Field(1, ge=1, description="torch threads while training (1 is fastest on a shared 2-core CPU)")
+    train_paths: int = Field(1800, gt=0, description="cross-protocol paths generated for training (paper: 1800)")
+    rotation: Literal["none", "random"] = Field("random", description="training augmentation: rotate every path by a random angle (real tracks have any heading)")
+    rotation_copies: int = Field(1, ge=1, description="rotated copies per training path")
 
 
 class BehaviouralMapSettings(_Section):
