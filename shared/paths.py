@@ -9,8 +9,9 @@
   labelled with an index into ``CLASSES = ("left", "right", "straight")``; optionally the
   whole protocol is rotated by 0/90/180/270° about the map centre.
 
-Generation uses every core: ``workers`` processes = the calling process plus a ``spawn``
-process pool of workers - 1 (never fork). Each pool worker rebuilds the roadmap from
+Generation uses every core: ``workers`` processes = the calling process plus a process
+pool of workers - 1: ``fork`` when the process has neither zenoh nor torch loaded (the
+children inherit the roadmap), otherwise ``spawn`` (``paths.start_method``). Each pool worker rebuilds the roadmap from
 (map, parameters, seed) in its initializer; the parent generates chunks of path indices
 itself while the pool starts and keeps it fed. Path i draws its random numbers from ``default_rng([seed, i, attempt])``,
 so the result is the same for any number of workers. A path that cannot be planned or
@@ -350,7 +351,10 @@ def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
         import multiprocessing as mp
         from collections import deque
 
-        ctx = mp.get_context("spawn")
+        method = _start_method()
+        ctx = mp.get_context(method)
+        if method == "fork":  # children inherit the roadmap built here: no start-up cost
+            _init_worker(fmap, job.seed, params, job)
         pending = deque(chunks)
         with ctx.Pool(workers - 1, initializer=_init_worker, initargs=(fmap, job.seed, params, job)) as pool:
             inflight: list[Any] = []
@@ -412,6 +416,21 @@ def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
         **meta_extra,
     }
     return PathSet(paths=paths, labels=np.asarray(labels, dtype=np.int64), meta=meta)
+
+
+def _start_method() -> str:
+    """``fork`` only where it is safe: Linux, and no zenoh session library or torch thread pool
+    loaded in this process (never fork after a session is open); ``spawn`` otherwise."""
+    import sys
+
+    from shared.settings import get_settings
+
+    pref = get_settings().paths.start_method
+    if pref != "auto":
+        return pref
+    if sys.platform.startswith("linux") and not ({"zenoh", "torch"} & set(sys.modules)):
+        return "fork"
+    return "spawn"
 
 
 def generate_random_paths(

@@ -74,6 +74,7 @@ class PathSettings(_Section):
     max_repairs: int = Field(6, ge=0, description="split-and-refit retries before a path is dropped")
     densify_m: float = Field(1.5, gt=0, description="longest spline span after densification")
     sample_ds_m: float = Field(0.1, gt=0, description="arc-length sampling step δs (paper: 0.1 m)")
+    start_method: Literal["auto", "spawn", "fork"] = Field("auto", description="worker start method: auto = fork only without zenoh/torch loaded, else spawn")
     shortcut_clearance_m: float = Field(0.5, ge=0, description="clearance a shortcut segment must keep from walls")
     check_margin_m: float = Field(0.1, ge=0, description="every spline sample must be this far inside free space")
     lazy_densify: bool = Field(
@@ -121,12 +122,18 @@ class BehaviouralMapSettings(_Section):
     min_samples_per_cell: int = Field(30, ge=1, description="coverage target: windows per reachable cell")
     mode_merge_rad: float = Field(0.6, gt=0, description="directions closer than this join one behaviour mode")
     near_route_cells: int = Field(2, ge=0, description="cells around the route that inherit the nearest route reference")
+    match_tolerance_rad: float = Field(
+        0.35, gt=0, description="route reference: a mode matches the route in a cell only if its heading is this close to the route's (else the route's own θ, κ are the reference, support 0)"
+    )
     reachable_min_fraction: float = Field(
         0.05, ge=0, le=1,
         description="coverage counts a valid cell only if this fraction of it is reachable by paths (free space shrunk by prm.clearance_m, largest roadmap component)",
     )
+    mean_windows_per_cell: int = Field(
+        150, ge=0, description="build: the first (random-pairs) round aims at this many windows per reachable cell on average"
+    )
     max_paths: int = Field(20000, gt=0, description="build: cap on synthetic paths over all coverage rounds")
-    max_rounds: int = Field(8, ge=1, description="build: cap on coverage rounds (first round random pairs, then paths aimed at uncovered cells)")
+    max_rounds: int = Field(12, ge=1, description="build: cap on coverage rounds (first round random pairs, then paths aimed at uncovered cells)")
     window_stride: int = Field(1, ge=1, description="build: stride between the windows of a path")
     min_mode_windows: int = Field(3, ge=1, description="behaviour modes with fewer windows are dropped")
     min_mode_fraction: float = Field(0.02, ge=0, le=1, description="behaviour modes with a smaller share of their cell's windows are dropped")
@@ -196,18 +203,6 @@ class LocaliserSettings(_Section):
     jump_threshold_m: float = Field(1.0, gt=0, description="pose jumps larger than this reset the path")
     initial_pose: list[float] | None = Field(None, min_length=3, max_length=3, description="[x, y, θ] start pose; None = from the first marker sighting")
     gate_chi2: float = Field(16.0, gt=0, description="marker fixes with a larger Mahalanobis distance² are rejected")
-
-
-class SimScenario(_Section):
-    """One simulated run (HUMANAV_SIM__SCENARIO as JSON): where the person starts, where they go, who they are."""
-
-    map: str | None = Field(None, description="map name or path (None = maps.active)")
-    start: list[float] = Field(..., min_length=2, max_length=3, description="[x, y] or [x, y, θ] start pose (θ None = towards the path)")
-    goal: list[float] | str = Field(..., description="the mission goal: [x, y] or a place name")
-    profile: str = Field("diligent", description="person profile name (sim.profiles / shared/data/people.json)")
-    wrong_goal: list[float] | str | None = Field(None, description="wrong exit for 'wrong_exit' profiles (None = chosen automatically)")
-    seed: int = Field(0, description="person noise seed")
-    yielding: float | None = Field(None, ge=0, le=1, description="override the profile's yielding")
 
 
 class SimScenario(_Section):
