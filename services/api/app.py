@@ -76,6 +76,12 @@ def create_app(
     async def _map_error(_: Request, exc: MapError) -> JSONResponse:
         return JSONResponse({"detail": f"invalid map: {exc}", "kind": "bad_map"}, status_code=422)
 
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("%s %s failed", request.method, request.url.path)
+        return JSONResponse({"detail": f"internal error: {type(exc).__name__}: {exc}"[:500], "kind": "internal"},
+                            status_code=500)
+
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
         errs = []

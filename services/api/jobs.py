@@ -159,6 +159,9 @@ class JobManager:
         self.store.update_job(job_id, state="cancelled", stage="cancelled", error="cancelled by request")
         if r is not None:
             _terminate(r.proc)
+        import shutil
+
+        shutil.rmtree(self.store.root / "bmaps" / job_id, ignore_errors=True)  # the partial output
         self._schedule()
         return self.store.get_job(job_id)
 

@@ -135,7 +135,7 @@ class MissionOut(BaseModel):
     goal: XY
     place: str | None
     start: XY | None = None
-    route: dict[str, Any] = Field(description="GeoJSON FeatureCollection of the route (LineString)")
+    route: dict[str, Any] = Field(description="GeoJSON Feature: the route as a LineString, its cell references in properties")
     created_s: float
 
 

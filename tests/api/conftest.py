@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -35,3 +36,65 @@ def client(api_settings: Settings, bridge: FakeBridge) -> Iterator[TestClient]:
             yield c
     finally:
         app.state.ctx.close()
+
+
+@pytest.fixture(scope="session")
+def cross_bmap_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A behavioural map of the bundled cross map: the shipped one if it fits, else built once (~5 s)."""
+    from shared.behavioural_map import BehaviouralMap, BehaviouralMapError, build_behavioural_map, default_bmap_path
+    from shared.classifier import load_model
+    from shared.maps import load_map
+
+    fmap = load_map("cross")
+    shipped = default_bmap_path("cross")
+    if shipped.is_file():
+        try:
+            BehaviouralMap.load(shipped, fmap=fmap)
+            return shipped
+        except BehaviouralMapError:
+            pass
+    out = tmp_path_factory.mktemp("bmap") / "cross.npz"
+    return build_behavioural_map(fmap, load_model("default"), seed=0).save(out)
+
+
+def install_bmap(store, map_id: str, npz: Path, artefact_id: str = "bmap-test") -> str:
+    """Register an existing artefact file as the map's active behavioural map (as a build job would)."""
+    import shutil
+
+    from services.api.bmap_access import geometry_key, summarise
+    from shared.behavioural_map import BehaviouralMap
+
+    d = store.artefact_dir(artefact_id)
+    d.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(npz, d / npz.name)
+    bm = BehaviouralMap.load(d / npz.name)
+    summary = {**summarise(bm), "geometry_key": geometry_key(store.load_map(map_id))}
+    store.add_artefact(map_id, artefact_id, f"bmaps/{artefact_id}/{npz.name}", map_hash=bm.map_hash,
+                       model_id=bm.model_id, summary=summary)
+    return artefact_id
+
+
+@pytest.fixture
+def planning_client(client: TestClient, cross_bmap_path: Path) -> TestClient:
+    """``client`` with an active behavioural map on the cross map."""
+    install_bmap(client.app.state.ctx.store, "cross", cross_bmap_path)
+    return client
+
+
+@pytest.fixture(scope="session")
+def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
+    """A 12 x 6 m box: a 1 m block at (4, 3), a full-height divider at x 8…8.5 (the right room is
+    cut off), and its behavioural map (built once)."""
+    from shared import map_io
+    from shared.behavioural_map import build_behavioural_map
+    from shared.classifier import load_model
+
+    def poly(x0: float, y0: float, x1: float, y1: float, kind: str) -> dict[str, Any]:
+        ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]
+        return {"type": "Feature", "properties": {"kind": kind}, "geometry": {"type": "Polygon", "coordinates": [ring]}}
+
+    gj = {"type": "FeatureCollection", "name": "rooms", "features": [
+        poly(0, 0, 12, 6, "wall"), poly(3.5, 2.5, 4.5, 3.5, "obstacle"), poly(8, 0, 8.5, 6, "obstacle")]}
+    fmap = map_io.read_geojson(gj)
+    out = tmp_path_factory.mktemp("bmap") / "rooms.npz"
+    return fmap, build_behavioural_map(fmap, load_model("default"), seed=0).save(out)

@@ -46,6 +46,7 @@ def test_build_job_runs_in_a_process_reports_progress_and_activates(client):
 
 
 def test_cancel_terminates_the_build_process(client):
+    active_before = client.get("/maps/cross").json()["active_bmap_id"]
     job = client.post("/maps/cross/behavioural-maps", json={"seed": 600}, headers=AUTH).json()  # 60 s
     running, _ = wait_job(client, "cross", job["id"], lambda j: j["state"] == "running" and j["fraction"] > 0)
     pid = client.app.state.ctx.store.get_job(job["id"]).pid
@@ -58,8 +59,10 @@ def test_cancel_terminates_the_build_process(client):
         time.sleep(0.05)
     r = client.delete(f"/maps/cross/behavioural-maps/jobs/{job['id']}", headers=AUTH)
     assert r.status_code == 409 and "already finished" in r.json()["detail"]
-    assert client.get("/maps/cross").json()["active_bmap_id"] is None
-    assert client.get("/maps/cross/behavioural-maps/active").status_code == 404
+    assert client.get("/maps/cross").json()["active_bmap_id"] == active_before
+    assert [b["job_id"] for b in client.get("/maps/cross/behavioural-maps").json()["behavioural_maps"]] == (
+        [None] if active_before else [])
+    assert not (client.app.state.ctx.store.root / "bmaps" / job["id"]).exists(), "partial files are removed"
 
 
 def test_failed_build_reports_the_error(client):
@@ -78,3 +81,29 @@ def test_bad_build_requests(client):
     assert r.status_code == 422
     assert client.get("/maps/cross/behavioural-maps/jobs/job-none").status_code == 404
     assert client.get("/maps/cross/behavioural-maps/bmap-none").status_code == 404
+
+
+def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, bridge):
+    """The default target: shared.behavioural_map.build_behavioural_map in a worker process (~10 s)."""
+    from fastapi.testclient import TestClient
+
+    from services.api.app import create_app
+
+    app = create_app(api_settings, bridge)
+    try:
+        with TestClient(app) as client:
+            job = client.post("/maps/cross/behavioural-maps", json={"seed": 1, "workers": 1}, headers=AUTH).json()
+            done, seen = wait_job(client, "cross", job["id"], lambda j: j["state"] in ("done", "failed", "cancelled"),
+                                  timeout=120)
+            assert done["state"] == "done", done
+            assert any(0 < j["fraction"] < 1 and j["stage"] not in ("", "queued") for j in seen)
+            info = client.get("/maps/cross/behavioural-maps/active").json()
+            assert info["id"] == done["artefact_id"] and info["matches_map"]
+            assert info["summary"]["modes"] > 0 and info["summary"]["coverage"]["covered_fraction"] > 0.5
+            cells = client.get("/maps/cross/behavioural-maps/active/cells").json()
+            assert len(cells["dominant"]) == cells["nx"] * cells["ny"] and max(cells["dominant"]) >= 0
+            png = client.get(f"/maps/cross/behavioural-maps/{done['artefact_id']}/png")
+            assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
+            assert client.app.state.ctx.store.check() == []
+    finally:
+        app.state.ctx.close()

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import json
+import time
 
-from shared.messages import Confidence, ControllerDiagnostics, MotorState, Pose
-from tests.api.conftest import AUTH
+import pytest
+
+from shared.keys import Keys
+from shared.messages import Confidence, ControllerDiagnostics, Mission, MissionCancel, MotorState, Pose
+from shared import map_io
+from tests.api.conftest import AUTH, install_bmap
 
 
 def feed(bridge, robot="walker1", x=1.0, y=10.0):
@@ -112,3 +117,103 @@ def test_cancel_without_mission_is_409(client):
     r = client.delete("/robots/walker1/destination", headers=AUTH)
     assert r.status_code == 409 and r.json()["kind"] == "no_mission"
     assert client.get("/robots/walker1/destination").status_code == 404
+
+
+# ---------------------------------------------------------------------- through real processes
+@pytest.mark.integration
+def test_real_bus_bridge_status_and_rejects_foreign_robot_ids(harness, tmp_path):
+    """The api process sees pose/diag on the bus; a sample whose robot_id differs from its key is dropped."""
+    import httpx
+
+    from services.launcher import free_port
+
+    port = free_port()
+    harness.start("api", env={"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": "t"}, timeout=90)
+    base = f"http://127.0.0.1:{port}"
+    k2 = Keys("walker2")
+    harness.publish(harness.keys.pose, Pose(seq=1, x_m=3.0, y_m=10.0, theta_rad=0.0))
+    harness.publish(k2.pose, Pose(robot_id="walker1", seq=1, x_m=99.0, y_m=99.0, theta_rad=0.0))  # key says walker2
+    harness.publish(harness.keys.controller_diag, ControllerDiagnostics(seq=1, mode="idle"))
+    deadline = time.monotonic() + 10
+    while True:
+        st = httpx.get(f"{base}/robots/walker1/status").json()
+        if st["pose"] and st["mode"]:
+            break
+        assert time.monotonic() < deadline, st
+        time.sleep(0.05)
+    assert st["pose"]["x"] == 3.0 and st["mode"] == "idle" and st["services"]["api"] is True
+    w2 = httpx.get(f"{base}/robots/walker2/status")
+    assert w2.status_code == 404, "a pose whose robot_id contradicts its key must not make walker2 known"
+    # an open event stream does not hold up a clean stop (SIGTERM → exit code 0)
+    with httpx.stream("GET", f"{base}/robots/walker1/events", timeout=10) as r:
+        assert r.status_code == 200
+        next(r.iter_lines())
+        assert harness.stack.stop("api") == 0
+
+
+# ---------------------------------------------------------------------- planning (real route reference)
+def test_destination_plans_publishes_and_cancels(planning_client, bridge):
+    client = planning_client
+    feed(bridge, x=2.0, y=10.0)
+    r = client.post("/robots/walker1/destination", json={"x": 18.0, "y": 10.0}, headers=AUTH)
+    assert r.status_code == 201, r.text
+    out = r.json()
+    assert out["map_id"] == "cross" and out["goal"] == {"x": 18.0, "y": 10.0} and out["start"] == {"x": 2.0, "y": 10.0}
+    line = out["route"]["geometry"]
+    assert line["type"] == "LineString" and len(line["coordinates"]) >= 10
+    assert abs(line["coordinates"][0][0] - 2.0) < 0.2 and abs(line["coordinates"][-1][0] - 18.0) < 0.2
+    missions = [m for m in bridge.published if isinstance(m, Mission)]
+    assert len(missions) == 1
+    m = missions[0]
+    assert m.mission_id == out["mission_id"] and m.robot_id == "walker1" and m.cells
+    assert m.map_hash == client.get("/maps/cross").json()["content_hash"]
+    assert client.get("/robots/walker1/destination").json()["mission_id"] == m.mission_id
+    st = client.get("/robots/walker1/status").json()
+    assert st["mission"]["mission_id"] == m.mission_id
+    # the map is in use: delete refused with the reason
+    r = client.delete("/maps/cross", headers=AUTH)
+    assert r.status_code == 409 and "walker1" in r.json()["detail"]
+    # by place name; the new mission supersedes the old one
+    r = client.post("/robots/walker1/destination", json={"place": "north"}, headers=AUTH)
+    assert r.status_code == 201 and r.json()["place"] == "north"
+    second = r.json()["mission_id"]
+    r = client.delete("/robots/walker1/destination", headers=AUTH)
+    assert r.status_code == 200 and r.json() == {"mission_id": second, "robot_id": "walker1", "state": "cancelled"}
+    cancels = [m for m in bridge.published if isinstance(m, MissionCancel)]
+    assert [c.mission_id for c in cancels] == [second]
+    assert client.get("/robots/walker1/status").json()["mission"] is None
+
+
+def test_destination_route_errors_are_4xx_with_reason(planning_client, bridge, rooms):
+    """Rooms map: a 1 m block (in_wall), a full-height divider (the right room is unreachable)."""
+    client = planning_client
+    fmap, npz = rooms
+    r = client.post("/maps", files={"file": ("rooms.geojson", json.dumps(map_io.to_geojson(fmap)).encode(),
+                                             "application/json")}, headers=AUTH)
+    assert r.status_code == 201, r.text
+    install_bmap(client.app.state.ctx.store, "rooms", npz, "bmap-rooms")
+    feed(bridge, x=1.5, y=3.0)
+    cases = [({"x": 4.0, "y": 3.0}, 422, "in_wall"), ({"x": 50.0, "y": 3.0}, 422, "outside"),
+             ({"x": 10.5, "y": 3.0}, 422, "unreachable"), ({"place": "attic"}, 404, "unknown_place")]
+    for body, status, kind in cases:
+        r = client.post("/robots/walker1/destination", json={**body, "map_id": "rooms"}, headers=AUTH)
+        assert r.status_code == status, (body, r.text)
+        assert r.json()["kind"] == kind and r.json()["detail"], r.json()
+    assert not [m for m in bridge.published if isinstance(m, Mission)]
+    r = client.post("/robots/walker1/destination", json={"x": 6.5, "y": 4.5, "map_id": "rooms"}, headers=AUTH)
+    assert r.status_code == 201, r.text
+    # the robot stands in a wall (localisation error): the reason names the start
+    feed(bridge, x=4.0, y=3.0)
+    r = client.post("/robots/walker1/destination", json={"x": 6.5, "y": 4.5, "map_id": "rooms"}, headers=AUTH)
+    assert r.status_code == 422 and "start" in r.json()["detail"]
+
+
+def test_patch_places_keeps_the_behavioural_map_usable(planning_client, bridge):
+    client = planning_client
+    feed(bridge, x=2.0, y=10.0)
+    r = client.patch("/maps/cross", json={"places": [{"name": "door", "x": 18.0, "y": 10.0}]}, headers=AUTH)
+    assert r.status_code == 200
+    info = client.get("/maps/cross/behavioural-maps/active").json()
+    assert info["matches_map"] is True
+    r = client.post("/robots/walker1/destination", json={"place": "door"}, headers=AUTH)
+    assert r.status_code == 201, r.text

@@ -1,0 +1,92 @@
+"""The web page in a real headless Chromium (Debian /usr/bin/chromium, driven by playwright):
+it loads, draws the map, shows the live pose, and a click on the map sends a mission that a
+bus subscriber receives (real router + api process via the harness)."""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+import pytest
+
+from services.launcher import free_port
+from shared.messages import Mission, Pose
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+TOKEN = "browser-token"
+SHOT = Path(os.environ.get("HUMANAV_SCREENSHOT_DIR", Path(__file__).resolve().parents[2] / "out")) / "api-page.png"
+
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.slow,
+    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"Debian chromium not installed at {CHROMIUM} (apt-get install chromium)"),
+]
+
+
+def _to_page(box: dict, bounds: list[float], x: float, y: float) -> tuple[float, float]:
+    """World (x, y) → page pixel, with the same fit as app.js (3 % padding, y up)."""
+    x0, y0, x1, y1 = bounds
+    pad = 0.03 * max(x1 - x0, y1 - y0)
+    s = box["width"] / (x1 - x0 + 2 * pad)
+    return box["x"] + (x - (x0 - pad)) * s, box["y"] + (y1 + pad - y) * s
+
+
+def test_click_on_the_map_sends_a_mission(harness, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    port = free_port()
+    harness.start("api", env={"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": TOKEN}, timeout=90)
+    stop = threading.Event()
+
+    def poses() -> None:  # the localiser's stand-in: the walker stands at the west end of the cross
+        seq = 0
+        while not stop.is_set():
+            harness.publish(harness.keys.pose, Pose(seq=seq, x_m=2.0, y_m=10.0, theta_rad=0.0))
+            seq += 1
+            stop.wait(0.1)
+
+    pub = threading.Thread(target=poses, daemon=True)
+    pub.start()
+    missions = harness.collect(harness.keys.mission, Mission)
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1200, "height": 900})
+                errors: list[str] = []
+                page.on("pageerror", lambda e: errors.append(str(e)))
+                page.goto(f"http://127.0.0.1:{port}/")
+                page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+                page.fill("#token", TOKEN)
+                page.dispatch_event("#token", "change")
+                page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.00')", timeout=10_000)
+                assert page.locator("#places button").count() >= 4  # cross: centre, west, east, north, south
+                box = page.locator("#canvas").bounding_box()
+                assert box is not None
+                info = page.evaluate("fetch('/maps/cross').then(r => r.json())")
+                px, py = _to_page(box, info["bounds"], 18.0, 10.0)  # east arm
+                page.mouse.click(px, py)
+                m = missions.wait_for(timeout=15)
+                assert abs(m.goal_x_m - 18.0) < 0.1 and abs(m.goal_y_m - 10.0) < 0.1
+                page.wait_for_function("document.getElementById('message').textContent.includes('sent')", timeout=10_000)
+                page.wait_for_function(f"document.getElementById('s-mission').textContent.includes('{m.mission_id}')",
+                                       timeout=10_000)
+                page.wait_for_timeout(300)
+                SHOT.parent.mkdir(parents=True, exist_ok=True)
+                page.screenshot(path=str(SHOT), full_page=True)
+                # a click inside a wall block gets a clear refusal on the page, and no mission
+                n = len(missions.items)
+                px, py = _to_page(box, info["bounds"], 4.0, 4.0)
+                page.mouse.click(px, py)
+                page.wait_for_function("document.getElementById('message').className === 'error'", timeout=10_000)
+                assert "422" in page.text_content("#message")
+                assert len(missions.items) == n
+                assert errors == []
+            finally:
+                browser.close()
+    finally:
+        stop.set()
+        pub.join(1)
