@@ -10,7 +10,7 @@ Protocols:
     Same architecture and the same two stages, tuned to reach the goals in about a minute:
     Net1 starts at the best linear autoencoder (loss-weighted PCA in the linear shortcuts,
     see :func:`shared.nets.init_pca`), then trains with batch 512, lr 3e-3 with cosine decay,
-    at most ``net1_epochs`` (20) epochs of at most ``net1_windows_per_epoch`` (60 000) randomly
+    at most ``net1_epochs`` (10) epochs of at most ``net1_windows_per_epoch`` (60 000) randomly
     drawn training windows each, early stopping on the validation reconstruction loss (best
     weights kept); then Net2's head on the frozen encoder's latents (class-balanced, 20 epochs,
     lr 1e-2, best validation accuracy kept). An optional joint fine-tuning stage (encoder +
@@ -53,7 +53,7 @@ class TrainConfig:
     seed: int = 0
     threads: int = 1
     loss_weights: str = "goal"  # "goal": channel weights ∝ (std / paper RMSE)², "uniform": plain MSE
-    net1_epochs: int = 20
+    net1_epochs: int = 10
     net1_batch: int = 512
     net1_lr: float = 3e-3
     net1_windows_per_epoch: int = 60_000
