@@ -190,8 +190,8 @@ def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_g
 
     s = _xy(fmap, start)
     g = _xy(fmap, goal)
-    if profile.intent == "route":
-        return plan_path(fmap, s, g, theta0=theta0), g
+    if profile.intent == "route":  # exactly the planned route (route_reference plans without a start heading)
+        return plan_path(fmap, s, g), g
     if profile.intent == "alternative":
         prm = get_prm(fmap, seed=profile.alt_seed, clearance=profile.alt_clearance_m)
         return plan_path(prm, s, g, theta0=theta0), g

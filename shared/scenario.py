@@ -19,6 +19,7 @@ the ``deviating`` and ``forcing`` profiles.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -34,7 +35,7 @@ GOAL_TOLERANCE_M = 0.5
 # start [x, y, θ], goal, wrong exit (of the deviating / forcing profiles) per bundled map
 DEMO_SCENARIOS: dict[str, dict[str, Any]] = {
     # cross: from the west arm, turn left into the north arm; the wrong exit goes straight on (east)
-    "cross": {"start": [1.5, 10.0, 0.0], "goal": [10.0, 18.0], "wrong_goal": [18.0, 10.0]},
+    "cross": {"start": [3.0, 10.0, 0.0], "goal": [10.0, 16.5], "wrong_goal": [17.0, 10.0]},
     # Povo 2 atrium: from the west door to the east bay; the wrong exit is the south corridor
     "povo2Atrium": {"start": [-4.0, 1.1, 0.0], "goal": "east_bay", "wrong_goal": "south_corridor"},
 }
@@ -97,12 +98,21 @@ class SimWorld:
         self.t = 0.0
         self.t_start = 0.0
         self.started = False
+        self._signal = False
         self.steps = 0
         self.collisions = 0
         self._in_contact = False
         self.goal_reached_t: float | None = None
         self._stopped = False
         self.last_act: PersonAct | None = None
+
+    def _start_signal(self) -> bool:
+        f = self.scenario.start_file
+        if not f or self.t > 60.0:
+            return True
+        if self.steps % 5 == 0:
+            self._signal = os.path.exists(f)
+        return self._signal
 
     def _replan(self, x: float, y: float, theta: float) -> Any:
         from shared.paths import plan_path
@@ -120,7 +130,7 @@ class SimWorld:
     def step(self, dt: float, torque_l: float, torque_r: float) -> WorldStep:
         events: list[tuple[str, str]] = []
         if not self.started:
-            if self.t + 1e-9 < self.scenario.start_delay_s:  # the person waits (the walker stands still)
+            if self.t + 1e-9 < self.scenario.start_delay_s or not self._start_signal():  # the person waits
                 self.t += dt
                 self.steps += 1
                 ws = self.walker.step(dt, 0.0, torque_l, torque_r, 0.0, 0.0)

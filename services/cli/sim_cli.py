@@ -35,7 +35,8 @@ from typing import Any
 
 DEFAULT_PROFILES = ("diligent", "alternative", "rough", "deviating", "forcing")
 DEFAULT_CONTROLLERS = ("behavioural", "baseline")
-SERVICES_PER_RUN = ("localiser", "reconstructor", "controller", "motor-bridge")
+SERVICES_PER_RUN = ("localiser", "motor-bridge")  # restarted with each run's scenario
+SERVICES_PER_SLOT = ("reconstructor", "controller")  # kept up (reset by the new mission); controller restarted on a law change
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -110,7 +111,10 @@ class Recorder:
             self.active = True
 
     def attach(self, bus: Any) -> None:
-        from shared.messages import ControllerDiagnostics, Mission, MotorState, PersonState, Pose, SimEvent
+        """Subscribe; the 100 Hz streams are read as plain msgpack (cheap: the recorder must not load the CPU)."""
+        import msgpack
+
+        from shared.messages import Mission, SimEvent
 
         k = bus.keys
 
@@ -119,11 +123,24 @@ class Recorder:
                 with self.lock:
                     getattr(self, name).append(item)
 
-        bus.subscribe(k.motor_state, MotorState, lambda m: add("torque", (m.stamp_s, m.applied_left_nm, m.applied_right_nm)))
-        bus.subscribe(k.sim_person, PersonState, lambda m: add("truth", (m.stamp_s, m.seq, m.x_m, m.y_m, m.theta_rad)))
-        bus.subscribe(k.pose, Pose, lambda m: add("poses", (m.stamp_s, m.odom_seq, m.x_m, m.y_m)))
-        bus.subscribe(k.controller_diag, ControllerDiagnostics,
-                      lambda m: add("diag", (m.stamp_s, m.mode, m.lambda_, m.epsilon, m.in_danger_zone, m.mission_id)))  # fmt: skip
+        def raw(key: str, name: str, fields: tuple[str, ...]) -> None:
+            def on_sample(sample: Any) -> None:
+                if not self.active:
+                    return
+                try:
+                    d = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
+                    if d.get("robot_id") != k.robot_id:
+                        return
+                    add(name, tuple(d[f] for f in fields))
+                except Exception:  # noqa: BLE001 - a malformed sample is not recorded
+                    return
+
+            bus.session.declare_subscriber(key, on_sample)
+
+        raw(k.motor_state, "torque", ("stamp_s", "applied_left_nm", "applied_right_nm"))
+        raw(k.sim_person, "truth", ("stamp_s", "seq", "x_m", "y_m", "theta_rad"))
+        raw(k.pose, "poses", ("stamp_s", "odom_seq", "x_m", "y_m"))
+        raw(k.controller_diag, "diag", ("stamp_s", "mode", "lambda", "epsilon", "in_danger_zone", "mission_id"))
         bus.subscribe(k.sim_event, SimEvent, lambda m: add("events", (m.stamp_s, m.kind, m.detail)))
         bus.subscribe(k.mission, Mission, lambda m: add("missions", m))
 
@@ -209,8 +226,10 @@ class Slot:
         from services.launcher import Stack
 
         self.robot_id = robot_id
+        self.preferred = "behavioural"
         self.stack = Stack(port=port, robot_id=robot_id, env=base_env, log_dir=log_dir / robot_id, stream=stream)
         self.rec = Recorder()
+        self.env: dict[str, dict[str, str]] = {}  # per-slot service → the env it was started with
         self._bus_cm: Any = None
         self.bus: Any = None
 
@@ -260,26 +279,40 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     settings, fmap = ctx["settings"], ctx["maps"][spec.map]
     notes: list[str] = []
     env = _run_env(spec, settings)
-    names = [n for n in SERVICES_PER_RUN if registry.get(n).exists()]
-    missing = [n for n in SERVICES_PER_RUN if n not in names]
+    per_run = [n for n in SERVICES_PER_RUN if registry.get(n).exists()]
+    per_slot = [n for n in SERVICES_PER_SLOT if registry.get(n).exists()]
+    missing = [n for n in (*SERVICES_PER_RUN, *SERVICES_PER_SLOT) if n not in per_run + per_slot]
     if missing:
         notes.append(f"services not available: {', '.join(missing)}")
-    for n in names:
+    for n in ("motor-bridge", "localiser"):
         slot.stack.stop(n)
+    starting = list(per_run)
+    slot_env = {k: v for k, v in env.items() if k.startswith(("HUMANAV_MAPS__", "HUMANAV_CONTROLLER__"))}
+    for n in per_slot:
+        if slot.env.get(n) != slot_env or n not in slot.stack.children or not slot.stack.children[n].alive():
+            slot.stack.stop(n)
+            starting.append(n)
+            slot.env[n] = slot_env
     slot.rec.reset()
-    for n in names:
+    go = ctx["out"] / "logs" / f"go-{spec.index}"
+    go.unlink(missing_ok=True)
+    env["HUMANAV_SIM__SCENARIO"] = json.dumps({**spec.scenario, "start_file": str(go.resolve())})
+    for n in starting:
         slot.stack.start_service(n, extra_env=env)
     t_launch = time.time()
+    names = per_run + per_slot
     try:
         slot.stack.wait_alive(names, timeout=60)
     except LaunchError as exc:
         return {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": str(exc)[:2000]}
+    timing = {"alive_s": round(time.time() - t_launch, 2)}
     sc = spec.scenario
     goal = resolve_point(fmap, sc["goal"])
     # wait for a pose, then send the destination as a user would
     deadline = time.monotonic() + 15
     while not slot.rec.poses and time.monotonic() < deadline:
-        time.sleep(0.05)
+        time.sleep(0.02)
+    timing["pose_s"] = round(time.time() - t_launch, 2)
     mission_id: str | None = None
     via = ""
     if ctx.get("api_port") and not ctx.get("no_api"):
@@ -292,6 +325,7 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
                          slot.robot_id, notes)  # fmt: skip
         slot.publish(slot.bus.keys.mission, m)
         via = "bus"
+    timing["sent_s"] = round(time.time() - t_launch, 2)
     # the controller has the mission once its diagnostics name it
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:
@@ -299,9 +333,11 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
             ok = any(d[5] == mission_id for d in slot.rec.diag)
         if ok:
             break
-        time.sleep(0.05)
+        time.sleep(0.02)
     else:
         notes.append("controller never reported the mission")
+    timing["accepted_s"] = round(time.time() - t_launch, 2)
+    go.touch()  # the person starts walking
     t_start = None
     deadline = time.monotonic() + max(20.0, sc.get("start_delay_s", 0) + 15)
     while t_start is None and time.monotonic() < deadline:
@@ -319,8 +355,8 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
         now = time.time()
         g = slot.rec.first_event("goal")
         stop = slot.rec.first_event("stop")
-        if g is not None and now - g > 1.5:
-            t_end = g + 1.5
+        if g is not None and now - g > 1.0:
+            t_end = g + 1.0
             break
         if stop is not None and now - stop > 1.0:
             t_end = stop + 1.0
@@ -331,11 +367,13 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
             break
         time.sleep(0.1)
     slot.rec.active = False
-    for n in names:
+    for n in ("motor-bridge", "localiser"):
         slot.stack.stop(n)
     rec = slot.rec.to_record(spec, t_start, t_end, goal, mission_id, notes)
     out = run_metrics(rec, settings.sim.perception_threshold_nm)
     out["mission_via"] = via
+    timing["person_start_s"] = round(t_start - t_launch, 2)
+    out["timing"] = timing
     ctx["records"][spec.label] = rec
     return out
 
@@ -365,7 +403,7 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
             raise CLIError(f"map {map_name!r} has no demo scenario: give --start x,y,theta and --goal")
         for prof in profiles:
             for ctrl in controllers:
-                sc = {"map": map_name, "profile": prof, "seed": args.seed, "start_delay_s": 4.0, **base}
+                sc = {"map": map_name, "profile": prof, "seed": args.seed, "start_delay_s": 0.5, **base}
                 specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs)))
     return specs
 
@@ -395,7 +433,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     token = secrets.token_hex(12)
     base_env = {"HUMANAV_LOG_LEVEL": "WARNING" if not args.verbose else "INFO"}
     main = Stack(env=base_env, log_dir=out / "logs", stream=stream)
-    ctx: dict[str, Any] = {"settings": settings, "maps": maps, "records": {}, "no_api": args.no_api,
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    ctx: dict[str, Any] = {"settings": settings, "maps": maps, "records": {}, "no_api": args.no_api, "out": out,
                            "timeout": args.timeout or settings.sim.mission_timeout_s}  # fmt: skip
     slots: list[Slot] = []
     results: list[dict[str, Any]] = []
@@ -410,8 +449,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
                        "HUMANAV_API__ROBOTS": json.dumps(robots), "HUMANAV_API__POSE_MAX_AGE_S": "0"}  # fmt: skip
             main.start_service("api", extra_env=api_env)
             ctx.update(api_port=port, api_token=token)
-        for rid in robots:
+        ctrls = list(dict.fromkeys(sp.controller for sp in specs))
+        for i, rid in enumerate(robots):
             slot = Slot(rid, main.port, out / "logs", stream, base_env)
+            slot.preferred = ctrls[i % len(ctrls)]
             slot.open()
             slots.append(slot)
             if registry.get("classifier").exists():
@@ -434,7 +475,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 with qlock:
                     if not queue:
                         return
-                    spec = queue.pop(0)
+                    law = slot.env.get("controller", {}).get("HUMANAV_CONTROLLER__LAW")
+                    mine = [i for i, q in enumerate(queue) if q.controller == (law or slot.preferred)]
+                    spec = queue.pop(mine[0] if mine else 0)
                 t = time.monotonic()
                 try:
                     r = run_one(slot, spec, ctx)

@@ -1,0 +1,29 @@
+"""End to end through every process: ``humanav demo`` with the diligent person on the cross map."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.integration
+
+
+def test_demo_diligent_reaches_goal_through_all_processes(tmp_path):
+    out = tmp_path / "demo"
+    cmd = [sys.executable, "-m", "services.cli", "demo", "--map", "cross", "--profiles", "diligent",
+           "--controllers", "behavioural", "--parallel", "1", "--start", "4,10,0", "--goal", "10,15.5",
+           "--timeout", "30", "--out", str(out), "--json"]  # fmt: skip
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=150)
+    assert p.stdout.strip(), p.stderr[-3000:]
+    result = json.loads(p.stdout.strip().splitlines()[-1])
+    (run,) = result["runs"]
+    assert "error" not in run, run
+    assert run["goal_reached"] and run["collisions"] == 0, (run, p.stderr[-2000:])
+    assert run["localisation_rms_m"] is not None and run["localisation_rms_m"] <= 0.10
+    assert run["duration_s"] > 5 and run["max_route_distance_m"] is not None
+    assert (out / "metrics.json").is_file() and (out / "trajectories_cross.png").is_file()
+    assert (out / "torque_cross.png").is_file() and (out / "confidence_cross.png").is_file()
+    assert p.returncode == 0, p.stderr[-2000:]
