@@ -130,7 +130,10 @@ class BehaviouralMapSettings(_Section):
         description="coverage counts a valid cell only if this fraction of it is reachable by paths (free space shrunk by prm.clearance_m, largest roadmap component)",
     )
     mean_windows_per_cell: int = Field(
-        150, ge=0, description="build: the first (random-pairs) round aims at this many windows per reachable cell on average"
+        150, ge=0, description="build: the first (random-pairs) round aims at this many windows per reachable cell on average (on large maps at most 200 paths beyond twice the coverage target)"
+    )
+    max_windows_per_cell: int = Field(
+        1000, ge=0, description="build: windows ending in a cell that already has this many are not classified (0 = no cap)"
     )
     max_paths: int = Field(20000, gt=0, description="build: cap on synthetic paths over all coverage rounds")
     max_rounds: int = Field(12, ge=1, description="build: cap on coverage rounds (first round random pairs, then paths aimed at uncovered cells)")

@@ -1,0 +1,402 @@
+"""Route reference: what the controller should expect in every cell of one route.
+
+For a start p0 and a destination pf (a point or a named place):
+
+1. the ideal path = the roadmap shortest path smoothed by the G2 clothoid spline, with the
+   same code as the synthetic path generator (:func:`shared.paths.plan_path`);
+2. per cell the route crosses, the route's own behaviour: class (the argmax of the mean
+   class probabilities of the route windows ending in the cell, classified with the
+   behavioural map's model; cells before the first window take the first window's), heading
+   θ (circular mean of the route's headings in the cell) and curvature κ (their mean);
+3. matched to the nearest mode (in θ) of the same class in that cell of the behavioural map
+   → reference (c*, θ*, κ*, z*, support = the mode's prior). A cell without such a mode
+   within ``settings.bmap.match_tolerance_rad`` of the route's heading keeps the route's own
+   θ, κ and mean latent with support 0 (following a population mode that disagrees with the
+   ideal path would steer the person off it);
+4. cells within ``settings.bmap.near_route_cells`` (Chebyshev) of the route that it does not
+   cross inherit the reference of the nearest route cell, with ``distance_cells`` = k, so a
+   person who drifts off the route still has a reference.
+
+Destinations in a wall, outside the map, unreachable, or unknown place names raise
+:class:`RouteError` with ``kind`` in :data:`ROUTE_ERROR_KINDS`. Compatibility of the map with
+the behavioural map is the caller's business (:meth:`BehaviouralMap.load` with ``fmap``
+checks it); the mission carries the hash of the map the route was planned on.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+
+from shared.behavioural_map import (
+    BehaviouralMap,
+    BehaviouralMapError,
+    angle_diff,
+    circular_mean,
+    model_identity,
+    path_windows_in_cells,
+)
+from shared.grid import cell_index
+from shared.maps import FloorMap, MapError
+from shared.sampling import SampledPath
+from shared.windows import CLASSES
+
+ROUTE_ERROR_KINDS = ("in_wall", "outside", "unreachable", "unknown_place")
+MAX_ROUTE_POINTS = 2000
+
+__all__ = ["ROUTE_ERROR_KINDS", "CellRef", "RouteError", "RouteReference", "cell_index", "route_reference"]
+
+
+class RouteError(ValueError):
+    """No route: ``kind`` is one of "in_wall", "outside", "unreachable", "unknown_place"."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        if kind not in ROUTE_ERROR_KINDS:
+            raise ValueError(f"unknown RouteError kind {kind!r}")
+        self.kind = kind
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class CellRef:
+    """Reference of one cell (field names as in :class:`shared.messages.CellReference`)."""
+
+    ix: int
+    iy: int
+    cls: str
+    theta: float  # θ*, rad
+    kappa: float  # κ*, 1/m
+    z: tuple[float, ...]  # z*, the matched mode's latent centroid
+    support: float  # prior of the matched mode in its cell (0 = no matching mode)
+    distance_cells: int  # 0 on the route; k = inherited from a route cell k cells away
+    route_theta: float = 0.0  # the route's own heading in (or, inherited, nearest to) the cell
+    route_kappa: float = 0.0
+    matched: bool = False  # a behavioural-map mode was found
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "ix": self.ix, "iy": self.iy, "cls": self.cls, "theta": round(self.theta, 6),
+            "kappa": round(self.kappa, 6), "z": [round(v, 6) for v in self.z], "support": round(self.support, 6),
+            "distance_cells": self.distance_cells, "route_theta": round(self.route_theta, 6),
+            "route_kappa": round(self.route_kappa, 6), "matched": self.matched,
+        }
+
+
+def _subsample_index(n: int, limit: int = MAX_ROUTE_POINTS) -> np.ndarray:
+    if n <= limit:
+        return np.arange(n)
+    idx = np.unique(np.round(np.linspace(0, n - 1, limit)).astype(np.int64))
+    return idx
+
+
+@dataclass
+class RouteReference:
+    path: SampledPath
+    cells: list[CellRef]
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    goal_name: str | None
+    map_name: str
+    map_hash: str
+    bmap_id: str
+    model_id: str
+    origin_x: float
+    origin_y: float
+    cell_m: float
+    nx: int
+    ny: int
+    danger_zones: list[list[list[float]]] = field(default_factory=list)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._by_cell = {(c.ix, c.iy): c for c in self.cells}
+
+    @property
+    def route_cells(self) -> list[CellRef]:
+        return [c for c in self.cells if c.distance_cells == 0]
+
+    def reference_at(self, x: float, y: float) -> CellRef | None:
+        """The reference of the cell containing (x, y), or None off the route's neighbourhood."""
+        return self._by_cell.get(cell_index(x, y, self.origin_x, self.origin_y, self.cell_m))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "map": self.map_name, "map_hash": self.map_hash, "bmap_id": self.bmap_id, "model_id": self.model_id,
+            "start": list(self.start), "goal": list(self.goal), "goal_name": self.goal_name,
+            "length_m": round(self.path.length, 3), "samples": len(self.path),
+            "grid": {"origin_x": self.origin_x, "origin_y": self.origin_y, "cell_m": self.cell_m,
+                     "nx": self.nx, "ny": self.ny},
+            "route_cells": len(self.route_cells), "cells": [c.as_dict() for c in self.cells],
+            "timings_ms": self.timings_ms,
+        }
+
+    def to_mission(self, mission_id: str, robot_id: str = "walker1") -> Any:
+        """The :class:`shared.messages.Mission` the controller consumes (route ≤ 2000 points)."""
+        from shared.messages import CellReference, Mission
+
+        idx = _subsample_index(len(self.path))
+        cells = [
+            CellReference(
+                ix=int(c.ix), iy=int(c.iy), cls=c.cls, theta_rad=float(c.theta),
+                kappa_1pm=float(min(100.0, max(-100.0, c.kappa))), z=[float(v) for v in c.z],
+                support=float(max(0.0, c.support)), distance_cells=int(c.distance_cells),
+            )
+            for c in self.cells
+            if c.ix >= 0 and c.iy >= 0
+        ]
+        return Mission(
+            robot_id=robot_id,
+            mission_id=mission_id,
+            map_hash=self.map_hash,
+            bmap_id=self.bmap_id,
+            goal_x_m=float(self.goal[0]),
+            goal_y_m=float(self.goal[1]),
+            cell_m=float(self.cell_m),
+            origin_x_m=float(self.origin_x),
+            origin_y_m=float(self.origin_y),
+            route_x_m=[float(v) for v in self.path.x[idx]],
+            route_y_m=[float(v) for v in self.path.y[idx]],
+            route_theta_rad=[float(v) for v in self.path.theta[idx]],
+            route_kappa_1pm=[float(v) for v in self.path.kappa[idx]],
+            cells=cells,
+            danger_zones=[[[float(x), float(y)] for x, y in ring] for ring in self.danger_zones],
+        )
+
+    def to_geojson(self) -> dict[str, Any]:
+        """A GeoJSON Feature: the route as a LineString (≤ 2000 points), references in properties."""
+        idx = _subsample_index(len(self.path))
+        props = self.to_json()
+        props.pop("timings_ms", None)
+        return {
+            "type": "Feature",
+            "geometry": {
+                "type": "LineString",
+                "coordinates": [[round(float(x), 4), round(float(y), 4)] for x, y in zip(self.path.x[idx], self.path.y[idx])],
+            },
+            "properties": props,
+        }
+
+
+# ---------------------------------------------------------------------- model cache
+_MODELS: dict[str, Any] = {}
+_IDS: weakref.WeakKeyDictionary[Any, str] = weakref.WeakKeyDictionary()
+_LOCK = threading.Lock()
+
+
+def _identity(model: Any) -> str:
+    try:
+        mid = _IDS.get(model)
+    except TypeError:
+        return model_identity(model)
+    if mid is None:
+        mid = model_identity(model)
+        _IDS[model] = mid
+    return mid
+
+
+def model_for(bmap: BehaviouralMap, model: Any = None) -> Any:
+    """The classifier to use with ``bmap``: ``model`` if given, else the model it was built
+    with (``meta['model_name']``, loaded once per process). Refuses a different model."""
+    if model is None:
+        name = bmap.meta.get("model_name") or None
+        key = f"{name}:{bmap.model_id}"
+        with _LOCK:
+            model = _MODELS.get(key)
+        if model is None:
+            from shared.classifier import ClassifierError, load_model
+            from shared.settings import get_settings
+
+            try:
+                model = load_model(name, threads=get_settings().classifier.torch_threads)
+            except ClassifierError as exc:
+                raise BehaviouralMapError(
+                    f"behavioural map {bmap.bmap_id[:12]}… was built with model {name!r}, which cannot be "
+                    f"loaded ({exc}); pass the model explicitly"
+                ) from exc
+            with _LOCK:
+                _MODELS[key] = model
+    mid = _identity(model)
+    if mid != bmap.model_id:
+        raise BehaviouralMapError(
+            f"the model (id {mid[:12]}…) is not the one behavioural map {bmap.bmap_id[:12]}… was built with "
+            f"(id {bmap.model_id[:12]}…, name {bmap.meta.get('model_name', '?')!r}); route classes would not "
+            "match its modes: use that model or rebuild the behavioural map"
+        )
+    return model
+
+
+# ---------------------------------------------------------------------- the query
+def _extent(fmap: FloorMap) -> tuple[float, float, float, float]:
+    x0, y0, x1, y1 = fmap.bounds
+    if fmap.obstacles:
+        a, b, c, d = fmap.obstacle_union.bounds
+        x0, y0, x1, y1 = min(x0, a), min(y0, b), max(x1, c), max(y1, d)
+    return x0, y0, x1, y1
+
+
+def _check_point(fmap: FloorMap, p: Any, what: str) -> tuple[float, float]:
+    """(x, y) in free space, or RouteError: "outside" beyond the map's extent (or its explicit
+    boundary), "in_wall" inside the extent but not in free space."""
+    try:
+        x, y = (float(v) for v in p)
+    except (TypeError, ValueError):
+        raise RouteError("outside", f"{what} {p!r} is not an (x, y) pair of numbers") from None
+    x0, y0, x1, y1 = _extent(fmap)
+    outside = not (math.isfinite(x) and math.isfinite(y)) or not (x0 <= x <= x1 and y0 <= y <= y1)
+    if not outside and fmap.boundary_explicit:
+        outside = not shapely.intersects_xy(fmap.boundary_polygon, x, y)
+    if outside:
+        raise RouteError(
+            "outside",
+            f"{what} ({x:g}, {y:g}) is outside map {fmap.name!r} (x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m); "
+            "choose a point on the floor",
+        )
+    if not bool(fmap.contains(x, y)):
+        raise RouteError(
+            "in_wall",
+            f"{what} ({x:g}, {y:g}) is inside a wall or obstacle of map {fmap.name!r}; choose a point in free space",
+        )
+    return x, y
+
+
+def resolve_goal(fmap: FloorMap, goal: tuple[float, float] | str) -> tuple[tuple[float, float], str | None]:
+    if isinstance(goal, str):
+        try:
+            p = fmap.place(goal)
+        except MapError:
+            known = ", ".join(p.name for p in fmap.places) or "none"
+            raise RouteError(
+                "unknown_place", f"map {fmap.name!r} has no place named {goal!r} (known places: {known})"
+            ) from None
+        return (p.x, p.y), goal
+    return _check_point(fmap, goal, "destination"), None
+
+
+def route_reference(
+    bmap: BehaviouralMap,
+    fmap: FloorMap,
+    start: tuple[float, float],
+    goal: tuple[float, float] | str,
+    *,
+    model: Any = None,
+    theta0: float | None = None,
+) -> RouteReference:
+    """Reference of the route from ``start`` to ``goal`` (point or place name); see module doc."""
+    import time
+
+    from shared.paths import PathError, plan_path
+    from shared.settings import get_settings
+
+    t0 = time.perf_counter()
+    cfg = get_settings().bmap
+    goal_xy, goal_name = resolve_goal(fmap, goal)
+    start_xy = _check_point(fmap, start, "start")
+    model = model_for(bmap, model)
+    t1 = time.perf_counter()
+    try:
+        path = plan_path(fmap, start_xy, goal_xy, theta0=theta0)
+    except (PathError, ValueError) as exc:
+        dest = f"place {goal_name!r}" if goal_name else f"({goal_xy[0]:g}, {goal_xy[1]:g})"
+        raise RouteError(
+            "unreachable",
+            f"no walkable route from ({start_xy[0]:g}, {start_xy[1]:g}) to {dest} on map {fmap.name!r}: {exc}",
+        ) from exc
+    t2 = time.perf_counter()
+    grid = bmap.grid
+    n = int(getattr(model, "n", bmap.meta.get("window_n", 12)))
+    windows, wcell, _, _ = path_windows_in_cells(path, grid, n, 1)
+    if len(windows):
+        probs, lat = model.classify(windows)
+        probs = np.asarray(probs, float)
+        lat = np.asarray(lat, float).reshape(len(windows), -1)
+    else:
+        probs = np.zeros((0, 3))
+        lat = np.zeros((0, bmap.latent))
+    t3 = time.perf_counter()
+
+    sample_cell = grid.flat_index(path.x, path.y)
+    # the longest visit of each cell, in the order the route first enters it
+    change = np.flatnonzero(np.diff(sample_cell)) + 1
+    run_start = np.concatenate([[0], change])
+    run_end = np.concatenate([change, [len(sample_cell)]])
+    best: dict[int, tuple[int, int]] = {}
+    order: list[int] = []
+    for a, b in zip(run_start, run_end):
+        c = int(sample_cell[a])
+        if c < 0:
+            continue
+        if c not in best:
+            order.append(c)
+            best[c] = (int(a), int(b))
+        elif b - a > best[c][1] - best[c][0]:
+            best[c] = (int(a), int(b))
+    tol = cfg.match_tolerance_rad
+    m = bmap.modes
+    refs: list[CellRef] = []
+    first_probs = probs[0] if len(probs) else np.array([0.0, 0.0, 1.0])
+    first_lat = lat[0] if len(lat) else np.zeros(bmap.latent)
+    for c in order:
+        a, b = best[c]
+        rth, _ = circular_mean(path.theta[a:b])
+        rka = float(np.mean(path.kappa[a:b]))
+        sel = wcell == c
+        if sel.any():
+            pc = probs[sel].mean(axis=0)
+            zc = lat[sel].mean(axis=0)
+        else:
+            pc, zc = first_probs, first_lat
+        k = int(np.argmax(pc))
+        ix, iy = (int(v) for v in grid.unflat(c))
+        rng = bmap.mode_indices(c)
+        cand = [i for i in rng if int(m["mode_class"][i]) == k]
+        ref = None
+        if cand:
+            d = angle_diff(m["mode_theta"][cand], rth)
+            j = int(np.argmin(d))
+            if d[j] <= tol:
+                i = cand[j]
+                ref = CellRef(ix, iy, CLASSES[k], float(m["mode_theta"][i]), float(m["mode_kappa"][i]),
+                              tuple(float(v) for v in m["mode_z"][i]), float(m["mode_prior"][i]), 0, rth, rka, True)
+        if ref is None:
+            ref = CellRef(ix, iy, CLASSES[k], rth, rka, tuple(float(v) for v in zc), 0.0, 0, rth, rka, False)
+        refs.append(ref)
+    # neighbours of the route inherit the nearest route cell's reference
+    radius = int(cfg.near_route_cells)
+    near: list[CellRef] = []
+    if radius > 0 and refs:
+        on = np.array([grid.flat(r.ix, r.iy) for r in refs], np.int64)
+        on_set = set(on.tolist())
+        cand_cells = set()
+        for c in on:
+            cand_cells.update(int(v) for v in grid.neighbours(int(c), radius))
+        cand_arr = np.array(sorted(cand_cells - on_set), np.int64)
+        if len(cand_arr):
+            cand_arr = cand_arr[grid.valid[cand_arr]]
+        if len(cand_arr):
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(grid.center(on))
+            _, j = tree.query(grid.center(cand_arr), k=1)
+            cx, cy = grid.unflat(cand_arr)
+            for cell_x, cell_y, jj in zip(cx, cy, j):
+                src = refs[int(jj)]
+                dist = int(max(abs(int(cell_x) - src.ix), abs(int(cell_y) - src.iy)))
+                near.append(CellRef(int(cell_x), int(cell_y), src.cls, src.theta, src.kappa, src.z, src.support,
+                                    dist, src.route_theta, src.route_kappa, src.matched))
+            near.sort(key=lambda r: (r.distance_cells, r.iy, r.ix))
+    t4 = time.perf_counter()
+    return RouteReference(
+        path=path, cells=refs + near, start=start_xy, goal=(float(goal_xy[0]), float(goal_xy[1])),
+        goal_name=goal_name, map_name=fmap.name, map_hash=fmap.content_hash(), bmap_id=bmap.bmap_id,
+        model_id=bmap.model_id, origin_x=grid.origin_x, origin_y=grid.origin_y, cell_m=grid.cell_m,
+        nx=grid.nx, ny=grid.ny,
+        danger_zones=[[[float(x), float(y)] for x, y in d.ring] for d in fmap.danger_zones],
+        timings_ms={"checks": round((t1 - t0) * 1e3, 3), "plan": round((t2 - t1) * 1e3, 3),
+                    "classify": round((t3 - t2) * 1e3, 3), "match": round((t4 - t3) * 1e3, 3)},
+    )
