@@ -19,6 +19,10 @@ class ServiceSpec:
     ready_timeout_s: float = 30.0
     ports: tuple[str, ...] = ()
     env: dict[str, str] = field(default_factory=dict)
+    # what the service reads from the bus: (attribute of shared.keys.Keys, shared.messages model name);
+    # "heartbeat:controller" = Keys.heartbeat("controller"), "status:*" = any Keys.status(<name>);
+    # the "classify" key is a queryable. Used by the fuzzer (services/reliability.py).
+    subscribes: tuple[tuple[str, str], ...] = ()
 
     @property
     def module(self) -> str:
@@ -33,13 +37,21 @@ class ServiceSpec:
 
 
 SERVICES: tuple[ServiceSpec, ...] = (
-    ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge", "actuators: steering torque in, odometry and wheel state out"),
-    ServiceSpec("localiser", "services.localiser:Localiser", "EKF: odometry + floor markers → pose"),
-    ServiceSpec("reconstructor", "services.reconstructor:Reconstructor", "pose stream → live path window (5×n)"),
-    ServiceSpec("classifier", "services.classifier:ClassifierService", "window → confidences (ε_L, ε_R, ε_S) and latent z"),
-    ServiceSpec("controller", "services.controller:Controller", "behavioural guidance law → steering torque"),
-    ServiceSpec("api", "services.api.service:ApiService", "HTTP API and web page: destinations, maps, status", ports=("8000:8000",)),
-)
+    ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge", "actuators: steering torque in, odometry and wheel state out",
+                subscribes=(("steering", "SteeringCommand"), ("heartbeat:controller", "Heartbeat"))),
+    ServiceSpec("localiser", "services.localiser:Localiser", "EKF: odometry + floor markers → pose",
+                subscribes=(("odometry", "Odometry"), ("markers", "MarkerObservation"))),
+    ServiceSpec("reconstructor", "services.reconstructor:Reconstructor", "pose stream → live path window (5×n)",
+                subscribes=(("pose", "Pose"), ("mission", "Mission"), ("mission_cancel", "MissionCancel"))),
+    ServiceSpec("classifier", "services.classifier:ClassifierService", "window → confidences (ε_L, ε_R, ε_S) and latent z",
+                subscribes=(("window", "PathWindow"), ("classify", "ClassifyRequest"))),
+    ServiceSpec("controller", "services.controller:Controller", "behavioural guidance law → steering torque",
+                subscribes=(("pose", "Pose"), ("wheels", "WheelState"), ("confidence", "Confidence"), ("mission", "Mission"),
+                            ("mission_cancel", "MissionCancel"), ("obstacles", "DynamicObstacle"))),
+    ServiceSpec("api", "services.api.service:ApiService", "HTTP API and web page: destinations, maps, status", ports=("8000:8000",),
+                subscribes=(("pose", "Pose"), ("controller_diag", "ControllerDiagnostics"), ("motor_state", "MotorState"),
+                            ("confidence", "Confidence"), ("status:*", "ServiceStatus"))),
+)  # fmt: skip
 
 BY_NAME = {s.name: s for s in SERVICES}
 
