@@ -51,6 +51,8 @@ class ClassifierService(Service):
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             req = decode(payload, ClassifyRequest)
+            if req.robot_id != self.keys.robot_id:  # like every subscription (Bus.subscribe check_robot)
+                raise DecodeError("ClassifyRequest", f"robot_id {req.robot_id!r} is not {self.keys.robot_id!r}")
             if req.n != self.model.n:
                 raise DecodeError("ClassifyRequest", f"n={req.n}, model expects n={self.model.n}")
             if req.windows:
