@@ -1,13 +1,11 @@
-"""Online-service benchmarks: ``humanav bench loop`` and ``humanav bench faults``."""
+"""Online-service benchmarks: ``humanav bench loop`` and ``humanav bench faults`` (issue 10 fault matrix, services/reliability.py)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
-import signal
 import sys
-import threading
 import time
 from typing import Any
 
@@ -26,10 +24,20 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_loop)
 
-    p = sub.add_parser("faults", help="controller SIGKILL / SIGSTOP → zero applied torque at the motor bridge (ms)")
-    p.add_argument("--trials", type=int, default=5)
+    p = sub.add_parser(
+        "faults",
+        help="fault injection during a simulated mission: SIGKILL / SIGSTOP 2 s / restart of every service and a router "
+        "restart → zero applied torque (ms), recovery (s), bad commands applied",
+    )
+    p.add_argument("--services", default=",".join(("controller", "localiser", "reconstructor", "classifier", "motor-bridge")),
+                   help="comma-separated services to fault (default: all five online services)")
+    p.add_argument("--faults", default="sigstop,sigkill,restart", help="comma-separated: sigstop, sigkill, restart")
+    p.add_argument("--trials", type=int, default=3, help="repetitions of the controller SIGKILL / SIGSTOP (worst reported)")
+    p.add_argument("--hold", type=float, default=2.0, help="SIGSTOP duration before SIGCONT (s)")
+    p.add_argument("--no-router", action="store_true", help="skip the router restart")
+    p.add_argument("--logs", default=None, help="keep the services' logs in this directory")
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=bench_controller_faults)
+    p.set_defaults(func=bench_faults)
 
 
 def straight_mission(x0: float, y0: float, x1: float, y1: float, mission_id: str = "bench") -> Any:
@@ -113,56 +121,77 @@ def bench_loop(args: argparse.Namespace) -> int:
     return 0
 
 
-def bench_controller_faults(args: argparse.Namespace) -> int:
-    import numpy as np
+def bench_faults(args: argparse.Namespace) -> int:
+    """Issue 10 fault matrix (services.reliability.MissionRun); JSON on the last line."""
+    import tempfile
+    from pathlib import Path
 
+    from services import registry
     from services.harness import Harness
-    from shared.messages import Confidence, MotorState, Pose, WheelState
+    from services.launcher import LaunchError
+    from services.reliability import EXPECTED_EFFECT, FAULTS, FIVE, MissionRun, ReliabilityError, fault_summary
+    from shared.settings import get_settings
 
-    out: dict[str, list[float]] = {"sigkill": [], "sigstop": []}
-    with Harness(env={"HUMANAV_MOTOR__DRIVER": "null", "HUMANAV_LOG_LEVEL": "WARNING"}) as h:
-        h.start("motor-bridge")
-        states = h.collect(h.keys.motor_state, MotorState)
-        stop = threading.Event()
-
-        def feed() -> None:  # a person walking 0.5 rad off the reference, unconfident classifier
-            seq = 0
-            while not stop.is_set():
-                h.publish(h.keys.wheels, WheelState(seq=seq, alpha_left_rad=0.0, alpha_right_rad=0.0))
-                h.publish(h.keys.confidence, Confidence(seq=seq, p_left=0.45, p_right=0.45, p_straight=0.1, latent=[0.0] * 5))
-                h.publish(h.keys.pose, Pose(seq=seq, x_m=3.0, y_m=10.0, theta_rad=-0.5, v_mps=0.6, odom_seq=seq))
-                seq += 1
-                time.sleep(0.01)
-
-        th = threading.Thread(target=feed, daemon=True)
-        th.start()
+    services = [s.strip() for s in args.services.split(",") if s.strip()]
+    faults = [f.strip() for f in args.faults.split(",") if f.strip()]
+    for s in services:
+        if s not in FIVE:
+            raise CLIError(f"unknown service {s!r}; choose from {', '.join(FIVE)}")
+    for f in faults:
+        if f not in FAULTS:
+            raise CLIError(f"unknown fault {f!r}; choose from {', '.join(FAULTS)}")
+    missing = [n for n in FIVE if not registry.get(n).exists()]
+    if missing:
+        raise CLIError(f"services not in this build yet: {', '.join(missing)}")
+    say = (lambda m: print(f"faults: {m}", file=sys.stderr, flush=True)) if not args.json else (lambda m: None)
+    router: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="humanav-faults-") as tmp:
+        log_dir = Path(args.logs) if args.logs else Path(tmp) / "logs"
         try:
-            for trial in range(args.trials):
-                for kind, sig in (("sigkill", signal.SIGKILL), ("sigstop", signal.SIGSTOP)):
-                    if "controller" in h.stack.children:
-                        h.stack.stop("controller")
-                    h.start("controller")
-                    h.publish(h.keys.mission, straight_mission(0.0, 10.0, 20.0, 10.0, f"f{trial}{kind}"))
-                    states.wait_for(lambda m: m.state == "ok" and abs(m.applied_left_nm) > 0.5, timeout=10,
-                                    since=len(states.messages))  # fmt: skip
-                    n = len(states.items)
-                    t_sig = time.time()
-                    h.stack.signal("controller", sig)
-                    first = states.wait_for(lambda m: m.applied_left_nm == 0.0 and m.applied_right_nm == 0.0, timeout=5, since=n)
-                    t_zero = next(t for t, m in states.items[n:] if m is first)
-                    out[kind].append((t_zero - t_sig) * 1000.0)
-                    if sig == signal.SIGSTOP:
-                        h.stack.signal("controller", signal.SIGCONT)
-        finally:
-            stop.set()
-            th.join()
-    res = {
-        "sigkill_zero_torque_ms": round(float(np.max(out["sigkill"])), 2),
-        "sigstop_zero_torque_ms": round(float(np.max(out["sigstop"])), 2),
-        "sigkill_median_ms": round(float(np.median(out["sigkill"])), 2),
-        "sigstop_median_ms": round(float(np.median(out["sigstop"])), 2),
+            with Harness(env={"HUMANAV_LOG_LEVEL": "WARNING"}, log_dir=log_dir) as h:
+                run = MissionRun(h, log=say).open()
+                for svc in services:
+                    for fault in faults:
+                        run.inject(svc, fault, hold_s=args.hold)
+                if "controller" in services:
+                    for _ in range(max(0, args.trials - 1)):
+                        for fault in ("sigkill", "sigstop"):
+                            if fault in faults:
+                                run.inject("controller", fault, hold_s=args.hold)
+                if not args.no_router:
+                    router = run.router_restart()
+                crashed = run.crashed()
+                bad = run.bad_commands_applied()
+        except (LaunchError, ReliabilityError) as exc:
+            raise CLIError(str(exc)) from exc
+    summ = fault_summary(run.results)
+    zero = summ["zero_torque_ms"]
+    res: dict[str, Any] = {
+        "zero_torque_ms": zero,
+        "recover_s": summ["recover_s"],
+        "bad_commands_applied": bad,
+        "router_restart_recover_s": router.get("router_restart_recover_s"),
+        "sigkill_zero_torque_ms": zero.get("controller:sigkill"),
+        "sigstop_zero_torque_ms": zero.get("controller:sigstop"),
+        "startup_s": summ["startup_s"],
+        "alive_to_guiding_s": summ["alive_to_guiding_s"],
+        "held_zero": summ["held_zero"],
+        "router": router,
+        "crashes": len(crashed),
+        "motor_states_checked": run.states_seen,
+        "bad_examples": run.bad_examples,
+        "segments": run.segments,
         "trials": args.trials,
-        "watchdog_s": 0.1,
+        "hold_s": args.hold,
+        "watchdog_s": get_settings().motor.watchdog_s,
+        "confidence_timeout_s": get_settings().controller.confidence_timeout_s,
+        "notes": summ["notes"],
+        "effects": {s: EXPECTED_EFFECT[s] for s in services},
+        "runs": [r.to_dict() for r in run.results],
     }
+    if not args.json:
+        for r in run.results:
+            print(f"{r.service:>13}:{r.fault:<8} zero {r.zero_torque_ms if r.zero_torque_ms is None else round(r.zero_torque_ms, 1)} ms"
+                  f"  recover {r.recover_s if r.recover_s is None else round(r.recover_s, 2)} s  {r.note}", file=sys.stderr)
     print(json.dumps(res))
-    return 0
+    return 0 if bad == 0 and not crashed else 1
