@@ -321,75 +321,95 @@ def route_reference(
     t3 = time.perf_counter()
 
     sample_cell = grid.flat_index(path.x, path.y)
-    # the longest visit of each cell, in the order the route first enters it
+    # the longest visit (run of consecutive samples) of each cell, in the order the route enters it
     change = np.flatnonzero(np.diff(sample_cell)) + 1
-    run_start = np.concatenate([[0], change])
-    run_end = np.concatenate([change, [len(sample_cell)]])
-    best: dict[int, tuple[int, int]] = {}
-    order: list[int] = []
-    for a, b in zip(run_start, run_end):
-        c = int(sample_cell[a])
-        if c < 0:
-            continue
-        if c not in best:
-            order.append(c)
-            best[c] = (int(a), int(b))
-        elif b - a > best[c][1] - best[c][0]:
-            best[c] = (int(a), int(b))
+    run_start = np.concatenate([[0], change]).astype(np.int64)
+    run_len = np.diff(np.concatenate([run_start, [len(sample_cell)]]))
+    run_cell = sample_cell[run_start]
+    ok = run_cell >= 0
+    run_start, run_len, run_cell = run_start[ok], run_len[ok], run_cell[ok]
+    by_len = np.lexsort((run_start, -run_len, run_cell))  # per cell: longest run first
+    first_of_cell = np.ones(len(by_len), bool)
+    first_of_cell[1:] = run_cell[by_len][1:] != run_cell[by_len][:-1]
+    longest = by_len[first_of_cell]
+    _, first_seen = np.unique(run_cell, return_index=True)
+    entry = {int(c): k for k, c in enumerate(run_cell[np.sort(first_seen)])}
+    longest = longest[np.argsort([entry[int(c)] for c in run_cell[longest]])]
+    cells = run_cell[longest]
+    a0, ln = run_start[longest], run_len[longest]
+    # route heading (circular mean) and mean curvature over each longest visit (cumulative sums)
+    def visit_sum(v: np.ndarray) -> np.ndarray:
+        cs = np.concatenate([[0.0], np.cumsum(v)])
+        return cs[a0 + ln] - cs[a0]
+
+    route_th = np.arctan2(visit_sum(np.sin(path.theta)), visit_sum(np.cos(path.theta)))
+    route_ka = visit_sum(path.kappa) / ln
+    # mean class probabilities and latent of the windows ending in each cell
+    sorter = np.argsort(cells)
+    k_of_window = np.full(len(wcell), -1, np.int64)
+    if len(wcell) and len(cells):
+        j = np.searchsorted(cells[sorter], wcell)
+        j = np.minimum(j, len(cells) - 1)
+        hit = cells[sorter][j] == wcell
+        k_of_window[hit] = sorter[j[hit]]
+    sel = k_of_window >= 0
+    psum = np.zeros((len(cells), 3))
+    zsum = np.zeros((len(cells), lat.shape[1] if lat.ndim == 2 else bmap.latent))
+    nwin = np.bincount(k_of_window[sel], minlength=len(cells)).astype(float)
+    if sel.any():
+        np.add.at(psum, k_of_window[sel], probs[sel])
+        np.add.at(zsum, k_of_window[sel], lat[sel])
+    first_probs = probs[0] if len(probs) else np.array([0.0, 0.0, 1.0])
+    first_lat = lat[0] if len(lat) else np.zeros(zsum.shape[1])
+    have = nwin > 0
+    pmean = np.where(have[:, None], psum / np.maximum(nwin, 1)[:, None], first_probs[None, :])
+    zmean = np.where(have[:, None], zsum / np.maximum(nwin, 1)[:, None], first_lat[None, :])
+    cls_k = pmean.argmax(axis=1)
     tol = cfg.match_tolerance_rad
     m = bmap.modes
+    off = bmap._offsets
+    ixs, iys = grid.unflat(cells)
     refs: list[CellRef] = []
-    first_probs = probs[0] if len(probs) else np.array([0.0, 0.0, 1.0])
-    first_lat = lat[0] if len(lat) else np.zeros(bmap.latent)
-    for c in order:
-        a, b = best[c]
-        rth, _ = circular_mean(path.theta[a:b])
-        rka = float(np.mean(path.kappa[a:b]))
-        sel = wcell == c
-        if sel.any():
-            pc = probs[sel].mean(axis=0)
-            zc = lat[sel].mean(axis=0)
-        else:
-            pc, zc = first_probs, first_lat
-        k = int(np.argmax(pc))
-        ix, iy = (int(v) for v in grid.unflat(c))
-        rng = bmap.mode_indices(c)
-        cand = [i for i in rng if int(m["mode_class"][i]) == k]
+    for r in range(len(cells)):
+        cell, k, rth, rka = int(cells[r]), int(cls_k[r]), float(route_th[r]), float(route_ka[r])
+        lo, hi = int(off[cell]), int(off[cell + 1])
         ref = None
-        if cand:
-            d = angle_diff(m["mode_theta"][cand], rth)
-            j = int(np.argmin(d))
-            if d[j] <= tol:
-                i = cand[j]
-                ref = CellRef(ix, iy, CLASSES[k], float(m["mode_theta"][i]), float(m["mode_kappa"][i]),
-                              tuple(float(v) for v in m["mode_z"][i]), float(m["mode_prior"][i]), 0, rth, rka, True)
+        if hi > lo:
+            same = np.flatnonzero(m["mode_class"][lo:hi] == k) + lo
+            if len(same):
+                d = angle_diff(m["mode_theta"][same], rth)
+                j = int(np.argmin(d))
+                if d[j] <= tol:
+                    i = int(same[j])
+                    ref = CellRef(int(ixs[r]), int(iys[r]), CLASSES[k], float(m["mode_theta"][i]),
+                                  float(m["mode_kappa"][i]), tuple(m["mode_z"][i].tolist()),
+                                  float(m["mode_prior"][i]), 0, rth, rka, True)
         if ref is None:
-            ref = CellRef(ix, iy, CLASSES[k], rth, rka, tuple(float(v) for v in zc), 0.0, 0, rth, rka, False)
+            ref = CellRef(int(ixs[r]), int(iys[r]), CLASSES[k], rth, rka, tuple(zmean[r].tolist()), 0.0, 0,
+                          rth, rka, False)
         refs.append(ref)
     # neighbours of the route inherit the nearest route cell's reference
     radius = int(cfg.near_route_cells)
     near: list[CellRef] = []
     if radius > 0 and refs:
-        on = np.array([grid.flat(r.ix, r.iy) for r in refs], np.int64)
-        on_set = set(on.tolist())
-        cand_cells = set()
-        for c in on:
-            cand_cells.update(int(v) for v in grid.neighbours(int(c), radius))
-        cand_arr = np.array(sorted(cand_cells - on_set), np.int64)
-        if len(cand_arr):
-            cand_arr = cand_arr[grid.valid[cand_arr]]
-        if len(cand_arr):
-            from scipy.spatial import cKDTree
-
-            tree = cKDTree(grid.center(on))
-            _, j = tree.query(grid.center(cand_arr), k=1)
-            cx, cy = grid.unflat(cand_arr)
-            for cell_x, cell_y, jj in zip(cx, cy, j):
-                src = refs[int(jj)]
-                dist = int(max(abs(int(cell_x) - src.ix), abs(int(cell_y) - src.iy)))
-                near.append(CellRef(int(cell_x), int(cell_y), src.cls, src.theta, src.kappa, src.z, src.support,
-                                    dist, src.route_theta, src.route_kappa, src.matched))
-            near.sort(key=lambda r: (r.distance_cells, r.iy, r.ix))
+        d = np.arange(-radius, radius + 1)
+        dx, dy = (v.ravel() for v in np.meshgrid(d, d))
+        cx = (ixs[:, None] + dx[None, :]).ravel()
+        cy = (iys[:, None] + dy[None, :]).ravel()
+        cand = np.unique(grid.flat(cx, cy))
+        cand = cand[cand >= 0]
+        cand = cand[grid.valid[cand] & ~np.isin(cand, cells)]
+        if len(cand):
+            qx, qy = grid.unflat(cand)
+            # nearest route cell by centre distance (ties: the earlier route cell)
+            d2 = (qx[:, None] - ixs[None, :]) ** 2 + (qy[:, None] - iys[None, :]) ** 2
+            j = d2.argmin(axis=1)
+            dist = np.maximum(np.abs(qx - ixs[j]), np.abs(qy - iys[j]))
+            order = np.lexsort((qx, qy, dist))
+            for q in order:
+                src = refs[int(j[q])]
+                near.append(CellRef(int(qx[q]), int(qy[q]), src.cls, src.theta, src.kappa, src.z, src.support,
+                                    int(dist[q]), src.route_theta, src.route_kappa, src.matched))
     t4 = time.perf_counter()
     return RouteReference(
         path=path, cells=refs + near, start=start_xy, goal=(float(goal_xy[0]), float(goal_xy[1])),
