@@ -192,6 +192,7 @@ class ApiContext:
                 "is the localiser running?", "stale_pose",
             )  # fmt: skip
         art, bmap = self.active_bmap(map_id, fmap)
+        from shared.behavioural_map import BehaviouralMapError
         from shared.route_reference import RouteError, route_reference
 
         start = (float(st.pose.x_m), float(st.pose.y_m))
@@ -202,6 +203,11 @@ class ApiContext:
             kind = getattr(exc, "kind", "route")
             status = 404 if kind == "unknown_place" else 422
             raise ApiError(status, str(exc), kind) from None
+        except BehaviouralMapError as exc:  # e.g. built with another classifier than the one installed
+            raise ApiError(
+                409, f"the active behavioural map {art.id} of map {map_id!r} cannot be used: {exc} "
+                f"(POST /maps/{map_id}/behavioural-maps builds a new one)", "stale_bmap",
+            ) from None
         mission_id = f"m-{time.strftime('%H%M%S')}-{secrets.token_hex(4)}"
         mission = rr.to_mission(mission_id, robot_id)
         if not mission.bmap_id:

@@ -29,6 +29,26 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench_api)
 
 
+def ensure_bmap(client: Any, robot_id: str, body: dict[str, Any], timeout: float = 300.0) -> Any:
+    """POST a destination; when the map has no usable behavioural map (409 no_bmap / stale_bmap,
+    e.g. the shipped one was built with another classifier) build one through the API and retry."""
+    r = client.post(f"/robots/{robot_id}/destination", json=body)
+    if r.status_code != 409 or r.json().get("kind") not in ("no_bmap", "stale_bmap"):
+        return r
+    map_id = body.get("map_id") or client.get(f"/robots/{robot_id}/status").json()["map_id"]
+    print(f"{r.json()['detail']}\nbuilding a behavioural map of {map_id} first", file=sys.stderr)
+    job = client.post(f"/maps/{map_id}/behavioural-maps", json={"workers": 1}).json()
+    deadline = time.monotonic() + timeout
+    while True:
+        j = client.get(f"/maps/{map_id}/behavioural-maps/jobs/{job['id']}").json()
+        if j["state"] in ("done", "failed", "cancelled"):
+            break
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    return client.post(f"/robots/{robot_id}/destination", json=body)
+
+
 def _percentile(values: list[float], q: float) -> float:
     import numpy as np
 
@@ -83,7 +103,7 @@ def cmd_bench_api(args: argparse.Namespace) -> int:
                             break
                         time.sleep(0.05)
                     goals = [p.name for p in places[1:]]
-                    r = client.post("/robots/walker1/destination", json={"place": goals[0], "map_id": args.map})
+                    r = ensure_bmap(client, "walker1", {"place": goals[0], "map_id": args.map})
                     if r.status_code != 201:
                         raise CLIError(f"warm-up destination failed: {r.status_code} {r.text[:300]}")
                     missions.wait_for(lambda m: m.mission_id == r.json()["mission_id"], timeout=10)

@@ -45,16 +45,19 @@ def cross_bmap_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from shared.classifier import load_model
     from shared.maps import load_map
 
+    from shared.behavioural_map import model_identity
+
     fmap = load_map("cross")
+    model = load_model("default")
     shipped = default_bmap_path("cross")
     if shipped.is_file():
         try:
-            BehaviouralMap.load(shipped, fmap=fmap)
+            BehaviouralMap.load(shipped, fmap=fmap, model_id=model_identity(model))
             return shipped
         except BehaviouralMapError:
             pass
     out = tmp_path_factory.mktemp("bmap") / "cross.npz"
-    return build_behavioural_map(fmap, load_model("default"), seed=0).save(out)
+    return build_behavioural_map(fmap, model, seed=0).save(out)
 
 
 def install_bmap(store, map_id: str, npz: Path, artefact_id: str = "bmap-test") -> str:

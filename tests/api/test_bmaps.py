@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 
 import psutil
+import pytest
 
 from tests.api.conftest import AUTH
 
@@ -107,3 +108,44 @@ def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, br
             assert client.app.state.ctx.store.check() == []
     finally:
         app.state.ctx.close()
+
+
+def test_bundled_maps_come_with_their_shipped_bmaps_active(client):
+    from shared.behavioural_map import default_bmap_path
+
+    if not default_bmap_path("cross").is_file():
+        pytest.skip("models/bmaps/cross.npz is not shipped in this checkout")
+    for name in ("cross", "povo2Atrium"):
+        if not default_bmap_path(name).is_file():
+            continue
+        info = client.get(f"/maps/{name}/behavioural-maps/active").json()
+        assert info["id"] == f"bmap-{name}-shipped" and info["active"] and info["matches_map"]
+        assert info["summary"]["shipped"] is True
+    # registration happens once: a restart on the same data dir does not duplicate it
+    from services.api.bmap_access import register_bundled
+
+    assert register_bundled(client.app.state.ctx.store) == []
+
+
+def test_new_walls_make_the_bmap_stale(client):
+    """PUT with other walls: the old behavioural map no longer matches and planning says so (409)."""
+    import json
+
+    from shared import map_io
+    from shared.maps import load_map
+    from shared.messages import Pose
+
+    gj = map_io.to_geojson(load_map("cross"))
+    wall = next(f for f in gj["features"] if f["properties"]["kind"] == "obstacle")
+    ring = wall["geometry"]["coordinates"][0]
+    wall["geometry"]["coordinates"][0] = [[x * 0.9 if x < 10 else x, y] for x, y in ring]  # shrink one block
+    r = client.put("/maps/cross", files={"file": ("cross.geojson", json.dumps(gj).encode(), "application/json")},
+                   headers=AUTH)
+    assert r.status_code == 200, r.text
+    rec = client.app.state.ctx.store.get_map("cross")
+    if rec.active_bmap_id is None:
+        pytest.skip("no active behavioural map on cross (nothing shipped)")
+    assert client.get("/maps/cross/behavioural-maps/active").json()["matches_map"] is False
+    client.app.state.ctx.bridge.states.update("walker1", Pose(seq=1, x_m=2.0, y_m=10.0, theta_rad=0.0))
+    r = client.post("/robots/walker1/destination", json={"place": "east"}, headers=AUTH)
+    assert r.status_code == 409 and r.json()["kind"] == "stale_bmap" and "build a new one" in r.json()["detail"]

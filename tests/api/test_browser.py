@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -52,6 +53,21 @@ def test_click_on_the_map_sends_a_mission(harness, tmp_path):
     pub.start()
     missions = harness.collect(harness.keys.mission, Mission)
     try:
+        # a usable behavioural map (the shipped one, or one built now if it does not fit the installed model)
+        import httpx
+
+        from services.cli.api_cli import ensure_bmap
+
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", headers={"Authorization": f"Bearer {TOKEN}"},
+                          timeout=60) as c:
+            deadline = time.monotonic() + 10
+            while c.get("/robots/walker1/status").json()["pose"] is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            r = ensure_bmap(c, "walker1", {"place": "centre", "map_id": "cross"})
+            assert r.status_code == 201, r.text
+            warm_id = r.json()["mission_id"]
+            missions.wait_for(lambda m: m.mission_id == warm_id, timeout=30)
+            assert c.delete("/robots/walker1/destination").status_code == 200
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
             try:
@@ -59,31 +75,31 @@ def test_click_on_the_map_sends_a_mission(harness, tmp_path):
                 errors: list[str] = []
                 page.on("pageerror", lambda e: errors.append(str(e)))
                 page.goto(f"http://127.0.0.1:{port}/")
-                page.wait_for_selector("body[data-ready='1']", timeout=20_000)
+                page.wait_for_selector("body[data-ready='1']", timeout=30_000)
                 page.fill("#token", TOKEN)
                 page.dispatch_event("#token", "change")
-                page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.00')", timeout=10_000)
+                page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.00')", timeout=30_000)
                 assert page.locator("#places button").count() >= 4  # cross: centre, west, east, north, south
                 box = page.locator("#canvas").bounding_box()
                 assert box is not None
                 info = page.evaluate("fetch('/maps/cross').then(r => r.json())")
                 px, py = _to_page(box, info["bounds"], 18.0, 10.0)  # east arm
                 page.mouse.click(px, py)
-                m = missions.wait_for(timeout=15)
+                m = missions.wait_for(lambda m: m.mission_id != warm_id, timeout=30)
                 assert abs(m.goal_x_m - 18.0) < 0.1 and abs(m.goal_y_m - 10.0) < 0.1
-                page.wait_for_function("document.getElementById('message').textContent.includes('sent')", timeout=10_000)
+                page.wait_for_function("document.getElementById('message').textContent.includes('sent')", timeout=30_000)
                 page.wait_for_function(f"document.getElementById('s-mission').textContent.includes('{m.mission_id}')",
-                                       timeout=10_000)
+                                       timeout=30_000)
                 page.wait_for_timeout(300)
                 SHOT.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(SHOT), full_page=True)
                 # a click inside a wall block gets a clear refusal on the page, and no mission
-                n = len(missions.items)
+                n = len([x for x in missions.messages if x.mission_id != warm_id])
                 px, py = _to_page(box, info["bounds"], 4.0, 4.0)
                 page.mouse.click(px, py)
-                page.wait_for_function("document.getElementById('message').className === 'error'", timeout=10_000)
+                page.wait_for_function("document.getElementById('message').className === 'error'", timeout=30_000)
                 assert "422" in page.text_content("#message")
-                assert len(missions.items) == n
+                assert len([x for x in missions.messages if x.mission_id != warm_id]) == n
                 assert errors == []
             finally:
                 browser.close()

@@ -131,11 +131,11 @@ def test_real_bus_bridge_status_and_rejects_foreign_robot_ids(harness, tmp_path)
     harness.start("api", env={"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": "t"}, timeout=90)
     base = f"http://127.0.0.1:{port}"
     k2 = Keys("walker2")
-    harness.publish(harness.keys.pose, Pose(seq=1, x_m=3.0, y_m=10.0, theta_rad=0.0))
-    harness.publish(k2.pose, Pose(robot_id="walker1", seq=1, x_m=99.0, y_m=99.0, theta_rad=0.0))  # key says walker2
-    harness.publish(harness.keys.controller_diag, ControllerDiagnostics(seq=1, mode="idle"))
     deadline = time.monotonic() + 10
-    while True:
+    while True:  # periodic topics: publish until seen (the first samples may precede route propagation)
+        harness.publish(harness.keys.pose, Pose(seq=1, x_m=3.0, y_m=10.0, theta_rad=0.0))
+        harness.publish(k2.pose, Pose(robot_id="walker1", seq=1, x_m=99.0, y_m=99.0, theta_rad=0.0))  # key: walker2
+        harness.publish(harness.keys.controller_diag, ControllerDiagnostics(seq=1, mode="idle"))
         st = httpx.get(f"{base}/robots/walker1/status").json()
         if st["pose"] and st["mode"]:
             break
