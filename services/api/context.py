@@ -212,10 +212,15 @@ class ApiContext:
         mission = rr.to_mission(mission_id, robot_id)
         if not mission.bmap_id:
             mission = mission.model_copy(update={"bmap_id": art.id[:128]})
+        # publish first (the latency that matters), then record; a record that fails withdraws the mission
+        self.bridge.publish_mission(mission)
         route = rr.to_geojson()
         gx, gy = float(mission.goal_x_m), float(mission.goal_y_m)
-        rec = self.store.add_mission(mission_id, robot_id, map_id, art.id, (gx, gy), body.place, route)
-        self.bridge.publish_mission(mission)
+        try:
+            rec = self.store.add_mission(mission_id, robot_id, map_id, art.id, (gx, gy), body.place, route)
+        except Exception:
+            self.bridge.publish_cancel(MissionCancel(robot_id=robot_id, mission_id=mission_id))
+            raise
         return self.mission_out(rec, start=start)
 
     def mission_out(self, rec: Any, start: tuple[float, float] | None = None) -> dict[str, Any]:
