@@ -126,6 +126,7 @@ def train_model(
     rotation = rotation or s.classifier.rotation
     count = paths or s.classifier.train_paths
     t0 = time.perf_counter()
+    c0 = time.process_time()
     fmap = _load_map(map_name)
     path_seed = derive_seed(TRAIN_NS, seed)
     ps = cross_paths(fmap, count, path_seed, workers, progress, use_cache)
@@ -177,6 +178,7 @@ def train_model(
     torch.set_num_threads(max(1, s.classifier.train_threads))
     test = evaluate(clf, ds.windows[te], ds.labels[te])
     total = time.perf_counter() - t0
+    cpu = time.process_time() - c0  # this process only (path-generation workers not included)
     meta = {
         "name": Path(out).name,
         "ds_m": s.windows.ds_m,
@@ -208,7 +210,7 @@ def train_model(
             "net1_epochs_run": len(rep["net1"]),
         },
         "timing_s": {"paths": t_paths, "dataset": t_ds, "train": t_train, "total": total,
-                     "net1": rep["net1_s"], "net2": rep["net2_s"], "finetune": rep["finetune_s"]},
+                     "net1": rep["net1_s"], "net2": rep["net2_s"], "finetune": rep["finetune_s"], "cpu_main_process": cpu},
         "created_unix": int(time.time()),
     }
     save_model(out, net, meta)
@@ -217,7 +219,8 @@ def train_model(
     say(f"model written to {out}")
     return {
         "model": str(out),
-        "seconds": {"total": round(total, 2), "train": round(t_train, 2), "paths": round(t_paths, 2), "dataset": round(t_ds, 2)},
+        "seconds": {"total": round(total, 2), "train": round(t_train, 2), "paths": round(t_paths, 2), "dataset": round(t_ds, 2),
+                    "cpu_main_process": round(cpu, 2)},
         "test_heldout_paths": {"accuracy": test["accuracy"], "rmse": test["rmse"], "confusion": test["confusion"]},
         "label_protocol": labels,
         "protocol": protocol,
@@ -232,7 +235,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         rotation=args.rotation, epochs=args.epochs, workers=args.workers, progress=_progress_enabled(args),
         use_cache=not args.no_cache, log=sys.stderr,
     )
-    print(f"training took {res['seconds']['total']:.1f} s (network training {res['seconds']['train']:.1f} s)",
+    sec = res["seconds"]
+    print(f"training took {sec['total']:.1f} s (network training {sec['train']:.1f} s, paths {sec['paths']:.1f} s; "
+          f"{sec['cpu_main_process']:.1f} s CPU in the main process)",
           file=sys.stdout if not args.json else sys.stderr)
     if args.json:
         _print_json(res)
@@ -312,7 +317,7 @@ def read_track_csv(path: str | Path) -> tuple[list[float], list[float], list[flo
     x: list[float] = []
     y: list[float] = []
     try:
-        fh = p.open(encoding="utf-8", newline="")
+        fh = p.open(encoding="utf-8-sig", newline="")
     except OSError as exc:
         raise CLIError(f"{path}: cannot open ({exc})") from exc
     with fh:
