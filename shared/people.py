@@ -14,7 +14,8 @@ forward speed. Per control step (:meth:`Person.act`):
 3. **Yielding** — the person feels the motor torque τ_m at the handles. Where it opposes
    their effort, with s = min(1, |τ_m| / feel_nm): a yielding person relaxes,
    τ_p ← (1 − yielding · s) τ_p (yielding = 1 lets the wheels be steered entirely); a forcing
-   person pushes harder, τ_p ← (1 + forcing · s) τ_p. A yielding person whose intent is a
+   person pushes harder, τ_p ← (1 + forcing · s) τ_p. Nobody yields into a wall: while
+   keeping the walker off one (see 4.) the person pushes against the torque, τ_p ← (1 + max(forcing, 1) · s) τ_p. A yielding person whose intent is a
    wrong exit is also *persuaded*: the felt opposition accumulates
    (c += yielding · s · dt / convince_s) and at c ≥ 1 they give up their wrong goal and walk
    to the mission goal (their own new path, planned from where they are).
@@ -331,7 +332,10 @@ class Person:
         for e, t in ((el, torque_l), (er, torque_r)):
             if e * t < 0:
                 opposing = True
-                e *= (1.0 - pr.yielding * felt) * (1.0 + pr.forcing * felt)
+                if self.avoiding:  # keeping off a wall: nobody yields into it
+                    e *= 1.0 + max(pr.forcing, 1.0) * felt
+                else:
+                    e *= (1.0 - pr.yielding * felt) * (1.0 + pr.forcing * felt)
             out.append(max(-pr.max_effort_nm, min(pr.max_effort_nm, e)))
         if opposing and pr.intent == "wrong_exit" and not self.convinced and pr.yielding > 0:
             self.conviction += pr.yielding * felt * dt / pr.convince_s

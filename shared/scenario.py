@@ -35,9 +35,10 @@ GOAL_TOLERANCE_M = 0.5
 # start [x, y, θ], goal, wrong exit (of the deviating / forcing profiles) per bundled map
 DEMO_SCENARIOS: dict[str, dict[str, Any]] = {
     # cross: from the west arm, turn left into the north arm; the wrong exit goes straight on (east)
-    "cross": {"start": [3.0, 10.0, 0.0], "goal": [10.0, 16.5], "wrong_goal": [17.0, 10.0]},
-    # Povo 2 atrium: from the west door to the east bay; the wrong exit is the south corridor
-    "povo2Atrium": {"start": [-4.0, 1.1, 0.0], "goal": "east_bay", "wrong_goal": "south_corridor"},
+    "cross": {"start": [4.0, 10.0, 0.0], "goal": [10.0, 16.0], "wrong_goal": [15.5, 10.0]},
+    # Povo 2 atrium: from inside the west door to the east bay; the wrong exit is the south corridor
+    # (the route from the door itself passes a corner at 0.25 m: closer than the walker's footprint)
+    "povo2Atrium": {"start": [-1.5, 1.0, 0.0], "goal": "east_bay", "wrong_goal": "south_corridor"},
 }
 
 

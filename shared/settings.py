@@ -237,6 +237,22 @@ class SimScenario(_Section):
     )
 
 
+class SimScenario(_Section):
+    """One simulated run (HUMANAV_SIM__SCENARIO as JSON): where the person starts, where they go, who they are."""
+
+    map: str | None = Field(None, description="map name or path (None = maps.active)")
+    start: list[float] = Field(..., min_length=2, max_length=3, description="[x, y] or [x, y, θ] start pose (θ None = towards the path)")
+    goal: list[float] | str = Field(..., description="the mission goal: [x, y] or a place name")
+    profile: str = Field("diligent", description="person profile name (sim.profiles / shared/data/people.json)")
+    wrong_goal: list[float] | str | None = Field(None, description="wrong exit for 'wrong_exit' profiles (None = chosen automatically)")
+    seed: int = Field(0, description="person noise seed")
+    yielding: float | None = Field(None, ge=0, le=1, description="override the profile's yielding")
+    start_delay_s: float = Field(0.0, ge=0, description="the person stands still this long after the simulator starts (time to send the destination)")
+    start_file: str | None = Field(
+        None, description="the person also waits until this file exists (the scenario runner creates it once the controller has the mission; at most 60 s)"
+    )
+
+
 class SimSettings(_Section):
     rate_hz: float = Field(100.0, gt=0, description="simulator integration rate (sub-steps of a motor-bridge tick)")
     camera_range_m: float = Field(1.0, gt=0, description="floor camera: markers farther than this from the camera are not seen")

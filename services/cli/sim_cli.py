@@ -355,11 +355,11 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
         now = time.time()
         g = slot.rec.first_event("goal")
         stop = slot.rec.first_event("stop")
-        if g is not None and now - g > 1.0:
-            t_end = g + 1.0
+        if g is not None and now - g > 0.5:
+            t_end = g + 0.5
             break
-        if stop is not None and now - stop > 1.0:
-            t_end = stop + 1.0
+        if stop is not None and now - stop > 0.5:
+            t_end = stop + 0.5
             break
         if now - t_start > timeout:
             t_end = t_start + timeout
@@ -443,6 +443,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         main.start_router()
         main.wait_alive(["router"], timeout=30)
         if registry.get("api").exists() and not args.no_api:
+            import shutil
+
+            shutil.rmtree(out / "api-data", ignore_errors=True)  # a fresh registry: the bundled maps as shipped now
             port = free_port()
             api_env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token,
                        "HUMANAV_API__DATA_DIR": str((out / "api-data").resolve()),
