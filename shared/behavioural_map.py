@@ -13,7 +13,8 @@ Build (:func:`build_behavioural_map`):
    reachable cell on small maps (on large maps at most 200 paths beyond twice the coverage
    target). Each later round aims short paths (:func:`shared.paths.plan_path`, the same
    roadmap + G2 spline, in a process pool when worth it) at the reachable cells that still
-   have fewer than ``min_samples_per_cell`` windows: goal inside the cell, start in a
+   have fewer than ``min_samples_per_cell`` windows (at most one per 3 × 3 block per round:
+   a path ending in a cell also crosses its neighbours): goal inside the cell, start in a
    reachable cell 1.5–5 cells away; 1, 2, 4, … paths per cell per round, sized by what
    earlier aimed paths really left there. Rounds stop when every reachable cell is covered
    or at ``max_rounds`` / ``max_paths``; a cell that no path can end in (every attempt
@@ -712,6 +713,21 @@ def _aimed_pairs(
     return np.asarray(rows, float).reshape(-1, 4), np.asarray(owner, np.int64)
 
 
+def _thin(grid: SquareGrid, cells: np.ndarray, priority: np.ndarray) -> np.ndarray:
+    """Mask of ``cells`` kept greedily (highest priority first) so that no two kept cells are
+    neighbours (Chebyshev distance 1)."""
+    ix, iy = grid.unflat(cells)
+    blocked = np.zeros((grid.ny + 2, grid.nx + 2), bool)
+    keep = np.zeros(len(cells), bool)
+    for i in np.argsort(-priority, kind="stable"):
+        x, y = int(ix[i]) + 1, int(iy[i]) + 1
+        if blocked[y, x]:
+            continue
+        keep[i] = True
+        blocked[y - 1 : y + 2, x - 1 : x + 2] = True
+    return keep
+
+
 def build_behavioural_map(
     fmap: FloorMap,
     model: Any,
@@ -811,6 +827,8 @@ def build_behavioural_map(
                 todo = np.flatnonzero(deficit > 0)
                 if len(todo) == 0 or n_paths >= max_paths:
                     break
+                # a path ending in a cell crosses its neighbours: aim at most one cell per 3 × 3 block
+                todo = todo[_thin(grid, todo, deficit[todo])]
                 # a path ending in a cell leaves ~ (cell side · sqrt(reachable share)) / δs windows there;
                 # once a cell has been aimed at, use what its paths really left
                 guess = np.maximum(2.0, 0.6 * grid.cell_m * np.sqrt(reach.fraction[todo]) / ds)

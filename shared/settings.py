@@ -136,7 +136,7 @@ class BehaviouralMapSettings(_Section):
         1000, ge=0, description="build: windows ending in a cell that already has this many are not classified (0 = no cap)"
     )
     max_paths: int = Field(20000, gt=0, description="build: cap on synthetic paths over all coverage rounds")
-    max_rounds: int = Field(12, ge=1, description="build: cap on coverage rounds (first round random pairs, then paths aimed at uncovered cells)")
+    max_rounds: int = Field(16, ge=1, description="build: cap on coverage rounds (first round random pairs, then paths aimed at uncovered cells)")
     window_stride: int = Field(1, ge=1, description="build: stride between the windows of a path")
     min_mode_windows: int = Field(3, ge=1, description="behaviour modes with fewer windows are dropped")
     min_mode_fraction: float = Field(0.02, ge=0, le=1, description="behaviour modes with a smaller share of their cell's windows are dropped")
