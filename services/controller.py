@@ -216,7 +216,9 @@ class Controller(Service):
         mode = "guiding"
         if conf_fresh:
             assert self.conf is not None
-            eps = self.conf.p(ref.cls)
+            eps = self.conf.p(self._window_class(ref))
+        elif c.law == "baseline":  # the baseline does not use the classifier
+            eps = 0.0
         elif c.safe_behaviour == "max_lambda":
             eps, mode = 0.0, "degraded"
         else:
@@ -255,6 +257,16 @@ class Controller(Service):
         if not (math.isfinite(tl) and math.isfinite(tr)):
             return 0.0, 0.0, {**diag, "mode": "degraded", "reason": "non-finite torque"}
         return float(np.clip(tl, -lim, lim)), float(np.clip(tr, -lim, lim)), {**diag, "mode": mode}
+
+    def _window_class(self, ref) -> str:  # type: ignore[no-untyped-def]
+        """The reference class the classified window is compared with. The behavioural map assigns
+        a window to the cell of its last sample, so with ``epsilon_cell = window`` (default) ε is
+        the confidence in the reference class of the cell where the classified window ended (it
+        trails the walker by about half the smoothing span); ``walker`` = the walker's cell."""
+        if self.settings.controller.epsilon_cell == "walker" or self.conf is None or self.geo is None:
+            return ref.cls
+        wref = self.geo.reference(self.conf.x_m, self.conf.y_m, ref.theta)
+        return wref.cls
 
     def info(self) -> dict[str, str]:
         return {"mode": self.mode, "mission": self.mission.mission_id if self.mission else "", "law": self.settings.controller.law}

@@ -9,6 +9,7 @@ or, when unset, from the first marker sighting (no pose is published before that
 
 from __future__ import annotations
 
+import math
 import threading
 
 from services.base import Service
@@ -33,6 +34,10 @@ class Localiser(Service):
         if s.localiser.initial_pose is not None:
             self.ekf.init(*s.localiser.initial_pose, sigma=0.02)
         self._lock = threading.Lock()
+        w = s.walker
+        self._per_tick = 2 * math.pi * w.rear_wheel_radius_m / w.encoder_ticks_per_rev
+        self._ticks: tuple[int, int] | None = None
+        self._odom_seq = -1
         self._seq = 0
         self._v = 0.0
         self._w = 0.0
@@ -41,12 +46,35 @@ class Localiser(Service):
         self.bus.subscribe(self.keys.markers, MarkerObservation, self.on_marker)
         self.log.info("map %s with %d markers; initial pose %s", fmap.name, len(markers), s.localiser.initial_pose)
 
+    def increments(self, o: Odometry) -> tuple[float, float, float]:
+        """Wheel travel since the last sample used, and its duration. With cumulative encoder
+        ticks a dropped odometry message loses no travel (the next one carries it)."""
+        dl, dr, dt = o.d_left_m, o.d_right_m, o.dt_s
+        if self.settings.localiser.use_ticks and self._ticks is not None and o.seq > self._odom_seq:
+            missed = o.seq - self._odom_seq - 1
+            dl = (o.ticks_left - self._ticks[0]) * self._per_tick
+            dr = (o.ticks_right - self._ticks[1]) * self._per_tick
+            if missed > 0:
+                self.counters.inc("odometry.gaps")
+                dt = o.dt_s * (missed + 1)
+        self._ticks = (o.ticks_left, o.ticks_right)
+        self._odom_seq = max(self._odom_seq, o.seq)
+        return dl, dr, dt
+
     def on_odometry(self, o: Odometry) -> None:
         with self._lock:
-            d, dth = self.ekf.predict(o.d_left_m, o.d_right_m)
-            k = min(1.0, o.dt_s / 0.05)  # light low-pass on the velocities
-            self._v += k * (d / o.dt_s - self._v)
-            self._w += k * (dth / o.dt_s - self._w)
+            if o.seq <= self._odom_seq and self._ticks is not None:
+                if o.seq == 0 or o.seq < self._odom_seq - 50:  # the motor bridge restarted
+                    self.counters.inc("odometry.restarts")
+                    self._ticks, self._odom_seq = None, o.seq - 1
+                else:
+                    self.counters.inc("odometry.out_of_order")
+                    return
+            dl, dr, dt = self.increments(o)
+            d, dth = self.ekf.predict(dl, dr)
+            k = min(1.0, dt / 0.05)  # light low-pass on the velocities
+            self._v += k * (d / dt - self._v)
+            self._w += k * (dth / dt - self._w)
             if not self.ekf.initialised:
                 self.counters.inc("waiting_for_fix")
                 return

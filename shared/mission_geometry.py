@@ -89,13 +89,38 @@ class MissionGeometry:
         dist, i = self.tree.query((x, y))
         return int(i), float(dist)
 
-    def lookahead_heading(self, x: float, y: float, lookahead: float) -> float:
+    def project(self, x: float, y: float) -> tuple[float, float]:
+        """Continuous arc length of the walker's projection on the route, and its distance."""
         i, _ = self.nearest(x, y)
-        j = int(np.searchsorted(self.rs, self.rs[i] + lookahead))
-        j = min(j, len(self.rs) - 1)
-        if j == i or math.hypot(self.rx[j] - x, self.ry[j] - y) < 1e-6:
+        best = (float(self.rs[i]), math.hypot(x - self.rx[i], y - self.ry[i]))
+        for a in (i - 1, i):
+            if a < 0 or a + 1 >= len(self.rx):
+                continue
+            ax, ay, bx, by = self.rx[a], self.ry[a], self.rx[a + 1], self.ry[a + 1]
+            vx, vy = bx - ax, by - ay
+            L2 = vx * vx + vy * vy
+            if L2 < 1e-12:
+                continue
+            t = max(0.0, min(1.0, ((x - ax) * vx + (y - ay) * vy) / L2))
+            px, py = ax + t * vx, ay + t * vy
+            d = math.hypot(x - px, y - py)
+            if d < best[1]:
+                best = (float(self.rs[a] + t * math.sqrt(L2)), d)
+        return best
+
+    def point_at(self, s: float) -> tuple[float, float]:
+        s = min(max(s, 0.0), float(self.rs[-1]))
+        return float(np.interp(s, self.rs, self.rx)), float(np.interp(s, self.rs, self.ry))
+
+    def lookahead_heading(self, x: float, y: float, lookahead: float) -> float:
+        """Heading from the walker to the route point ``lookahead`` metres past its projection
+        (interpolated along the route, so it varies smoothly as the walker moves)."""
+        s, _ = self.project(x, y)
+        px, py = self.point_at(s + lookahead)
+        if math.hypot(px - x, py - y) < 1e-6:
+            i, _ = self.nearest(x, y)
             return float(self.rth[i])
-        return math.atan2(self.ry[j] - y, self.rx[j] - x)
+        return math.atan2(py - y, px - x)
 
     def reference(self, x: float, y: float, theta: float) -> Reference:
         i, dev = self.nearest(x, y)

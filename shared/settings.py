@@ -160,6 +160,7 @@ class ControllerSettings(_Section):
     opposition_time_s: float = Field(0.8, gt=0, description="opposition lasting this long disengages guidance")
     disengage_s: float = Field(5.0, ge=0, description="guidance stays off this long after opposition")
     confidence_timeout_s: float = Field(0.5, gt=0, description="no confidence for this long → safe behaviour")
+    epsilon_cell: Literal["window", "walker"] = Field("window", description="ε = confidence in the reference class of the cell where the classified window ends (window) or of the walker's cell")
     safe_behaviour: Literal["zero", "max_lambda"] = Field("zero", description="on confidence timeout: zero torque, or λ=1")
     pose_timeout_s: float = Field(0.2, gt=0)
     goal_blend_s: float = Field(1.0, ge=0, description="reference blend time after a goal change")
@@ -206,35 +207,7 @@ class LocaliserSettings(_Section):
     jump_threshold_m: float = Field(1.0, gt=0, description="pose jumps larger than this reset the path")
     initial_pose: list[float] | None = Field(None, min_length=3, max_length=3, description="[x, y, θ] start pose; None = from the first marker sighting")
     gate_chi2: float = Field(16.0, gt=0, description="marker fixes with a larger Mahalanobis distance² are rejected")
-
-
-class SimScenario(_Section):
-    """One simulated run (HUMANAV_SIM__SCENARIO as JSON): where the person starts, where they go, who they are."""
-
-    map: str | None = Field(None, description="map name or path (None = maps.active)")
-    start: list[float] = Field(..., min_length=2, max_length=3, description="[x, y] or [x, y, θ] start pose (θ None = towards the path)")
-    goal: list[float] | str = Field(..., description="the mission goal: [x, y] or a place name")
-    profile: str = Field("diligent", description="person profile name (sim.profiles / shared/data/people.json)")
-    wrong_goal: list[float] | str | None = Field(None, description="wrong exit for 'wrong_exit' profiles (None = chosen automatically)")
-    seed: int = Field(0, description="person noise seed")
-    yielding: float | None = Field(None, ge=0, le=1, description="override the profile's yielding")
-    start_delay_s: float = Field(0.0, ge=0, description="the person stands still this long after the simulator starts (time to send the destination)")
-
-
-class SimScenario(_Section):
-    """One simulated run (HUMANAV_SIM__SCENARIO as JSON): where the person starts, where they go, who they are."""
-
-    map: str | None = Field(None, description="map name or path (None = maps.active)")
-    start: list[float] = Field(..., min_length=2, max_length=3, description="[x, y] or [x, y, θ] start pose (θ None = towards the path)")
-    goal: list[float] | str = Field(..., description="the mission goal: [x, y] or a place name")
-    profile: str = Field("diligent", description="person profile name (sim.profiles / shared/data/people.json)")
-    wrong_goal: list[float] | str | None = Field(None, description="wrong exit for 'wrong_exit' profiles (None = chosen automatically)")
-    seed: int = Field(0, description="person noise seed")
-    yielding: float | None = Field(None, ge=0, le=1, description="override the profile's yielding")
-    start_delay_s: float = Field(0.0, ge=0, description="the person stands still this long after the simulator starts (time to send the destination)")
-    start_file: str | None = Field(
-        None, description="the person also waits until this file exists (the scenario runner creates it once the controller has the mission; at most 60 s)"
-    )
+    use_ticks: bool = Field(True, description="dead-reckon from cumulative encoder ticks (a dropped odometry message loses no travel)")
 
 
 class SimScenario(_Section):
