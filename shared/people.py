@@ -347,7 +347,7 @@ class Person:
         v_des = pr.speed_mps / (1.0 + 0.5 * abs(k_c))
         if rem < pr.stop_m or (j == len(p.s) - 1 and end_d < pr.stop_m):
             v_des *= max(0.0, min(rem, end_d) - 0.15) / pr.stop_m
-        if end_d < 0.25 or (rem < 0.2 and end_d < 0.5):
+        if end_d < 0.25 or (rem < 0.2 and end_d < 0.3):
             self.arrived = True
         if self.arrived:
             v_des = 0.0
