@@ -17,9 +17,9 @@ Build (:func:`build_behavioural_map`):
    a path ending in a cell also crosses its neighbours): goal inside the cell, start in a
    reachable cell 1.5–5 cells away; 1, 2, 4, … paths per cell per round, sized by what
    earlier aimed paths really left there. Rounds stop when every reachable cell is covered
-   or at ``max_rounds`` / ``max_paths``; a cell that no path can end in (every attempt
-   failed, no windows) is reported in ``coverage['unplannable_cells']`` and no longer
-   counted as reachable.
+   or at ``max_rounds`` / ``max_paths``; an uncovered cell that smooth paths (almost) never
+   end in (at least 4 aimed paths failed, 3 in 4 or more) is reported in
+   ``coverage['unplannable_cells']`` and no longer counted as reachable.
 3. Every window (n samples, stride ``window_stride``) is classified with the model (windows
    ending in a cell that already has ``max_windows_per_cell`` are skipped) and
    assigned to the cell of its last sample with its class (argmax), its direction of travel
@@ -818,8 +818,9 @@ def build_behavioural_map(
             tries = np.zeros(grid.n_cells, np.int64)  # aimed paths planned per target cell
             gains = np.zeros(grid.n_cells, np.int64)  # windows those rounds added to it
             for r in range(1, max_rounds):
-                # a cell no smooth path can end in (every aimed path failed) is not counted as reachable
-                dead = reachable & (counts == 0) & (fails >= 4)
+                # a cell smooth paths (almost) never end in — aimed paths there keep failing, 3 in 4
+                # or more — is not counted as reachable (reported as unplannable)
+                dead = reachable & (counts < min_samples) & (fails >= 4) & (fails >= 3 * tries)
                 if dead.any():
                     reachable &= ~dead
                     unplannable.extend(int(c) for c in np.flatnonzero(dead))
