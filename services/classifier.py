@@ -9,6 +9,8 @@ single window goes through the model's numpy fast path.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import zenoh
 
@@ -33,6 +35,9 @@ class ClassifierService(Service):
         self.log.info("model %s (n=%d, labels %s)", self.model_id, self.model.n, self.model.label_protocol)
 
     def on_window(self, w: PathWindow) -> None:
+        if time.time() - w.stamp_s > self.settings.controller.confidence_timeout_s:
+            self.counters.inc("stale.window")  # e.g. a backlog after SIGSTOP/SIGCONT: useless to the controller
+            return
         if w.n != self.model.n:
             self.counters.inc("rejected.window.n")
             return

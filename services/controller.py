@@ -90,6 +90,9 @@ class Controller(Service):
         self.bus.subscribe(k.obstacles, DynamicObstacle, self.on_obstacle)
 
     def on_mission(self, m: Mission) -> None:
+        if self.mission is not None and m.mission_id == self.mission.mission_id and m == self.mission:
+            self.counters.inc("mission.duplicate")  # e.g. re-sent for a restarted service: keep state
+            return
         try:
             geo = MissionGeometry(m)
         except ValueError as exc:
@@ -123,7 +126,11 @@ class Controller(Service):
         self.wheels, self.wheels_rx = w, time.monotonic()
 
     def on_confidence(self, c: Confidence) -> None:
-        if time.time() - c.stamp_s > self.settings.controller.confidence_timeout_s:
+        now = time.time()
+        age = now - c.stamp_s
+        if c.odom_stamp_s > 0:  # the confidence is as old as the odometry that completed its window
+            age = max(age, now - c.odom_stamp_s)
+        if age > self.settings.controller.confidence_timeout_s:
             self.counters.inc("stale.confidence")
             return
         self.conf, self.conf_rx = c, time.monotonic()

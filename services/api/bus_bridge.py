@@ -162,6 +162,7 @@ class BusBridge:
         self._pubs: dict[tuple[str, str], Any] = {}
         self._lock = threading.Lock()
         self._decls: list[Any] = []
+        self._active: dict[str, Mission] = {}  # robot → the mission in force (re-sent to restarted services)
 
     @property
     def connected(self) -> bool:
@@ -202,6 +203,14 @@ class BusBridge:
         parts = key.split("/")
         if len(parts) == 4 and parts[0] == PREFIX and parts[2] == "alive":
             self.states.liveliness(parts[1], parts[3], alive)
+            if alive and parts[3] in ("controller", "reconstructor"):
+                # a (re)started controller or reconstructor has no mission: send it the one in force
+                with self._lock:
+                    m = self._active.get(parts[1])
+                if m is not None:
+                    with contextlib.suppress(Exception):
+                        self._publisher(m.robot_id, "mission", Mission).put(m)
+                        self.bus.counters.inc("mission.resent")
 
     def _publisher(self, robot_id: str, which: str, model: type[Message]) -> Any:
         with self._lock:
@@ -212,9 +221,15 @@ class BusBridge:
             return self._pubs[k]
 
     def publish_mission(self, mission: Mission) -> None:
+        with self._lock:
+            self._active[mission.robot_id] = mission
         self._publisher(mission.robot_id, "mission", Mission).put(mission)
 
     def publish_cancel(self, cancel: MissionCancel) -> None:
+        with self._lock:
+            m = self._active.get(cancel.robot_id)
+            if m is not None and cancel.mission_id in (m.mission_id, "*"):
+                self._active.pop(cancel.robot_id, None)
         self._publisher(cancel.robot_id, "mission_cancel", MissionCancel).put(cancel)
 
     def close(self) -> None:

@@ -53,7 +53,7 @@ class MotorBridge(Service):
         self.state = "idle"
         self._odom_sent: deque[tuple[int, float]] = deque(maxlen=4096)  # (seq, monotonic)
         self._odom_sent_map: dict[int, float] = {}
-        self.latencies_ms: deque[float] = deque(maxlen=100_000)
+        self.latencies_ms: deque[float] = deque(maxlen=5_000)
         self.rejected = 0
         self._last_matched = -1
         self.matched = 0
