@@ -223,7 +223,7 @@ class Controller(Service):
         mode = "guiding"
         if conf_fresh:
             assert self.conf is not None
-            eps = self.conf.p(self._window_class(ref))
+            eps = sum(self.conf.p(k) for k in self._window_classes(ref))
         elif c.law == "baseline":  # the baseline does not use the classifier
             eps = 0.0
         elif c.safe_behaviour == "max_lambda":
@@ -265,15 +265,32 @@ class Controller(Service):
             return 0.0, 0.0, {**diag, "mode": "degraded", "reason": "non-finite torque"}
         return float(np.clip(tl, -lim, lim)), float(np.clip(tr, -lim, lim)), {**diag, "mode": mode}
 
-    def _window_class(self, ref) -> str:  # type: ignore[no-untyped-def]
-        """The reference class the classified window is compared with. The behavioural map assigns
-        a window to the cell of its last sample, so with ``epsilon_cell = window`` (default) ε is
-        the confidence in the reference class of the cell where the classified window ended (it
-        trails the walker by about half the smoothing span); ``walker`` = the walker's cell."""
-        if self.settings.controller.epsilon_cell == "walker" or self.conf is None or self.geo is None:
-            return ref.cls
-        wref = self.geo.reference(self.conf.x_m, self.conf.y_m, ref.theta)
-        return wref.cls
+    def _window_classes(self, ref) -> tuple[str, ...]:  # type: ignore[no-untyped-def]
+        """The reference class(es) the classified window is compared with; ε = Σ p(c) over them.
+
+        The behavioural map assigns a window to the cell of its last sample, so with
+        ``epsilon_cell = window`` (default) the reference is that of the cell where the classified
+        window ended (it trails the walker by about half the smoothing span); ``walker`` = the
+        walker's cell. With ``ambiguous_band`` a reference whose own turn over a window,
+        Δθ* = κ*·(n−1)·δs, lies in the geometric labels' ambiguous band (between
+        ``windows.straight_threshold_rad`` and ``windows.turn_threshold_rad``) accepts both the
+        turn and straight: such a window is neither class by the labels' own definition."""
+        c = self.settings.controller
+        wref = ref
+        if c.epsilon_cell == "window" and self.conf is not None and self.geo is not None:
+            wref = self.geo.reference(self.conf.x_m, self.conf.y_m, ref.theta)
+        if not c.ambiguous_band:
+            return (wref.cls,)
+        w = self.settings.windows
+        dth = wref.kappa * (w.n - 1) * w.ds_m
+        out = {wref.cls}
+        if abs(dth) < w.turn_threshold_rad:
+            out.add("straight")
+        if dth > w.straight_threshold_rad:
+            out.add("left")
+        if dth < -w.straight_threshold_rad:
+            out.add("right")
+        return tuple(sorted(out))
 
     def info(self) -> dict[str, str]:
         return {"mode": self.mode, "mission": self.mission.mission_id if self.mission else "", "law": self.settings.controller.law}

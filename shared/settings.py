@@ -161,6 +161,7 @@ class ControllerSettings(_Section):
     disengage_s: float = Field(5.0, ge=0, description="guidance stays off this long after opposition")
     confidence_timeout_s: float = Field(0.5, gt=0, description="no confidence for this long → safe behaviour")
     epsilon_cell: Literal["window", "walker"] = Field("window", description="ε = confidence in the reference class of the cell where the classified window ends (window) or of the walker's cell")
+    ambiguous_band: bool = Field(True, description="a reference turn within the labels' ambiguous band accepts turn and straight (ε = sum)")
     safe_behaviour: Literal["zero", "max_lambda"] = Field("zero", description="on confidence timeout: zero torque, or λ=1")
     pose_timeout_s: float = Field(0.2, gt=0)
     goal_blend_s: float = Field(1.0, ge=0, description="reference blend time after a goal change")
