@@ -160,9 +160,11 @@ class Controller(Service):
 
     # ------------------------------------------------------------------ law
     def step(self, now: float) -> None:
-        with self._lock:
-            out = self._compute(now)
-        tl, tr, diag = out
+        with self._lock:  # the pose callback and the tick may both step: keep seq and order strict
+            self._step(now)
+
+    def _step(self, now: float) -> None:
+        tl, tr, diag = self._compute(now)
         self.last_torque = (tl, tr)
         rid = self.keys.robot_id
         pose = self.pose
