@@ -910,10 +910,9 @@ def plot_behavioural_map(bmap: BehaviouralMap, fmap: FloorMap, ax: Any = None, r
     with its per-cell reference headings in black."""
     import matplotlib.pyplot as plt
     from matplotlib.colors import to_rgba
-    from matplotlib.patches import Patch, PathPatch
-    from matplotlib.path import Path as MplPath
+    from matplotlib.patches import Patch
 
-    from shared.map_io import plot_map
+    from shared.map_io import add_polygon_patches, plot_map
 
     if ax is None:
         _, ax = plt.subplots(figsize=(8, 8))
@@ -936,17 +935,7 @@ def plot_behavioural_map(bmap: BehaviouralMap, fmap: FloorMap, ax: Any = None, r
         for cell, geom in zip(cells, free_parts):  # each cell's free part: the square minus walls
             share = bmap.class_counts[cell, dom[cell]] / tot[cell]
             colour = to_rgba(CLASS_COLOURS[CLASSES[dom[cell]]], alpha=0.15 + 0.35 * share)
-            for poly in shapely.get_parts(geom):
-                if poly.geom_type != "Polygon" or poly.is_empty:
-                    continue
-                verts: list[Any] = []
-                codes: list[int] = []
-                for ring in (poly.exterior, *poly.interiors):
-                    c = np.asarray(ring.coords)
-                    verts.extend(c)
-                    codes.extend([MplPath.MOVETO] + [MplPath.LINETO] * (len(c) - 2) + [MplPath.CLOSEPOLY])
-                ax.add_patch(PathPatch(MplPath(np.asarray(verts), codes), facecolor=colour,
-                                       edgecolor=(0, 0, 0, 0.15), linewidth=0.3, zorder=2))
+            add_polygon_patches(ax, geom, facecolor=colour, edgecolor=(0, 0, 0, 0.15), linewidth=0.3, zorder=2)
     m = bmap.modes
     # the (up to) three most likely modes of each cell, arrows from the cell centre
     rank = np.arange(bmap.n_modes) - bmap._offsets[m["mode_cell"]] if bmap.n_modes else np.zeros(0, np.int64)

@@ -995,6 +995,23 @@ def bundled_dir() -> Path:
 
 
 # ---------------------------------------------------------------------- plotting
+def add_polygon_patches(ax: Any, geom: Any, **kw: Any) -> None:
+    """Draw every polygon of a shapely geometry (holes included) as a matplotlib patch."""
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path as MplPath
+
+    for poly in shapely.get_parts(geom):
+        if poly.geom_type != "Polygon" or poly.is_empty:
+            continue
+        verts: list[Any] = []
+        codes: list[int] = []
+        for ring in (poly.exterior, *poly.interiors):
+            c = np.asarray(ring.coords)
+            verts.extend(c)
+            codes.extend([MplPath.MOVETO] + [MplPath.LINETO] * (len(c) - 2) + [MplPath.CLOSEPOLY])
+        ax.add_patch(PathPatch(MplPath(np.asarray(verts), codes), **kw))
+
+
 def plot_map(
     fmap: FloorMap,
     ax: Any = None,
@@ -1009,23 +1026,12 @@ def plot_map(
     light grey, danger zones red hatched, places as labelled blue dots, markers as labelled orange squares with a heading tick.
     """
     import matplotlib.pyplot as plt
-    from matplotlib.patches import PathPatch
-    from matplotlib.path import Path as MplPath
 
     if ax is None:
         _, ax = plt.subplots(figsize=(7, 7))
 
     def patch(geom: Any, **kw: Any) -> None:
-        for poly in shapely.get_parts(geom):
-            if poly.geom_type != "Polygon" or poly.is_empty:
-                continue
-            verts: list[Any] = []
-            codes: list[int] = []
-            for ring in (poly.exterior, *poly.interiors):
-                c = np.asarray(ring.coords)
-                verts.extend(c)
-                codes.extend([MplPath.MOVETO] + [MplPath.LINETO] * (len(c) - 2) + [MplPath.CLOSEPOLY])
-            ax.add_patch(PathPatch(MplPath(np.asarray(verts), codes), **kw))
+        add_polygon_patches(ax, geom, **kw)
 
     minx, miny, maxx, maxy = fmap.bounds
     if fmap.obstacles:
