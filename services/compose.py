@@ -51,7 +51,7 @@ PUBLISHES: dict[str, tuple[str, ...]] = {
     "api": ("mission", "mission_cancel"),
 }
 #: service → Keys attribute names of the queryables it may declare (and reply on).
-QUERYABLES: dict[str, tuple[str, ...]] = {"classifier": ("classify",)}
+QUERYABLES: dict[str, tuple[str, ...]] = {"classifier": ("classify",), "localiser": ("pose_history",)}
 #: topics no deployed service publishes (perception / test tools): nobody may put them here.
 UNOWNED: tuple[str, ...] = ("obstacles",)
 #: read-only user: ``humanav ps`` / ``health`` from the host, a router-to-router peer.

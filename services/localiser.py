@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
+
+import zenoh
 
 from services.base import Service
 from shared.localisation import EKFParams, MarkerEKF
-from shared.messages import MarkerObservation, Odometry, Pose
+from shared.messages import MarkerObservation, Odometry, Pose, PoseHistory, encode
 
 
 class Localiser(Service):
@@ -41,7 +44,10 @@ class Localiser(Service):
         self._seq = 0
         self._v = 0.0
         self._w = 0.0
+        self.history: deque[tuple[float, float, float, float]] = deque()
         self.pub = self.bus.publisher(self.keys.pose, Pose)
+        q = self.bus.session.declare_queryable(self.keys.pose_history, self.on_history_query)
+        self.bus._decls.append(q)
         self.bus.subscribe(self.keys.odometry, Odometry, self.on_odometry)
         self.bus.subscribe(self.keys.markers, MarkerObservation, self.on_marker)
         self.log.info("map %s with %d markers; initial pose %s", fmap.name, len(markers), s.localiser.initial_pose)
@@ -83,11 +89,26 @@ class Localiser(Service):
             seq = self._seq
             self._seq += 1
             v, w = self._v, self._w
-        self.pub.put(
-            Pose(robot_id=self.keys.robot_id, seq=seq, x_m=x, y_m=y, theta_rad=th, cov=cov,
-                 v_mps=max(-20.0, min(20.0, v)), omega_rps=max(-50.0, min(50.0, w)),
-                 odom_seq=o.seq, odom_stamp_s=o.stamp_s)
-        )  # fmt: skip
+        pose = Pose(robot_id=self.keys.robot_id, seq=seq, x_m=x, y_m=y, theta_rad=th, cov=cov,
+                    v_mps=max(-20.0, min(20.0, v)), omega_rps=max(-50.0, min(50.0, w)),
+                    odom_seq=o.seq, odom_stamp_s=o.stamp_s)  # fmt: skip
+        self.pub.put(pose)
+        with self._lock:
+            h = self.history
+            if not h or math.hypot(x - h[-1][1], y - h[-1][2]) >= 0.02:  # thin: ≥ 2 cm apart
+                h.append((pose.stamp_s, x, y, th))
+            horizon = pose.stamp_s - self.settings.localiser.history_s
+            while h and h[0][0] < horizon:
+                h.popleft()
+
+    def on_history_query(self, query: zenoh.Query) -> None:
+        """Recent poses (``localiser.history_s``), so a restarted reconstructor refills its path at once."""
+        with self._lock:
+            h = list(self.history)
+        msg = PoseHistory(robot_id=self.keys.robot_id, t_s=[p[0] for p in h], x_m=[p[1] for p in h],
+                          y_m=[p[2] for p in h], theta_rad=[p[3] for p in h])  # fmt: skip
+        query.reply(self.keys.pose_history, encode(msg))
+        self.counters.inc("received.pose/history")
 
     def on_marker(self, m: MarkerObservation) -> None:
         with self._lock:

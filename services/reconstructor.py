@@ -12,7 +12,7 @@ import math
 import threading
 
 from services.base import Service
-from shared.messages import Mission, MissionCancel, PathWindow, Pose
+from shared.messages import DecodeError, Mission, MissionCancel, PathWindow, Pose, PoseHistory, decode
 
 
 class Reconstructor(Service):
@@ -29,9 +29,37 @@ class Reconstructor(Service):
         self.seq = 0
         self.resets = 0
         self.pub = self.bus.publisher(self.keys.window, PathWindow)
+        self.prefill()
         self.bus.subscribe(self.keys.pose, Pose, self.on_pose)
         self.bus.subscribe(self.keys.mission, Mission, self.on_mission)
         self.bus.subscribe(self.keys.mission_cancel, MissionCancel, self.on_cancel)
+
+    def prefill(self) -> None:
+        """After a (re)start, rebuild the live path from the localiser's recent poses, so guidance
+        does not wait for n·δs of new walking. Skipped when no localiser answers."""
+        try:
+            replies = list(self.bus.session.get(self.keys.pose_history, timeout=1.0))
+        except Exception as exc:  # noqa: BLE001
+            self.log.info("no pose history (%s)", exc)
+            return
+        for r in replies:
+            if r.ok is None:
+                continue
+            try:
+                h = decode(r.ok.payload.to_bytes(), PoseHistory)
+            except DecodeError:
+                self.counters.inc("rejected.pose/history")
+                continue
+            if h.robot_id != self.keys.robot_id:
+                self.counters.inc("rejected.pose/history")
+                continue
+            with self._lock:
+                for t, x, y, th in zip(h.t_s, h.x_m, h.y_m, h.theta_rad, strict=True):
+                    self.rec.push(t, x, y, th)
+                    self.last_xy = (x, y)
+            self.counters.inc("prefilled")
+            self.log.info("path refilled from %d recent poses", len(h.t_s))
+            return
 
     def reset(self, why: str) -> None:
         self.rec.reset()

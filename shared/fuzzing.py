@@ -39,6 +39,7 @@ def example(model: type[Message], robot_id: str = "walker1") -> Message:
         M.MotorState: dict(seq=1, state="ok", driver="sim", applied_left_nm=1.0, applied_right_nm=-1.0),
         M.MarkerObservation: dict(marker_id=21, dx_m=0.3, dy_m=-0.1, dtheta_rad=0.2),
         M.Pose: dict(seq=1, x_m=1.0, y_m=2.0, theta_rad=0.3, v_mps=0.5),
+        M.PoseHistory: dict(t_s=[1.0, 2.0], x_m=[0.0, 0.1], y_m=[0.0, 0.0], theta_rad=[0.0, 0.0]),
         M.PathWindow: dict(seq=1, n=12, features=[0.0] * 60, s_m=3.0, t_s=1.0, x_m=1.0, y_m=2.0),
         M.Confidence: dict(seq=1, p_left=0.2, p_right=0.3, p_straight=0.5, latent=[0.0] * 5),
         M.ClassifyRequest: dict(n=12, windows=[[0.0] * 60, [1.0] * 60]),

@@ -11,6 +11,7 @@ Keys are shaped ``humanav/<robot_id>/<topic>``; liveliness tokens are
 | ``motor/state`` | MotorState | motor-bridge |
 | ``markers`` | MarkerObservation | motor-bridge (sim camera) / camera driver |
 | ``pose`` | Pose | localiser |
+| ``pose/history`` (queryable) | → PoseHistory | localiser |
 | ``window`` | PathWindow | reconstructor |
 | ``confidence`` | Confidence | classifier |
 | ``classify`` (queryable) | ClassifyRequest → ClassifyReply | classifier |
@@ -78,6 +79,10 @@ class Keys:
     @property
     def pose(self) -> str:
         return self._k("pose")
+
+    @property
+    def pose_history(self) -> str:
+        return self._k("pose/history")
 
     @property
     def window(self) -> str:
@@ -151,7 +156,7 @@ class Keys:
     def all_data_keys(self) -> dict[str, str]:
         """topic name → key-expression for every data topic (ACL generation, fuzzing)."""
         names = [
-            "odometry", "wheels", "motor_state", "markers", "pose", "window", "confidence",
+            "odometry", "wheels", "motor_state", "markers", "pose", "pose_history", "window", "confidence",
             "classify", "steering", "controller_diag", "mission", "mission_cancel", "obstacles", "sim_person", "sim_event",
         ]  # fmt: skip
         return {n: getattr(self, n) for n in names}

@@ -141,6 +141,22 @@ class Pose(Message):
     odom_stamp_s: NonNeg = 0.0
 
 
+class PoseHistory(Message):
+    """The localiser's recent poses (reply of the ``pose/history`` queryable), oldest first."""
+
+    MAX_BYTES: ClassVar[int] = 4 * DEFAULT_MAX_BYTES
+    t_s: list[NonNeg] = Field(max_length=20000)
+    x_m: list[Finite] = Field(max_length=20000)
+    y_m: list[Finite] = Field(max_length=20000)
+    theta_rad: list[Finite] = Field(max_length=20000)
+
+    @model_validator(mode="after")
+    def _lengths(self) -> PoseHistory:
+        if not (len(self.t_s) == len(self.x_m) == len(self.y_m) == len(self.theta_rad)):
+            raise ValueError("t_s, x_m, y_m and theta_rad differ in length")
+        return self
+
+
 # ----------------------------------------------------------------------------- reconstructor
 class PathWindow(Message):
     """The latest window of the live path: 5×n features, row-major ([x…], [y…], [cos…], [sin…], [κ…])."""
@@ -326,7 +342,7 @@ class SimEvent(Message):
 
 
 ALL_MESSAGES: tuple[type[Message], ...] = (
-    Heartbeat, ServiceStatus, Odometry, WheelState, MotorState, MarkerObservation, Pose, PathWindow,
+    Heartbeat, ServiceStatus, Odometry, WheelState, MotorState, MarkerObservation, Pose, PoseHistory, PathWindow,
     Confidence, ClassifyRequest, ClassifyReply, Mission, MissionCancel, DynamicObstacle,
     SteeringCommand, ControllerDiagnostics, PersonState, SimEvent,
 )  # fmt: skip

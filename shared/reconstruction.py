@@ -85,6 +85,7 @@ class PathReconstructor:
         order = int(w.smooth_order if smooth_order is None else smooth_order)
         self.max_gap = float(w.max_gap_m if max_gap is None else max_gap)
         self.max_dt = float(w.max_dt_s if max_dt is None else max_dt)
+        self.pause_m = max(5 * self.min_step, 0.25)
         if self.n < 2 or self.ds <= 0 or self.min_step < 0 or self.max_gap <= 0 or self.max_dt <= 0:
             raise ReconstructionError(
                 f"invalid parameters: n={self.n}, ds={self.ds}, min_step={self.min_step}, max_gap={self.max_gap}, max_dt={self.max_dt}"
@@ -156,7 +157,8 @@ class PathReconstructor:
         if t < lt:
             return 0  # out of order: ignore
         d = math.hypot(x - lx, y - ly)
-        if d > self.max_gap or t - lt > self.max_dt:
+        # a long silence only restarts the path if the walker moved meanwhile (a pause keeps it)
+        if d > self.max_gap or (t - lt > self.max_dt and d > self.pause_m):
             self.resets += 1
             self._start(t, x, y)
             return 0

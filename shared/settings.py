@@ -208,6 +208,7 @@ class LocaliserSettings(_Section):
     jump_threshold_m: float = Field(1.0, gt=0, description="pose jumps larger than this reset the path")
     initial_pose: list[float] | None = Field(None, min_length=3, max_length=3, description="[x, y, θ] start pose; None = from the first marker sighting")
     gate_chi2: float = Field(16.0, gt=0, description="marker fixes with a larger Mahalanobis distance² are rejected")
+    history_s: float = Field(10.0, ge=0, description="recent poses kept for the pose/history queryable (a restarted reconstructor refills from it)")
     use_ticks: bool = Field(True, description="dead-reckon from cumulative encoder ticks (a dropped odometry message loses no travel)")
 
 

@@ -43,7 +43,7 @@ class MotorBridge(Service):
         self.driver: Driver = make_driver(self.settings)
         self._lock = threading.Lock()
         self._cmd: SteeringCommand | None = None
-        self._cmd_rx = 0.0  # monotonic receive time of the accepted command
+        self._cmd_rx = 0.0  # monotonic time of the accepted command's creation (receipt − transit)
         self._last_seq = -1
         self._ctrl_alive = False
         self._ctrl_hb = -math.inf
@@ -105,7 +105,9 @@ class MotorBridge(Service):
                 return self.reject("replayed")
             self._last_seq = cmd.seq
             self._cmd = cmd
-            self._cmd_rx = rx
+            # freshness counts from the command's own stamp (its transit time is already spent),
+            # so "no fresh command for watchdog_s" holds from the controller's last publication
+            self._cmd_rx = rx - max(0.0, min(age, m.watchdog_s))
             if cmd.odom_seq > self._last_matched:
                 sent = self._odom_sent_map.pop(cmd.odom_seq, None)
                 if sent is not None:

@@ -47,8 +47,13 @@ class _RecordingBus:
 
         class Session:
             def declare_queryable(self, key: str, cb: Any) -> Any:
-                outer.subs.add((key, "ClassifyRequest"))
+                # only ``classify`` reads a request payload; ``pose/history`` takes none
+                if key == KEYS.classify:
+                    outer.subs.add((key, "ClassifyRequest"))
                 return self
+
+            def get(self, key: str, **kw: Any) -> list[Any]:  # the reconstructor's pose-history refill
+                return []
 
             def declare_subscriber(self, key: str, cb: Any) -> Any:
                 return self

@@ -90,7 +90,7 @@ def test_close_points_dropped_and_memory_bounded() -> None:
     assert w is not None and abs(w.features[4]).max() < 1e-6
 
 
-def test_jump_and_pause_restart_the_path() -> None:
+def test_jump_and_silent_move_restart_the_path_but_a_pause_does_not() -> None:
     rec = PathReconstructor()
     for i in range(40):
         rec.push(i * 0.1, i * 0.1, 0.0)
@@ -99,7 +99,10 @@ def test_jump_and_pause_restart_the_path() -> None:
     assert rec.resets == 1 and rec.latest() is None
     for i in range(40):
         rec.push(5 + i * 0.1, 50 + i * 0.1, 0.0)
-    rec.push(100.0, 54.1, 0.0)  # a long pause
+    before = rec.latest()
+    rec.push(100.0, 54.0, 0.0)  # a long pause in place keeps the path (a person who stops and goes on)
+    assert rec.resets == 1 and rec.latest() is not None and rec.latest().s > before.s  # continued
+    rec.push(200.0, 55.2, 0.0)  # a long silence after which the walker is elsewhere: restart
     assert rec.resets == 2
     rec.reset()
     assert rec.latest() is None and rec.arc_length == 0
