@@ -30,8 +30,7 @@ class ClassifierService(Service):
         self.seq = 0
         self.pub = self.bus.publisher(self.keys.confidence, Confidence)
         self.bus.subscribe(self.keys.window, PathWindow, self.on_window)
-        self.queryable = self.bus.session.declare_queryable(self.keys.classify, self.on_query)
-        self.bus._decls.append(self.queryable)
+        self.bus.queryable(self.keys.classify, self.on_query)
         self.log.info("model %s (n=%d, labels %s)", self.model_id, self.model.n, self.model.label_protocol)
 
     def on_window(self, w: PathWindow) -> None:

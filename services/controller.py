@@ -24,7 +24,6 @@ import numpy as np
 from services.base import Service
 from shared.control_law import BaselineGains, ErrorDifferentiator, Gains, baseline_torque, behavioural_torque
 from shared.messages import (
-    CellReference,
     Confidence,
     ControllerDiagnostics,
     DynamicObstacle,
@@ -236,22 +235,15 @@ class Controller(Service):
         lim = c.torque_limit_nm
         if c.law == "baseline":
             look = geo.lookahead_heading(x, y, self.bgains.lookahead_m)
-            e_l = wrap(look - (th + wheels.alpha_left_rad))
-            e_r = wrap(look - (th + wheels.alpha_right_rad))
-            rates = self.bdiff.update(now, (e_l, e_r, 0.0, 0.0))
             tl, tr, e_l, e_r = baseline_torque(theta=th, alpha_left=wheels.alpha_left_rad, alpha_right=wheels.alpha_right_rad,
                                                heading_to_path=look, deviation=ref.deviation, gains=self.bgains,
-                                               rates=(rates[0], rates[1]), limit=lim)  # fmt: skip
+                                               diff=self.bdiff, t=now, limit=lim)  # fmt: skip
             diag.update(epsilon=eps, e_beta_left_rad=e_l, e_beta_right_rad=e_r, reason="baseline")
             diag["lambda"] = 1.0
         else:
             law = behavioural_torque(theta=th, v=v, alpha_left=wheels.alpha_left_rad, alpha_right=wheels.alpha_right_rad,
                                      theta_ref=ref.theta, kappa_ref=ref.kappa, epsilon=eps, gains=self.gains,
-                                     wheelbase=w.wheelbase_m, track=w.track_m, limit=lim)  # fmt: skip
-            rates = self.diff.update(now, (law.e_alpha_left, law.e_alpha_right, law.e_beta_left, law.e_beta_right))
-            law = behavioural_torque(theta=th, v=v, alpha_left=wheels.alpha_left_rad, alpha_right=wheels.alpha_right_rad,
-                                     theta_ref=ref.theta, kappa_ref=ref.kappa, epsilon=eps, gains=self.gains,
-                                     wheelbase=w.wheelbase_m, track=w.track_m, rates=rates, limit=lim)  # fmt: skip
+                                     wheelbase=w.wheelbase_m, track=w.track_m, diff=self.diff, t=now, limit=lim)  # fmt: skip
             tl, tr = law.torque_left, law.torque_right
             diag.update(epsilon=eps, e_alpha_left_rad=law.e_alpha_left, e_alpha_right_rad=law.e_alpha_right,
                         e_beta_left_rad=law.e_beta_left, e_beta_right_rad=law.e_beta_right)  # fmt: skip

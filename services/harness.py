@@ -11,10 +11,9 @@ The pytest fixture ``harness`` (tests/conftest.py) yields one per test. Everythi
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
@@ -195,16 +194,3 @@ def wait_until(pred: Callable[[], bool], timeout: float = 5.0, interval: float =
             return True
         time.sleep(interval)
     return pred()
-
-
-def drain(q: queue.Queue[Any]) -> list[Any]:
-    out = []
-    while True:
-        try:
-            out.append(q.get_nowait())
-        except queue.Empty:
-            return out
-
-
-def ensure_iterable(x: str | Iterable[str]) -> list[str]:
-    return [x] if isinstance(x, str) else list(x)

@@ -46,8 +46,7 @@ class Localiser(Service):
         self._w = 0.0
         self.history: deque[tuple[float, float, float, float]] = deque()
         self.pub = self.bus.publisher(self.keys.pose, Pose)
-        q = self.bus.session.declare_queryable(self.keys.pose_history, self.on_history_query)
-        self.bus._decls.append(q)
+        self.bus.queryable(self.keys.pose_history, self.on_history_query)
         self.bus.subscribe(self.keys.odometry, Odometry, self.on_odometry)
         self.bus.subscribe(self.keys.markers, MarkerObservation, self.on_marker)
         self.log.info("map %s with %d markers; initial pose %s", fmap.name, len(markers), s.localiser.initial_pose)

@@ -938,6 +938,20 @@ def _multipart(data: bytes, map_id: str | None = None, filename: str = "map.geoj
     return b"\r\n".join(parts) + b"\r\n--B--\r\n", "multipart/form-data; boundary=B"
 
 
+def _safety_api_env(tmp: Path, extra: dict[str, str] | None = None) -> tuple[Path, int, str, dict[str, str], dict[str, str]]:
+    """Data dir, port, base URL, auth header and environment of an API process for the kill -9 trials
+    (small behavioural-map builds so a build job is killable mid-way)."""
+    from services.launcher import free_port
+
+    data_dir = tmp / "data"
+    port = free_port()
+    token = "safety-token"
+    env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token, "HUMANAV_API__DATA_DIR": str(data_dir),
+           "HUMANAV_LOG_LEVEL": "WARNING", "HUMANAV_BMAP__MAX_PATHS": "150", "HUMANAV_BMAP__MAX_ROUNDS": "1",
+           **(extra or {})}  # fmt: skip
+    return data_dir, port, f"http://127.0.0.1:{port}", {"Authorization": f"Bearer {token}"}, env
+
+
 def api_kill_trials(trials: int, *, seed: int = 0, max_delay_s: float = 1.5, tmp: Path,
                     log: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
     """kill -9 of the real api process at random moments during mutating requests (upload, replace, patch,
@@ -948,19 +962,11 @@ def api_kill_trials(trials: int, *, seed: int = 0, max_delay_s: float = 1.5, tmp
     import httpx
 
     from services.harness import Harness
-    from services.launcher import free_port
     from shared.messages import Pose
 
     log = log or (lambda s: None)
     rng = random.Random(seed)
-    data_dir = tmp / "data"
-    port = free_port()
-    token = "safety-token"
-    base = f"http://127.0.0.1:{port}"
-    auth = {"Authorization": f"Bearer {token}"}
-    env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token, "HUMANAV_API__DATA_DIR": str(data_dir),
-           "HUMANAV_LOG_LEVEL": "WARNING", "HUMANAV_BMAP__MAX_PATHS": "150", "HUMANAV_BMAP__MAX_ROUNDS": "1",
-           "HUMANAV_API__POSE_MAX_AGE_S": "0"}  # fmt: skip
+    data_dir, port, base, auth, env = _safety_api_env(tmp, {"HUMANAV_API__POSE_MAX_AGE_S": "0"})
     ops = ("upload", "replace", "patch", "delete", "destination", "build")
     out: dict[str, Any] = {"trials": 0, "inconsistent": 0, "problems": [], "ops": {}, "api_restart_failures": 0,
                            "kill_delays_s": []}  # fmt: skip
@@ -1099,17 +1105,10 @@ def build_kill_trials(trials: int, *, seed: int = 0, tmp: Path, log: Callable[[s
 
     from services.api.store import Store
     from services.harness import Harness
-    from services.launcher import free_port
 
     log = log or (lambda s: None)
     rng = random.Random(seed)
-    data_dir = tmp / "data"
-    port = free_port()
-    token = "safety-token"
-    base = f"http://127.0.0.1:{port}"
-    auth = {"Authorization": f"Bearer {token}"}
-    env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token, "HUMANAV_API__DATA_DIR": str(data_dir),
-           "HUMANAV_LOG_LEVEL": "WARNING", "HUMANAV_BMAP__MAX_PATHS": "150", "HUMANAV_BMAP__MAX_ROUNDS": "1"}  # fmt: skip
+    data_dir, port, base, auth, env = _safety_api_env(tmp)
     out: dict[str, Any] = {"trials": 0, "inconsistent": 0, "problems": [], "killed_running": 0, "completed_before_kill": 0,
                            "api_died": 0, "kill_delays_s": []}  # fmt: skip
     mid = "cross"

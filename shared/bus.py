@@ -25,7 +25,6 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Generic, TypeVar
-from urllib.parse import urlsplit
 
 import zenoh
 
@@ -260,6 +259,12 @@ class Bus:
         sub = self.session.declare_subscriber(key, on_sample)
         self._decls.append(sub)
         return sub
+
+    def queryable(self, key: str, callback: Callable[[zenoh.Query], None]) -> zenoh.Queryable:
+        """Declare a queryable that is undeclared with the bus; the callback answers each query."""
+        q = self.session.declare_queryable(key, callback)
+        self._decls.append(q)
+        return q
 
     def liveliness_token(self, key: str) -> zenoh.LivelinessToken:
         tok = self.session.liveliness().declare_token(key)

@@ -195,7 +195,6 @@ class G2Spline:
             free[-1] = False
         fi = np.flatnonzero(free)
         c = ClothoidCurve()
-        m = n - 1
 
         PL = P.tolist()
 

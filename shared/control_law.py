@@ -109,9 +109,12 @@ def behavioural_torque(
     wheelbase: float,
     track: float,
     rates: tuple[float, float, float, float] | None = None,
+    diff: ErrorDifferentiator | None = None,
+    t: float = 0.0,
     limit: float = math.inf,
 ) -> LawOutput:
-    """The paper's law for both wheels. ``rates`` = (ė_α_l, ė_α_r, ė_β_l, ė_β_r)."""
+    """The paper's law for both wheels. ``rates`` = (ė_α_l, ė_α_r, ė_β_l, ė_β_r), or, with ``diff``,
+    the differentiator's rates after feeding it this step's errors at time ``t``."""
     eps = min(1.0, max(0.0, epsilon))
     lam = 1.0 - eps
     a_l_ref, a_r_ref = desired_wheel_angles(v, kappa_ref, wheelbase, track)
@@ -119,7 +122,7 @@ def behavioural_torque(
     ea_r = wrap(a_r_ref - alpha_right)
     eb_l = wrap((theta_ref + a_l_ref) - (theta + alpha_left))
     eb_r = wrap((theta_ref + a_r_ref) - (theta + alpha_right))
-    d = rates or (0.0, 0.0, 0.0, 0.0)
+    d = diff.update(t, (ea_l, ea_r, eb_l, eb_r)) if diff is not None else rates or (0.0, 0.0, 0.0, 0.0)
     a = gains.a0 + gains.a1 * lam
     b = gains.b0 + gains.b1 * lam
     ab = gains.beta_a0 + gains.beta_a1 * lam
@@ -150,17 +153,20 @@ def baseline_torque(
     deviation: float,
     gains: BaselineGains,
     rates: tuple[float, float] | None = None,
+    diff: ErrorDifferentiator | None = None,
+    t: float = 0.0,
     limit: float = math.inf,
 ) -> tuple[float, float, float, float]:
     """Path-following baseline: wheels steered towards ``heading_to_path`` (absolute).
 
-    Returns (τ_l, τ_r, e_l, e_r) with e = wrap(heading_to_path − (θ + α)).
+    Returns (τ_l, τ_r, e_l, e_r) with e = wrap(heading_to_path − (θ + α)); rates from ``rates``
+    or, with ``diff``, from the differentiator fed this step's errors at time ``t``.
     """
     k = gains.k0 + gains.k1 * deviation
     c = gains.d0 + gains.d1 * deviation
     e_l = wrap(heading_to_path - (theta + alpha_left))
     e_r = wrap(heading_to_path - (theta + alpha_right))
-    d = rates or (0.0, 0.0)
+    d = diff.update(t, (e_l, e_r, 0.0, 0.0))[:2] if diff is not None else rates or (0.0, 0.0)
     tl = max(-limit, min(limit, k * e_l + c * d[0]))
     tr = max(-limit, min(limit, k * e_r + c * d[1]))
     return tl, tr, e_l, e_r

@@ -44,7 +44,7 @@ class DecodeError(ValueError):
 class Message(BaseModel):
     """Base of every bus message."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False, populate_by_name=True)
 
     SCHEMA: ClassVar[int] = 1
     MAX_BYTES: ClassVar[int] = DEFAULT_MAX_BYTES
@@ -52,10 +52,6 @@ class Message(BaseModel):
     schema_: int = Field(1, alias="schema", description="schema version of this message")
     robot_id: Name = "walker1"
     stamp_s: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = Field(default_factory=time.time)
-
-    model_config = ConfigDict(
-        frozen=True, extra="forbid", strict=True, allow_inf_nan=False, populate_by_name=True
-    )
 
     @model_validator(mode="after")
     def _check_schema(self) -> Message:

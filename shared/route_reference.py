@@ -38,7 +38,6 @@ from shared.behavioural_map import (
     BehaviouralMap,
     BehaviouralMapError,
     angle_diff,
-    circular_mean,
     model_identity,
     path_windows_in_cells,
 )

@@ -51,7 +51,6 @@ class MotorBridge(Service):
         self._last_tick: float | None = None
         self.applied = (0.0, 0.0)
         self.state = "idle"
-        self._odom_sent: deque[tuple[int, float]] = deque(maxlen=4096)  # (seq, monotonic)
         self._odom_sent_map: dict[int, float] = {}
         self.latencies_ms: deque[float] = deque(maxlen=5_000)
         self.rejected = 0

@@ -73,6 +73,9 @@ class _RecordingBus:
     def subscribe(self, key: str, model: Any, cb: Any, **kw: Any) -> Any:
         self.subs.add((key, model.__name__))
 
+    def queryable(self, key: str, cb: Any) -> Any:
+        return self.session.declare_queryable(key, cb)
+
     def watch_liveliness(self, key: str, cb: Any) -> Any:
         return None
 
