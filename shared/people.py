@@ -24,7 +24,8 @@ forward speed. Per control step (:meth:`Person.act`):
    person picks the nearest steering angle (in steps up to ±0.6 rad) whose arc stays clear,
    or the clearest one.
 5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
-   ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival).
+   ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
+   follows the straight distance to the path's end, so a walker beside it still gets there).
 
 Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_file``, then
 ``settings.sim.profiles`` (name → parameters, merged over a same-named profile). The five
@@ -346,7 +347,8 @@ class Person:
         end_d = math.hypot(p.x[-1] - st.x, p.y[-1] - st.y)
         v_des = pr.speed_mps / (1.0 + 0.5 * abs(k_c))
         if rem < pr.stop_m or (j == len(p.s) - 1 and end_d < pr.stop_m):
-            v_des *= max(0.0, min(rem, end_d) - 0.15) / pr.stop_m
+            # the straight-line distance: a walker that ended up beside the end of its path still walks there
+            v_des *= max(0.0, min(end_d, pr.stop_m) - 0.15) / pr.stop_m
         if end_d < 0.25 or (rem < 0.2 and end_d < 0.3):
             self.arrived = True
         if self.arrived:

@@ -102,6 +102,23 @@ def test_yielding_relaxes_and_forcing_pushes_harder():
     assert effort(Profile("a", yielding=0.8), -5.0) == pytest.approx(free)  # torque in its own direction: unchanged
 
 
+def test_a_walker_beside_the_end_of_its_path_still_walks_there():
+    class P:  # straight path along +x, ending at (5, 0)
+        x = np.linspace(0, 5, 51)
+        y = np.zeros(51)
+
+    p = Person(Profile("a"), P, (5.0, 0.0))
+    st = WalkerState(x=4.9, y=0.9, theta=-0.3)  # nearest path point is the end, but 0.9 m away
+    for _ in range(100):
+        act = p.act(0.01, st)
+    assert p.remaining_m < 0.2 and not p.arrived
+    assert act.v > 0.2  # keeps walking to the end instead of stalling beside it
+    st_near = WalkerState(x=4.9, y=0.1, theta=0.0)
+    q = Person(Profile("a"), P, (5.0, 0.0))
+    q.act(0.01, st_near)
+    assert q.arrived  # and still arrives once there
+
+
 def _guidance(world):
     """A path-following guidance on the planned route (the baseline law, in-process, 1-tick delay)."""
     p = plan_path(world.fmap, world.scenario.start[:2], world.goal, theta0=world.scenario.start[2])
