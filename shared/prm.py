@@ -15,6 +15,7 @@ failures raise :class:`PRMError` naming the reason. Everything is deterministic 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -403,6 +404,55 @@ class PRM:
         chain.reverse()
         pts = np.vstack([s[None], self.nodes[chain].reshape(-1, 2), g[None]])
         return (pts, np.array(chain, dtype=np.int64)) if return_nodes else pts
+
+    def goal_headings(self, goal: Any, points: Any, *, lookahead: float = 3.0) -> np.ndarray:
+        """Direction of travel towards ``goal`` from each of ``points`` (N, 2), along the point's
+        shortest roadmap path to the goal (one Dijkstra from the goal for all points), pulled
+        taut: the heading to the farthest point of that path within ``lookahead`` metres that
+        the point sees directly (the roadmap's own zig-zag does not count). NaN where a point is
+        in a wall, sees no roadmap node or cannot reach the goal. Raises :class:`PRMError` for a
+        goal outside the map or in a wall."""
+        g = np.asarray(goal, float).reshape(2)
+        pts = np.asarray(points, float).reshape(-1, 2)
+        self._check_point(g, "goal")
+        g_in = bool(self.checker.inside(np.array([g[0]]), np.array([g[1]]))[0])
+        dg_ = float(self.checker.distance(g[None])[0]) if g_in else 0.0
+        gi, gc = self._attach(g, "goal", g_in, dg_)
+        n = len(self.nodes)
+        G = n
+        rows, cols, w = self._graph
+        graph = csr_matrix(
+            (np.concatenate([w, gc, gc]), (np.concatenate([rows, np.full(len(gi), G), gi]),
+                                           np.concatenate([cols, gi, np.full(len(gi), G)]))),
+            shape=(n + 1, n + 1),
+        )
+        dist, pred = dijkstra(graph, directed=True, indices=G, return_predecessors=True)
+        out = np.full(len(pts), np.nan)
+        for k, p in enumerate(pts):
+            if not np.all(np.isfinite(p)) or not bool(self._raw_checker.inside(p[0], p[1])):
+                continue
+            try:
+                idx, cost = self._attach(p, "point", False, 0.0)
+            except PRMError:
+                continue
+            tot = cost + dist[idx]
+            j = int(np.argmin(tot))
+            if not np.isfinite(tot[j]):
+                continue
+            chain = [self.nodes[idx[j]]]
+            v = int(idx[j])
+            while v != G and float(np.hypot(*(chain[-1] - p))) < lookahead:
+                v = int(pred[v])
+                chain.append(g if v == G or v < 0 else self.nodes[v])
+                if v < 0:
+                    break
+            c = np.asarray(chain)
+            seen = self._raw_checker.segments_clear(np.repeat(p[None], len(c), 0), c)
+            vis = np.flatnonzero(seen & (np.hypot(*(c - p).T) > 1e-6))
+            if len(vis):
+                q = c[int(vis[-1])]
+                out[k] = math.atan2(q[1] - p[1], q[0] - p[0])
+        return out
 
     def random_free_points(self, n: int, rng: np.random.Generator, *, region: Any = None) -> np.ndarray:
         """n points uniformly in the inflated free space that see a node of the largest component.

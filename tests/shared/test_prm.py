@@ -143,3 +143,26 @@ def test_invalid_parameters() -> None:
         PRM.build(cross_map(), density=0)
     with pytest.raises(PRMError, match="no free space"):
         PRM.build(cross_map(), clearance=5.0)
+
+
+def test_goal_headings_point_along_the_way_to_the_goal(prm: PRM) -> None:
+    goal = (10.0, 18.0)  # the north arm of the cross (free corridor x 8..12)
+    pts = np.array([[3.0, 10.0],  # west arm: go east first
+                    [10.0, 14.0],  # north arm below the goal: go north
+                    [17.0, 10.0],  # east arm: go west
+                    [10.0, 17.5],  # next to the goal: straight at it
+                    [2.0, 2.0]])  # inside a wall block
+    h = prm.goal_headings(goal, pts)
+    assert abs(h[0]) < 0.5
+    assert abs(h[1] - np.pi / 2) < 0.5
+    assert abs(abs(h[2]) - np.pi) < 0.5
+    assert h[3] == pytest.approx(np.pi / 2)
+    assert np.isnan(h[4])
+    with pytest.raises(PRMError, match="inside a wall"):
+        prm.goal_headings((2.0, 2.0), pts)
+
+
+def test_goal_headings_nan_when_the_goal_is_unreachable() -> None:
+    rooms = PRM.build(two_rooms(), seed=1)
+    h = rooms.goal_headings((8.5, 2.5), np.array([[2.0, 2.5], [9.5, 2.5]]))
+    assert np.isnan(h[0]) and abs(abs(h[1]) - np.pi) < 0.6
