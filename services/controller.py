@@ -63,6 +63,7 @@ class Controller(Service):
         self.conf_rx = -math.inf
         self.diff = ErrorDifferentiator()
         self.bdiff = ErrorDifferentiator()
+        self.last_ref_key: tuple[int, int, str] | None = None  # the reference (cell) the law last used
         self.oppose_s = 0.0
         self.disengaged_until = -math.inf
         self.last_t: float | None = None
@@ -241,9 +242,12 @@ class Controller(Service):
             diag.update(epsilon=eps, e_beta_left_rad=e_l, e_beta_right_rad=e_r, reason="baseline")
             diag["lambda"] = 1.0
         else:
+            key = (ref.ix, ref.iy, ref.source)
             law = behavioural_torque(theta=th, v=v, alpha_left=wheels.alpha_left_rad, alpha_right=wheels.alpha_right_rad,
                                      theta_ref=ref.theta, kappa_ref=ref.kappa, epsilon=eps, gains=self.gains,
-                                     wheelbase=w.wheelbase_m, track=w.track_m, diff=self.diff, t=now, limit=lim)  # fmt: skip
+                                     wheelbase=w.wheelbase_m, track=w.track_m, diff=self.diff, t=now, limit=lim,
+                                     reference_changed=key != self.last_ref_key)  # fmt: skip
+            self.last_ref_key = key
             tl, tr = law.torque_left, law.torque_right
             diag.update(epsilon=eps, e_alpha_left_rad=law.e_alpha_left, e_alpha_right_rad=law.e_alpha_right,
                         e_beta_left_rad=law.e_beta_left, e_beta_right_rad=law.e_beta_right)  # fmt: skip
@@ -268,16 +272,24 @@ class Controller(Service):
         walker's cell. With ``ambiguous_band`` a reference whose own turn over a window,
         Δθ* = κ*·(n−1)·δs, lies in the geometric labels' ambiguous band (between
         ``windows.straight_threshold_rad`` and ``windows.turn_threshold_rad``) accepts both the
-        turn and straight: such a window is neither class by the labels' own definition."""
+        turn and straight: such a window is neither class by the labels' own definition. With
+        ``accept_modes`` (default) the classes are those of the cell's goal-directed behaviour
+        modes (the mission's ``CellReference.accepted``) whose heading is within
+        ``bmap.accept_tolerance_rad`` of the walker's: straight on is accepted where people walk
+        straight towards the goal, not where they walk straight somewhere else."""
         c = self.settings.controller
         wref = ref
         if c.epsilon_cell == "window" and self.conf is not None and self.geo is not None:
             wref = self.geo.reference(self.conf.x_m, self.conf.y_m, ref.theta)
+        if c.accept_modes:
+            heading = self.pose.theta_rad if self.pose is not None else ref.theta
+            out = wref.accepted_classes(heading, self.settings.bmap.accept_tolerance_rad)
+        else:
+            out = {wref.cls}
         if not c.ambiguous_band:
-            return (wref.cls,)
+            return tuple(sorted(out))
         w = self.settings.windows
         dth = wref.kappa * (w.n - 1) * w.ds_m
-        out = {wref.cls}
         if abs(dth) < w.turn_threshold_rad:
             out.add("straight")
         if dth > w.straight_threshold_rad:

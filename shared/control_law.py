@@ -73,7 +73,12 @@ def desired_wheel_angles(v: float, kappa_ref: float, wheelbase: float, track: fl
 
 
 class ErrorDifferentiator:
-    """Finite-difference rates of the four errors with a first-order low-pass (τ = ``tau`` s)."""
+    """Finite-difference rates of the four errors with a first-order low-pass (τ = ``tau`` s).
+
+    ``update(..., rebase=True)`` takes the errors as the new baseline without differencing
+    them: a step in the *reference* (the walker enters a cell with another θ*, κ*) must not
+    reach the damping term as an infinite rate (derivative kick); the rates carry on.
+    """
 
     def __init__(self, tau: float = 0.03) -> None:
         self.tau = tau
@@ -84,8 +89,10 @@ class ErrorDifferentiator:
     def reset(self) -> None:
         self.prev, self.t, self.rates = None, None, (0.0, 0.0, 0.0, 0.0)
 
-    def update(self, t: float, errs: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
-        if self.prev is None or self.t is None or t <= self.t:
+    def update(
+        self, t: float, errs: tuple[float, float, float, float], *, rebase: bool = False
+    ) -> tuple[float, float, float, float]:
+        if rebase or self.prev is None or self.t is None or t <= self.t:
             self.prev, self.t = errs, t
             return self.rates
         dt = t - self.t
@@ -112,9 +119,12 @@ def behavioural_torque(
     diff: ErrorDifferentiator | None = None,
     t: float = 0.0,
     limit: float = math.inf,
+    reference_changed: bool = False,
 ) -> LawOutput:
     """The paper's law for both wheels. ``rates`` = (ė_α_l, ė_α_r, ė_β_l, ė_β_r), or, with ``diff``,
-    the differentiator's rates after feeding it this step's errors at time ``t``."""
+    the differentiator's rates after feeding it this step's errors at time ``t``
+    (``reference_changed``: the reference stepped since the last call, so this step's errors
+    rebase the differentiator instead of producing a derivative kick)."""
     eps = min(1.0, max(0.0, epsilon))
     lam = 1.0 - eps
     a_l_ref, a_r_ref = desired_wheel_angles(v, kappa_ref, wheelbase, track)
@@ -122,7 +132,8 @@ def behavioural_torque(
     ea_r = wrap(a_r_ref - alpha_right)
     eb_l = wrap((theta_ref + a_l_ref) - (theta + alpha_left))
     eb_r = wrap((theta_ref + a_r_ref) - (theta + alpha_right))
-    d = diff.update(t, (ea_l, ea_r, eb_l, eb_r)) if diff is not None else rates or (0.0, 0.0, 0.0, 0.0)
+    errs = (ea_l, ea_r, eb_l, eb_r)
+    d = diff.update(t, errs, rebase=reference_changed) if diff is not None else rates or (0.0, 0.0, 0.0, 0.0)
     a = gains.a0 + gains.a1 * lam
     b = gains.b0 + gains.b1 * lam
     ab = gains.beta_a0 + gains.beta_a1 * lam

@@ -222,6 +222,15 @@ class ClassifyReply(Message):
 
 
 # ----------------------------------------------------------------------------- missions
+class AcceptedMode(BaseModel):
+    """A goal-directed behaviour mode of a cell: its class and direction of travel."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=True, allow_inf_nan=False)
+
+    cls: ClassName
+    theta_rad: Finite
+
+
 class CellReference(BaseModel):
     """The route reference of one behavioural-map cell."""
 
@@ -235,6 +244,11 @@ class CellReference(BaseModel):
     z: list[Finite] = Field(default_factory=list, max_length=64)
     support: NonNeg = 0.0
     distance_cells: int = Field(0, ge=0, description="0 on the route; k = inherited from a route cell k cells away")
+    accepted: list[AcceptedMode] = Field(
+        default_factory=list, max_length=16,
+        description="the cell's goal-directed behaviour modes (empty = cls only): ε sums the confidence of the classes "
+        "of those whose heading matches the walker's",
+    )
 
 
 class Mission(Message):

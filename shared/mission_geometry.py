@@ -34,6 +34,14 @@ class Reference:
     kappa: float
     deviation: float  # distance from the route (m)
     source: str  # "cell" | "nearest" | "detour"
+    modes: tuple[tuple[str, float], ...] = ()  # the cell's accepted (class, θ) modes; () = none given
+
+    def accepted_classes(self, heading: float, tol: float) -> set[str]:
+        """Classes of the accepted modes whose heading is within ``tol`` of ``heading``
+        ({cls} when the mission gives no modes for the cell)."""
+        if not self.modes:
+            return {self.cls}
+        return {k for k, t in self.modes if abs(wrap(t - heading)) <= tol}
 
 
 @dataclass
@@ -144,7 +152,7 @@ class MissionGeometry:
                              float(self.rk[i]), dev, "route")  # fmt: skip
         # the cell's θ* is a direction of travel; keep it on the branch nearest the walker
         th_ref = theta + wrap(c.theta_rad - theta)
-        return Reference(ix, iy, c.cls, th_ref, c.kappa_1pm, dev, src)
+        return Reference(ix, iy, c.cls, th_ref, c.kappa_1pm, dev, src, tuple((a.cls, a.theta_rad) for a in c.accepted))
 
     # ------------------------------------------------------------------ obstacles
     def remove_obstacle(self, oid: str) -> None:

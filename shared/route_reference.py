@@ -15,7 +15,16 @@ For a start p0 and a destination pf (a point or a named place):
    ideal path would steer the person off it);
 4. cells within ``settings.bmap.near_route_cells`` (Chebyshev) of the route that it does not
    cross inherit the reference of the nearest route cell, with ``distance_cells`` = k, so a
-   person who drifts off the route still has a reference.
+   person who drifts off the route still has a reference;
+5. per cell (route or near), the *accepted modes* (class, θ): the cell's own behaviour modes
+   that are goal-directed — heading within ``settings.bmap.accept_tolerance_rad`` of the route's
+   heading there (its mean over the cell on the route, at the nearest route sample off it) or of
+   the cell's own direction to the goal (its shortest roadmap path pulled taut,
+   :meth:`shared.prm.PRM.goal_headings`), prior ≥ ``accept_min_prior`` — plus, on the route,
+   the route's own (class, heading). People reach a destination through a cell in more than
+   one human way (a gentle curve or straight on across an open hall, a turn begun earlier or
+   later); with ``controller.accept_modes`` the controller's ε sums the confidence of the
+   classes of the accepted modes whose heading matches the walker's.
 
 Destinations in a wall, outside the map, unreachable, or unknown place names raise
 :class:`RouteError` with ``kind`` in :data:`ROUTE_ERROR_KINDS`. Compatibility of the map with
@@ -33,6 +42,7 @@ from typing import Any
 
 import numpy as np
 import shapely
+from scipy.spatial import cKDTree
 
 from shared.behavioural_map import (
     BehaviouralMap,
@@ -77,6 +87,9 @@ class CellRef:
     route_theta: float = 0.0  # the route's own heading in (or, inherited, nearest to) the cell
     route_kappa: float = 0.0
     matched: bool = False  # a behavioural-map mode was found
+    # accepted (class, θ): the goal-directed modes of this cell (on the route the route's own first);
+    # empty for a near cell without any: the controller then compares with ``cls`` alone
+    modes: tuple[tuple[str, float], ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -84,6 +97,7 @@ class CellRef:
             "kappa": round(self.kappa, 6), "z": [round(v, 6) for v in self.z], "support": round(self.support, 6),
             "distance_cells": self.distance_cells, "route_theta": round(self.route_theta, 6),
             "route_kappa": round(self.route_kappa, 6), "matched": self.matched,
+            "accepted": [{"cls": k, "theta": round(t, 6)} for k, t in self.modes],
         }
 
 
@@ -137,7 +151,7 @@ class RouteReference:
 
     def to_mission(self, mission_id: str, robot_id: str = "walker1") -> Any:
         """The :class:`shared.messages.Mission` the controller consumes (route ≤ 2000 points)."""
-        from shared.messages import CellReference, Mission
+        from shared.messages import AcceptedMode, CellReference, Mission
 
         idx = _subsample_index(len(self.path))
         cells = [
@@ -145,6 +159,7 @@ class RouteReference:
                 ix=int(c.ix), iy=int(c.iy), cls=c.cls, theta_rad=float(c.theta),
                 kappa_1pm=float(min(100.0, max(-100.0, c.kappa))), z=[float(v) for v in c.z],
                 support=float(max(0.0, c.support)), distance_cells=int(c.distance_cells),
+                accepted=[AcceptedMode(cls=k, theta_rad=float(t)) for k, t in c.modes],
             )
             for c in self.cells
             if c.ix >= 0 and c.iy >= 0
@@ -275,6 +290,58 @@ def resolve_goal(fmap: FloorMap, goal: tuple[float, float] | str) -> tuple[tuple
             ) from None
         return (p.x, p.y), goal
     return _check_point(fmap, goal, "destination"), None
+
+
+def _with_accepted(cells: list[CellRef], bmap: BehaviouralMap, tol: float, min_prior: float,
+                   route_theta: np.ndarray, goal_theta: np.ndarray) -> list[CellRef]:
+    """Each cell with its accepted modes (module doc, step 5); per cell the route's heading there
+    and the direction to the goal (NaN = none)."""
+    from dataclasses import replace
+
+    m, off, grid = bmap.modes, bmap._offsets, bmap.grid
+    out = []
+    for c, rth, gth in zip(cells, route_theta, goal_theta, strict=True):
+        # on the route, the route's own behaviour there
+        acc: list[tuple[str, float]] = [(c.cls, float(rth))] if c.distance_cells == 0 else []
+        flat = int(grid.flat(np.array([c.ix]), np.array([c.iy]))[0])
+        if flat >= 0:
+            lo, hi = int(off[flat]), int(off[flat + 1])
+            if hi > lo:
+                th = m["mode_theta"][lo:hi]
+                near = angle_diff(th, float(rth)) <= tol
+                if np.isfinite(gth):
+                    near |= angle_diff(th, float(gth)) <= tol
+                ok = np.flatnonzero((m["mode_prior"][lo:hi] >= min_prior) & near)
+                acc += [(CLASSES[int(m["mode_class"][lo + i])], float(th[i])) for i in ok]
+        out.append(replace(c, modes=tuple(acc[:16])))
+    return out
+
+
+def _cell_points(cells: list[CellRef], path: SampledPath, grid: Any) -> np.ndarray:
+    """Where each cell is judged from: the mean of its route samples (route cells), else its centre."""
+    pts = np.empty((len(cells), 2))
+    sample_cell = grid.flat_index(path.x, path.y)
+    for k, c in enumerate(cells):
+        flat = int(grid.flat(np.array([c.ix]), np.array([c.iy]))[0])
+        on = np.flatnonzero(sample_cell == flat) if c.distance_cells == 0 else np.zeros(0, np.int64)
+        if len(on):
+            pts[k] = (float(path.x[on].mean()), float(path.y[on].mean()))
+        else:
+            pts[k] = (grid.origin_x + (c.ix + 0.5) * grid.cell_m, grid.origin_y + (c.iy + 0.5) * grid.cell_m)
+    return pts
+
+
+def _goal_headings(fmap: FloorMap, goal: tuple[float, float], pts: np.ndarray) -> np.ndarray:
+    """The direction to the goal along the roadmap from each point; NaN where there is none."""
+    from shared.paths import get_prm
+    from shared.prm import PRMError
+
+    if not len(pts):
+        return np.zeros(0)
+    try:
+        return get_prm(fmap).goal_headings(goal, pts)
+    except PRMError:
+        return np.full(len(pts), np.nan)
 
 
 def route_reference(
@@ -409,9 +476,18 @@ def route_reference(
                 src = refs[int(j[q])]
                 near.append(CellRef(int(qx[q]), int(qy[q]), src.cls, src.theta, src.kappa, src.z, src.support,
                                     int(dist[q]), src.route_theta, src.route_kappa, src.matched))
+    cells_out = refs + near
+    pts = _cell_points(cells_out, path, grid)
+    goal_theta = _goal_headings(fmap, goal_xy, pts)
+    # the route's heading: its mean over the cell on the route, at the nearest route sample off it
+    nearest = cKDTree(np.column_stack([path.x, path.y])).query(pts)[1]
+    route_theta = np.array([c.route_theta if c.distance_cells == 0 else float(path.theta[i])
+                            for c, i in zip(cells_out, nearest, strict=True)])  # fmt: skip
+    cells_out = _with_accepted(cells_out, bmap, cfg.accept_tolerance_rad, cfg.accept_min_prior, route_theta,
+                               goal_theta)  # fmt: skip
     t4 = time.perf_counter()
     return RouteReference(
-        path=path, cells=refs + near, start=start_xy, goal=(float(goal_xy[0]), float(goal_xy[1])),
+        path=path, cells=cells_out, start=start_xy, goal=(float(goal_xy[0]), float(goal_xy[1])),
         goal_name=goal_name, map_name=fmap.name, map_hash=fmap.content_hash(), bmap_id=bmap.bmap_id,
         model_id=bmap.model_id, origin_x=grid.origin_x, origin_y=grid.origin_y, cell_m=grid.cell_m,
         nx=grid.nx, ny=grid.ny,

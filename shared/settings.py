@@ -125,6 +125,11 @@ class BehaviouralMapSettings(_Section):
     match_tolerance_rad: float = Field(
         0.35, gt=0, description="route reference: a mode matches the route in a cell only if its heading is this close to the route's (else the route's own θ, κ are the reference, support 0)"
     )
+    accept_tolerance_rad: float = Field(
+        0.6, ge=0, le=3.1416,
+        description="route reference: a cell's behaviour mode is goal-directed (its class accepted by ε) if its heading is this close to the route's there",
+    )
+    accept_min_prior: float = Field(0.05, ge=0, le=1, description="route reference: goal-directed modes with a smaller prior are not accepted")
     reachable_min_fraction: float = Field(
         0.05, ge=0, le=1,
         description="coverage counts a valid cell only if this fraction of it is reachable by paths (free space shrunk by prm.clearance_m, largest roadmap component)",
@@ -161,6 +166,7 @@ class ControllerSettings(_Section):
     disengage_s: float = Field(5.0, ge=0, description="guidance stays off this long after opposition")
     confidence_timeout_s: float = Field(0.5, gt=0, description="no confidence for this long → safe behaviour")
     epsilon_cell: Literal["window", "walker"] = Field("window", description="ε = confidence in the reference class of the cell where the classified window ends (window) or of the walker's cell")
+    accept_modes: bool = Field(True, description="ε = Σ confidence over the classes of the window cell's goal-directed behaviour modes (False: the reference class c* alone, as the paper writes it)")
     ambiguous_band: bool = Field(True, description="a reference turn within the labels' ambiguous band accepts turn and straight (ε = sum)")
     safe_behaviour: Literal["zero", "max_lambda"] = Field("zero", description="on confidence timeout: zero torque, or λ=1")
     pose_timeout_s: float = Field(0.2, gt=0)

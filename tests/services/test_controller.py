@@ -6,6 +6,7 @@ import time
 import pytest
 
 from shared.messages import (
+    AcceptedMode,
     CellReference,
     Confidence,
     ControllerDiagnostics,
@@ -20,8 +21,10 @@ from shared.messages import (
 pytestmark = pytest.mark.integration
 
 
-def straight_mission(mid="m1", danger=None):
-    cells = [CellReference(ix=i, iy=2, cls="straight", theta_rad=0.0, kappa_1pm=0.0, z=[0.0] * 5, support=1.0)
+def straight_mission(mid="m1", danger=None, accepted=()):
+    modes = [AcceptedMode(cls=k, theta_rad=t) for k, t in accepted]
+    cells = [CellReference(ix=i, iy=2, cls="straight", theta_rad=0.0, kappa_1pm=0.0, z=[0.0] * 5, support=1.0,
+                           accepted=modes)
              for i in range(0, 20)]  # fmt: skip
     xs = [i * 0.5 for i in range(41)]
     return Mission(mission_id=mid, map_hash="test", goal_x_m=20.0, goal_y_m=2.5, cell_m=1.0, origin_x_m=0.0,
@@ -100,6 +103,22 @@ def test_unlike_reference_gets_torque_towards_it(harness):
         time.sleep(0.3)
         d2 = settle(diags, lambda m: m.mode == "guiding" and m.lambda_ < 0.1)
         assert 0 < d2.torque_left_nm < d.torque_left_nm
+
+
+@pytest.mark.parametrize(
+    ("accept_modes", "left_heading", "want_lambda"),
+    [("true", 0.0, 0.4), ("true", 1.2, 0.8), ("false", 0.0, 0.8)],
+)
+def test_epsilon_sums_the_accepted_modes_matching_the_walkers_heading(harness, accept_modes, left_heading, want_lambda):
+    """A cell whose goal-directed modes are (straight, 0) and (left, θ_l): a walker heading 0 has
+    ε = p_left + p_straight when θ_l is near 0 (λ = p_right), ε = p_straight when the left mode
+    heads elsewhere; with accept_modes off only the reference class counts."""
+    cmds, diags = start(harness, HUMANAV_CONTROLLER__ACCEPT_MODES=accept_modes)
+    harness.publish(harness.keys.mission, straight_mission(accepted=(("straight", 0.0), ("left", left_heading))))
+    with Feeder(harness, theta=0.0, p_straight=0.2):  # p_left = p_right = 0.4
+        time.sleep(0.3)
+        d = settle(diags, lambda m: m.mode == "guiding")
+        assert abs(d.lambda_ - want_lambda) < 1e-6, (accept_modes, left_heading, d.lambda_, d.epsilon)
 
 
 def test_opposition_disengages_then_reengages(harness):

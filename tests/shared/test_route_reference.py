@@ -99,6 +99,38 @@ def test_near_route_cells_inherit_the_nearest_route_reference(cross) -> None:
     assert rr.reference_at(3.5, 3.5) is None  # inside a block, far from the route
 
 
+def test_accepted_modes_are_the_goal_directed_modes_of_each_cell(cross) -> None:
+    from shared.settings import get_settings
+    from shared.windows import CLASSES
+
+    bm, fmap, model = cross
+    cfg = get_settings().bmap
+    rr = route_reference(bm, fmap, (1.0, 10.0), (10.0, 19.0), model=model)
+    m, off = bm.modes, bm._offsets
+    for c in rr.cells:
+        acc = c.modes
+        assert len(acc) <= 16 and all(k in CLASSES for k, _ in acc)
+        if c.distance_cells == 0:
+            assert acc[0] == (c.cls, pytest.approx(c.route_theta))  # the route's own behaviour comes first
+        flat = int(bm.grid.flat(np.array([c.ix]), np.array([c.iy]))[0])
+        modes = {(CLASSES[int(m["mode_class"][i])], round(float(m["mode_theta"][i]), 9), float(m["mode_prior"][i]))
+                 for i in range(int(off[flat]), int(off[flat + 1]))}  # fmt: skip
+        for k, t in acc[1 if c.distance_cells == 0 else 0:]:
+            prior = [p for kk, tt, p in modes if kk == k and tt == round(t, 9)]
+            assert prior and prior[0] >= cfg.accept_min_prior  # a real mode of this very cell
+    # at the intersection people heading north are accepted; straight on towards the east arm is not
+    mid = [c for c in rr.cells if (c.ix, c.iy) == (10, 10)][0]
+    assert mid.modes and not any(k == "straight" and angle_diff(t, 0.0) < 0.3 for k, t in mid.modes)
+    # the west arm accepts walking east
+    west = [c for c in rr.route_cells if c.ix <= 3]
+    assert all(any(angle_diff(t, 0.0) <= TOL for _, t in c.modes) for c in west)
+    # the mission carries them
+    mis = rr.to_mission("m")
+    by = {(c.ix, c.iy): c for c in mis.cells}
+    for c in rr.cells:
+        assert [(a.cls, a.theta_rad) for a in by[(c.ix, c.iy)].accepted] == [(k, pytest.approx(t)) for k, t in c.modes]
+
+
 def test_mission_and_geojson(cross) -> None:
     from shared.messages import Mission, decode, encode
 
