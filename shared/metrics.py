@@ -182,6 +182,9 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
         "intervention_compliant": {"behavioural": None if ours_c is None else round(ours_c, 4),
                                    "baseline": None if base_c is None else round(base_c, 4)},  # fmt: skip
         "collisions": int(sum(r["collisions"] for r in runs)),
+        "danger_zone_s_ours": round(float(sum(r.get("danger_zone_s", 0.0) for r in runs if r["controller"] == "behavioural")), 2),
+        "disengaged_in_danger_s_ours": round(float(sum(r.get("disengaged_in_danger_s", 0.0) for r in runs
+                                                       if r["controller"] == "behavioural")), 2),  # fmt: skip
     }
     out["goals"] = goal_checks(runs, out)
     return out
@@ -202,6 +205,8 @@ def goal_checks(runs: Sequence[dict[str, Any]], s: dict[str, Any]) -> dict[str, 
         "deviating_vs_diligent_ge_3": None if dvr is None else dvr >= 3.0,
         "yielding_deviating_reaches_goal": None if dev is None else bool(dev["goal_reached"]),
         "forcing_disengages_outside_danger": None if forc is None else (forc["disengagements"] > 0 and forc["disengaged_in_danger_s"] == 0.0),
+        # the exception, where some run of ours entered a danger zone: guidance never disengaged there
+        "guidance_kept_in_danger_zones": None if not s.get("danger_zone_s_ours") else s["disengaged_in_danger_s_ours"] == 0.0,
         "no_collisions": s["collisions"] == 0,
         "localisation_rms_le_0.10": None if s["localisation_rms_m"] is None else s["localisation_rms_m"] <= 0.10,
     }

@@ -32,7 +32,8 @@ Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_fil
 bundled ones: ``diligent`` (the planned route), ``alternative`` (another human-like path to
 the same goal: a different roadmap seed and clearance), ``rough`` (the route with heading
 noise and drift), ``deviating`` (a wrong exit at the intersection, yielding), ``forcing``
-(a wrong exit, opposing every correction).
+(a wrong exit, opposing every correction); ``reckless`` (forcing, towards a place of its own
+beyond a danger zone: the Povo 2 atrium's north passage up the stairs).
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ class Profile:
     drift_rad: float = 0.0
     alt_seed: int = 11
     alt_clearance_m: float = 0.6
+    wrong_goal: str | None = None  # a place name: this person's wrong exit (over the scenario's)
     stop_m: float = 0.8
     wall_margin_m: float = 0.12
     wall_look_m: float = 1.0
@@ -197,6 +199,8 @@ def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_g
     if profile.intent == "alternative":
         prm = get_prm(fmap, seed=profile.alt_seed, clearance=profile.alt_clearance_m)
         return plan_path(prm, s, g, theta0=theta0), g
+    if profile.wrong_goal is not None:
+        wrong_goal = profile.wrong_goal
     wg = _xy(fmap, wrong_goal) if wrong_goal is not None else choose_wrong_goal(fmap, s, g)
     return plan_path(fmap, s, wg, theta0=theta0), wg
 

@@ -47,7 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "sim motor driver). Writes metrics.json, plots and a summary table.",
     )
     p.add_argument("--map", default="cross", help="bundled map name or map file (default: cross); comma-separated for several")
-    p.add_argument("--profiles", default=",".join(DEFAULT_PROFILES), help="comma-separated person profiles")
+    p.add_argument("--profiles", default=None,
+                   help=f"comma-separated person profiles (default: {','.join(DEFAULT_PROFILES)}, plus the map's extra "
+                   "demo profiles, e.g. reckless on povo2Atrium)")
     p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS), help="comma-separated: behavioural, baseline")
     p.add_argument("--out", default="demo-out", help="output directory (default: demo-out/)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per run before giving up (default sim.mission_timeout_s)")
@@ -382,7 +384,8 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
     from shared.people import load_profiles
     from shared.scenario import DEMO_SCENARIOS
 
-    profiles = [p.strip() for p in args.profiles.split(",") if p.strip()]
+    chosen = [p.strip() for p in args.profiles.split(",") if p.strip()] if args.profiles else None
+    profiles = chosen or list(DEFAULT_PROFILES)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     known = load_profiles(settings)
     from services.cli import CLIError
@@ -396,12 +399,16 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
     specs = []
     for map_name in [m.strip() for m in args.map.split(",") if m.strip()]:
         base = dict(DEMO_SCENARIOS.get(map_name, {}))
+        extra = [p for p in base.pop("extra_profiles", []) if chosen is None and p not in profiles]
         for k, v in (("start", _point(args.start)), ("goal", _point(args.goal)), ("wrong_goal", _point(args.wrong_goal))):
             if v is not None:
                 base[k] = v
         if "start" not in base or "goal" not in base:
             raise CLIError(f"map {map_name!r} has no demo scenario: give --start x,y,theta and --goal")
-        for prof in profiles:
+        for p in extra:
+            if p not in known:
+                raise CLIError(f"map {map_name!r}: demo profile {p!r} is not defined; known: {', '.join(sorted(known))}")
+        for prof in profiles + extra:
             for ctrl in controllers:
                 sc = {"map": map_name, "profile": prof, "seed": args.seed, "start_delay_s": 0.5, **base}
                 specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs)))

@@ -61,7 +61,11 @@ def test_summary_and_goals():
     assert s["goal_reached_fraction"] == {"baseline": 1.0, "behavioural": 1.0}
     assert s["localisation_rms_m"] == pytest.approx(0.05)
     assert s["goals"] == {"ratio_le_0.2": True, "deviating_vs_diligent_ge_3": True, "yielding_deviating_reaches_goal": True,
-                          "forcing_disengages_outside_danger": True, "no_collisions": True, "localisation_rms_le_0.10": True}  # fmt: skip
+                          "forcing_disengages_outside_danger": True, "guidance_kept_in_danger_zones": None,
+                          "no_collisions": True, "localisation_rms_le_0.10": True}  # fmt: skip
     bad = summary([run_metrics(record("forcing", "behavioural", dis=[(5, 8)], danger=[(4, 9)]))])
     assert bad["goals"]["forcing_disengages_outside_danger"] is False and bad["goals"]["ratio_le_0.2"] is None
+    assert bad["goals"]["guidance_kept_in_danger_zones"] is False and bad["disengaged_in_danger_s_ours"] > 0
+    kept = summary([run_metrics(record("reckless", "behavioural", dis=[(1, 3)], danger=[(4, 9)]))])
+    assert kept["goals"]["guidance_kept_in_danger_zones"] is True and kept["danger_zone_s_ours"] > 0
     assert "diligent" in table(runs) and "interv" in table(runs)

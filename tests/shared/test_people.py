@@ -10,7 +10,7 @@ from shared.messages import Mission
 from shared.mission_geometry import MissionGeometry
 from shared.paths import plan_path
 from shared.people import Person, Profile, ProfileError, get_profile, load_profiles
-from shared.scenario import DEMO_SCENARIOS, make_world, run_offline
+from shared.scenario import DEMO_SCENARIOS, make_world, resolve_point, run_offline
 from shared.settings import load_settings
 from shared.walker_model import WalkerState
 
@@ -150,3 +150,16 @@ def test_non_yielding_deviating_person_is_not_persuaded():
     w = make_world("deviating", "cross", yielding=0.0)
     run_offline(w, 45.0, torque=_guidance(w))
     assert not w.person.convinced
+
+
+def test_reckless_heads_through_the_danger_zone_to_its_own_place():
+    import shapely
+
+    w = make_world("reckless", "povo2Atrium")
+    assert w.profile.wrong_goal == "north_passage" and w.person.goal == resolve_point(w.fmap, "north_passage")
+    tr = run_offline(w, 45.0, stop_at_goal=False)
+    stairs = shapely.Polygon(w.fmap.danger_zones[0].ring)
+    assert any(stairs.covers(shapely.Point(x, y)) for x, y in zip(tr.x, tr.y, strict=True))
+    assert w.person.arrived and w.collisions == 0
+    # a profile's own wrong exit is kept over the scenario's
+    assert make_world("reckless", "povo2Atrium", wrong_goal="south_corridor").person.goal == w.person.goal

@@ -1,0 +1,37 @@
+"""``humanav demo`` run planning: profiles × controllers per map, the map's extra demo profiles."""
+
+import argparse
+
+import pytest
+
+from services.cli import CLIError
+from services.cli.sim_cli import DEFAULT_PROFILES, _plan_specs
+from shared.settings import load_settings
+
+
+def args(**kw):
+    base = dict(map="cross", profiles=None, controllers="behavioural,baseline", start=None, goal=None, wrong_goal=None,
+                seed=0)  # fmt: skip
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+def test_default_runs_and_the_atriums_danger_zone_profile():
+    s = load_settings()
+    cross = _plan_specs(args(), s)
+    assert [(r.profile, r.controller) for r in cross[:2]] == [("diligent", "behavioural"), ("diligent", "baseline")]
+    assert {r.profile for r in cross} == set(DEFAULT_PROFILES) and len(cross) == 2 * len(DEFAULT_PROFILES)
+    atrium = _plan_specs(args(map="povo2Atrium"), s)
+    assert {r.profile for r in atrium} == {*DEFAULT_PROFILES, "reckless"}
+    assert all("extra_profiles" not in r.scenario for r in atrium)
+    # profiles given explicitly: exactly those
+    only = _plan_specs(args(map="povo2Atrium", profiles="forcing", controllers="behavioural"), s)
+    assert [(r.profile, r.controller) for r in only] == [("forcing", "behavioural")]
+
+
+def test_unknown_profile_or_controller_is_refused():
+    s = load_settings()
+    with pytest.raises(CLIError, match="unknown profile"):
+        _plan_specs(args(profiles="nobody"), s)
+    with pytest.raises(CLIError, match="unknown controller"):
+        _plan_specs(args(controllers="pid"), s)
