@@ -428,30 +428,66 @@ class PRM:
         )
         dist, pred = dijkstra(graph, directed=True, indices=G, return_predecessors=True)
         out = np.full(len(pts), np.nan)
-        for k, p in enumerate(pts):
-            if not np.all(np.isfinite(p)) or not bool(self._raw_checker.inside(p[0], p[1])):
-                continue
+        ok = np.all(np.isfinite(pts), axis=1)
+        ok[ok] = self._raw_checker.inside(pts[ok, 0], pts[ok, 1])
+        q_idx = np.flatnonzero(ok)
+        if len(q_idx) == 0:
+            return out
+        # attach every point to its visible nearby nodes at once (per-point search as the fallback)
+        kq = min(16, n)
+        dd, nn = self._kdtree.query(pts[q_idx], k=kq, distance_upper_bound=3.0 * self.max_edge)
+        dd, nn = dd.reshape(len(q_idx), kq), nn.reshape(len(q_idx), kq)
+        fin = np.isfinite(dd)
+        rows, cols = np.nonzero(fin)
+        vis = np.zeros_like(fin)
+        if len(rows):
+            a, b = pts[q_idx[rows]], self.nodes[nn[rows, cols]]
+            vis[rows, cols] = self._raw_checker.segments_clear(a, b) & self._raw_checker.inside(b[:, 0], b[:, 1])
+        factor = float(self._point_cost_factor(np.zeros(1))[0])  # a point outside the inflation: d = 0
+        tot = np.where(vis, dd * factor + 1e-12 + dist[np.where(fin, nn, 0)], np.inf)
+        first = np.full(len(q_idx), -1, np.int64)
+        best = np.argmin(tot, axis=1)
+        has = np.isfinite(tot[np.arange(len(q_idx)), best])
+        first[has] = nn[np.flatnonzero(has), best[has]]
+        for r in np.flatnonzero(~has):  # nothing visible among the nearest: the full search
             try:
-                idx, cost = self._attach(p, "point", False, 0.0)
+                idx, cost = self._attach(pts[q_idx[r]], "point", False, 0.0)
             except PRMError:
                 continue
-            tot = cost + dist[idx]
-            j = int(np.argmin(tot))
-            if not np.isfinite(tot[j]):
+            t = cost + dist[idx]
+            jj = int(np.argmin(t))
+            if np.isfinite(t[jj]):
+                first[r] = int(idx[jj])
+        # walk each point's shortest path towards the goal up to `lookahead`, then pull it taut
+        owner: list[int] = []
+        chain_pts: list[np.ndarray] = []
+        for r, v in enumerate(first.tolist()):
+            if v < 0:
                 continue
-            chain = [self.nodes[idx[j]]]
-            v = int(idx[j])
-            while v != G and float(np.hypot(*(chain[-1] - p))) < lookahead:
+            p = pts[q_idx[r]]
+            q = self.nodes[v]
+            owner.append(r)
+            chain_pts.append(q)
+            while v != G and math.hypot(q[0] - p[0], q[1] - p[1]) < lookahead:
                 v = int(pred[v])
-                chain.append(g if v == G or v < 0 else self.nodes[v])
+                q = g if v == G or v < 0 else self.nodes[v]
+                owner.append(r)
+                chain_pts.append(q)
                 if v < 0:
                     break
-            c = np.asarray(chain)
-            seen = self._raw_checker.segments_clear(np.repeat(p[None], len(c), 0), c)
-            vis = np.flatnonzero(seen & (np.hypot(*(c - p).T) > 1e-6))
-            if len(vis):
-                q = c[int(vis[-1])]
-                out[k] = math.atan2(q[1] - p[1], q[0] - p[0])
+        if not owner:
+            return out
+        own = np.asarray(owner)
+        c = np.asarray(chain_pts)
+        p0 = pts[q_idx[own]]
+        seen = self._raw_checker.segments_clear(p0, c) & (np.hypot(*(c - p0).T) > 1e-6)
+        far = np.full(len(q_idx), -1, np.int64)
+        hit = np.flatnonzero(seen)
+        np.maximum.at(far, own[hit], hit)  # the last visible chain point of each owner (chains are in order)
+        done = far >= 0
+        tgt = c[far[done]]
+        src = pts[q_idx[done]]
+        out[q_idx[done]] = np.arctan2(tgt[:, 1] - src[:, 1], tgt[:, 0] - src[:, 0])
         return out
 
     def random_free_points(self, n: int, rng: np.random.Generator, *, region: Any = None) -> np.ndarray:

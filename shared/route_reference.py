@@ -299,35 +299,39 @@ def _with_accepted(cells: list[CellRef], bmap: BehaviouralMap, tol: float, min_p
     from dataclasses import replace
 
     m, off, grid = bmap.modes, bmap._offsets, bmap.grid
+    flats = grid.flat(np.array([c.ix for c in cells], np.int64), np.array([c.iy for c in cells], np.int64))
     out = []
-    for c, rth, gth in zip(cells, route_theta, goal_theta, strict=True):
+    for c, flat, rth, gth in zip(cells, flats.tolist(), route_theta, goal_theta, strict=True):
         # on the route, the route's own behaviour there
         acc: list[tuple[str, float]] = [(c.cls, float(rth))] if c.distance_cells == 0 else []
-        flat = int(grid.flat(np.array([c.ix]), np.array([c.iy]))[0])
-        if flat >= 0:
-            lo, hi = int(off[flat]), int(off[flat + 1])
-            if hi > lo:
-                th = m["mode_theta"][lo:hi]
-                near = angle_diff(th, float(rth)) <= tol
-                if np.isfinite(gth):
-                    near |= angle_diff(th, float(gth)) <= tol
-                ok = np.flatnonzero((m["mode_prior"][lo:hi] >= min_prior) & near)
-                acc += [(CLASSES[int(m["mode_class"][lo + i])], float(th[i])) for i in ok]
+        lo, hi = (int(off[flat]), int(off[flat + 1])) if flat >= 0 else (0, 0)
+        if hi > lo:
+            th = m["mode_theta"][lo:hi]
+            near = angle_diff(th, float(rth)) <= tol
+            if np.isfinite(gth):
+                near |= angle_diff(th, float(gth)) <= tol
+            ok = np.flatnonzero((m["mode_prior"][lo:hi] >= min_prior) & near)
+            acc += [(CLASSES[int(m["mode_class"][lo + i])], float(th[i])) for i in ok]
         out.append(replace(c, modes=tuple(acc[:16])))
     return out
 
 
 def _cell_points(cells: list[CellRef], path: SampledPath, grid: Any) -> np.ndarray:
     """Where each cell is judged from: the mean of its route samples (route cells), else its centre."""
-    pts = np.empty((len(cells), 2))
+    ix = np.array([c.ix for c in cells], np.int64)
+    iy = np.array([c.iy for c in cells], np.int64)
+    pts = np.column_stack([grid.origin_x + (ix + 0.5) * grid.cell_m, grid.origin_y + (iy + 0.5) * grid.cell_m])
     sample_cell = grid.flat_index(path.x, path.y)
-    for k, c in enumerate(cells):
-        flat = int(grid.flat(np.array([c.ix]), np.array([c.iy]))[0])
-        on = np.flatnonzero(sample_cell == flat) if c.distance_cells == 0 else np.zeros(0, np.int64)
-        if len(on):
-            pts[k] = (float(path.x[on].mean()), float(path.y[on].mean()))
-        else:
-            pts[k] = (grid.origin_x + (c.ix + 0.5) * grid.cell_m, grid.origin_y + (c.iy + 0.5) * grid.cell_m)
+    ok = sample_cell >= 0
+    n = max(grid.n_cells, 1)
+    cnt = np.bincount(sample_cell[ok], minlength=n).astype(float)
+    sx = np.bincount(sample_cell[ok], weights=path.x[ok], minlength=n)
+    sy = np.bincount(sample_cell[ok], weights=path.y[ok], minlength=n)
+    flats = grid.flat(ix, iy)
+    on = np.array([c.distance_cells == 0 for c in cells]) & (flats >= 0)
+    on[on] &= cnt[flats[on]] > 0
+    pts[on, 0] = sx[flats[on]] / cnt[flats[on]]
+    pts[on, 1] = sy[flats[on]] / cnt[flats[on]]
     return pts
 
 
