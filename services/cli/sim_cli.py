@@ -59,6 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--goal", default=None, help="override the goal: 'x,y' or a place name")
     p.add_argument("--wrong-goal", default=None, help="override the wrong exit: 'x,y' or a place name")
     p.add_argument("--no-api", action="store_true", help="publish the mission on the bus instead of POSTing to the API")
+    p.add_argument("--in-process", action="store_true",
+                   help="run every scenario in this process without the bus (services/in_process.py: ground-truth pose; "
+                   "for quick parameter studies — the real stack's numbers are the ones of record)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--verbose", action="store_true", help="stream the services' logs to stderr")
     p.add_argument("--json", action="store_true", help="print the runs and summary as JSON (last stdout line)")
@@ -446,73 +449,88 @@ def cmd_demo(args: argparse.Namespace) -> int:
     slots: list[Slot] = []
     results: list[dict[str, Any]] = []
     t0 = time.monotonic()
-    try:
-        main.start_router()
-        main.wait_alive(["router"], timeout=30)
-        if registry.get("api").exists() and not args.no_api:
-            import shutil
+    if args.in_process:
+        from services.in_process import run_in_process
 
-            shutil.rmtree(out / "api-data", ignore_errors=True)  # a fresh registry: the bundled maps as shipped now
-            port = free_port()
-            api_env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token,
-                       "HUMANAV_API__DATA_DIR": str((out / "api-data").resolve()),
-                       "HUMANAV_API__ROBOTS": json.dumps(robots), "HUMANAV_API__POSE_MAX_AGE_S": "0"}  # fmt: skip
-            main.start_service("api", extra_env=api_env)
-            ctx.update(api_port=port, api_token=token)
-        ctrls = list(dict.fromkeys(sp.controller for sp in specs))
-        for i, rid in enumerate(robots):
-            slot = Slot(rid, main.port, out / "logs", stream, base_env)
-            slot.preferred = ctrls[i % len(ctrls)]
-            slot.open()
-            slots.append(slot)
+        _say(args, f"demo: {len(specs)} runs in this process (no bus, ground-truth pose)")
+        for spec in specs:
+            t = time.monotonic()
+            try:
+                r = run_in_process(spec, ctx)
+            except Exception as exc:  # noqa: BLE001 - one failed run does not stop the others
+                r = {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
+            results.append((spec.index, r))  # type: ignore[arg-type]
+            _say(args, f"  {spec.label}: " + (f"error: {r['error'][:300]}" if "error" in r else
+                  f"goal {'yes' if r['goal_reached'] else 'no'}, interv {r['intervention_fraction']}, "
+                  f"diseng {r['disengagements']}, coll {r['collisions']} ({time.monotonic() - t:.1f} s)"))  # fmt: skip
+    else:
+        try:
+            main.start_router()
+            main.wait_alive(["router"], timeout=30)
+            if registry.get("api").exists() and not args.no_api:
+                import shutil
+
+                shutil.rmtree(out / "api-data", ignore_errors=True)  # a fresh registry: the bundled maps as shipped now
+                port = free_port()
+                api_env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token,
+                           "HUMANAV_API__DATA_DIR": str((out / "api-data").resolve()),
+                           "HUMANAV_API__ROBOTS": json.dumps(robots), "HUMANAV_API__POSE_MAX_AGE_S": "0"}  # fmt: skip
+                main.start_service("api", extra_env=api_env)
+                ctx.update(api_port=port, api_token=token)
+            ctrls = list(dict.fromkeys(sp.controller for sp in specs))
+            for i, rid in enumerate(robots):
+                slot = Slot(rid, main.port, out / "logs", stream, base_env)
+                slot.preferred = ctrls[i % len(ctrls)]
+                slot.open()
+                slots.append(slot)
+                if registry.get("classifier").exists():
+                    slot.stack.start_service("classifier")
             if registry.get("classifier").exists():
-                slot.stack.start_service("classifier")
-        if registry.get("classifier").exists():
-            for slot in slots:
-                try:
-                    slot.stack.wait_alive(["classifier"], timeout=90)
-                except LaunchError as exc:
-                    ctx.setdefault("global_notes", []).append(f"{slot.robot_id}: classifier not running: {str(exc)[-300:]}")
-                    _say(args, f"demo: warning: classifier not running for {slot.robot_id}: {str(exc)[-300:]}")
-        if ctx.get("api_port"):
-            main.wait_alive(["api"], timeout=90)
-        _say(args, f"demo: {len(specs)} runs in {n_slots} slot(s); stack up after {time.monotonic() - t0:.1f} s")
-        queue = list(specs)
-        qlock = threading.Lock()
+                for slot in slots:
+                    try:
+                        slot.stack.wait_alive(["classifier"], timeout=90)
+                    except LaunchError as exc:
+                        ctx.setdefault("global_notes", []).append(f"{slot.robot_id}: classifier not running: {str(exc)[-300:]}")
+                        _say(args, f"demo: warning: classifier not running for {slot.robot_id}: {str(exc)[-300:]}")
+            if ctx.get("api_port"):
+                main.wait_alive(["api"], timeout=90)
+            _say(args, f"demo: {len(specs)} runs in {n_slots} slot(s); stack up after {time.monotonic() - t0:.1f} s")
+            queue = list(specs)
+            qlock = threading.Lock()
 
-        def worker(slot: Slot) -> None:
-            while True:
-                with qlock:
-                    if not queue:
-                        return
-                    law = slot.env.get("controller", {}).get("HUMANAV_CONTROLLER__LAW")
-                    mine = [i for i, q in enumerate(queue) if q.controller == (law or slot.preferred)]
-                    spec = queue.pop(mine[0] if mine else 0)
-                t = time.monotonic()
-                try:
-                    r = run_one(slot, spec, ctx)
-                except Exception as exc:  # noqa: BLE001 - one failed run does not stop the others
-                    r = {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
-                r["robot_id"] = slot.robot_id
-                with qlock:
-                    results.append((spec.index, r))  # type: ignore[arg-type]
-                _say(args, f"  {spec.label}: " + (f"error: {r['error'][:300]}" if "error" in r else
-                      f"goal {'yes' if r['goal_reached'] else 'no'}, interv {r['intervention_fraction']}, "
-                      f"diseng {r['disengagements']}, coll {r['collisions']}, loc {r['localisation_rms_m']} "
-                      f"({time.monotonic() - t:.0f} s)"))  # fmt: skip
+            def worker(slot: Slot) -> None:
+                while True:
+                    with qlock:
+                        if not queue:
+                            return
+                        law = slot.env.get("controller", {}).get("HUMANAV_CONTROLLER__LAW")
+                        mine = [i for i, q in enumerate(queue) if q.controller == (law or slot.preferred)]
+                        spec = queue.pop(mine[0] if mine else 0)
+                    t = time.monotonic()
+                    try:
+                        r = run_one(slot, spec, ctx)
+                    except Exception as exc:  # noqa: BLE001 - one failed run does not stop the others
+                        r = {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
+                    r["robot_id"] = slot.robot_id
+                    with qlock:
+                        results.append((spec.index, r))  # type: ignore[arg-type]
+                    _say(args, f"  {spec.label}: " + (f"error: {r['error'][:300]}" if "error" in r else
+                          f"goal {'yes' if r['goal_reached'] else 'no'}, interv {r['intervention_fraction']}, "
+                          f"diseng {r['disengagements']}, coll {r['collisions']}, loc {r['localisation_rms_m']} "
+                          f"({time.monotonic() - t:.0f} s)"))  # fmt: skip
 
-        threads = [threading.Thread(target=worker, args=(s,), daemon=True) for s in slots]
-        for th in threads:
-            th.start()
-        for th in threads:
-            th.join()
-    except LaunchError as exc:
-        _say(args, f"demo: {exc}")
-        return 1
-    finally:
-        for s in slots:
-            s.close()
-        main.stop_all()
+            threads = [threading.Thread(target=worker, args=(s,), daemon=True) for s in slots]
+            for th in threads:
+                th.start()
+            for th in threads:
+                th.join()
+        except LaunchError as exc:
+            _say(args, f"demo: {exc}")
+            return 1
+        finally:
+            for s in slots:
+                s.close()
+            main.stop_all()
     runs = [r for _, r in sorted(results, key=lambda x: x[0])]  # type: ignore[index]
     good = [r for r in runs if "error" not in r]
     summ: dict[str, Any] = {}

@@ -35,3 +35,24 @@ def test_unknown_profile_or_controller_is_refused():
         _plan_specs(args(profiles="nobody"), s)
     with pytest.raises(CLIError, match="unknown controller"):
         _plan_specs(args(controllers="pid"), s)
+
+
+def test_in_process_demo_guides_the_deviating_person_and_leaves_the_diligent_alone(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    cmd = [sys.executable, "-m", "services.cli", "demo", "--in-process", "--map", "cross", "--profiles",
+           "diligent,deviating", "--controllers", "behavioural", "--out", str(tmp_path), "--no-plots", "--json"]  # fmt: skip
+    p = subprocess.run(cmd, cwd=repo, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    result = json.loads(p.stdout.strip().splitlines()[-1])
+    runs = {r["profile"]: r for r in result["runs"]}
+    assert runs["diligent"]["goal_reached"] and runs["diligent"]["intervention_fraction"] < 0.05
+    assert runs["deviating"]["goal_reached"] and runs["deviating"]["collisions"] == 0
+    assert runs["deviating"]["intervention_fraction"] > 3 * max(runs["diligent"]["intervention_fraction"], 0.01)
+    assert runs["deviating"]["mission_via"] == "in-process" and runs["deviating"]["localisation_rms_m"] is None
+    assert result["summary"]["goals"]["deviating_vs_diligent_ge_3"] is True
+    assert (tmp_path / "metrics.json").is_file()

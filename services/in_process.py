@@ -1,0 +1,129 @@
+"""``humanav demo --in-process``: the demo's runs in one process, in lock-step, without the bus.
+
+For parameter studies and ablations (a whole table in seconds instead of minutes): per run
+the same :class:`shared.scenario.SimWorld` as the motor bridge's sim driver, the same
+:class:`shared.reconstruction.PathReconstructor`, classifier model and
+:class:`services.controller.Controller` law (``_compute``, fed directly), the mission from
+:func:`shared.route_reference.route_reference` as the API builds it. Every simulator step
+(``sim.rate_hz``) the controller sees that step's pose and wheel state, and the torque it
+returns is applied on the next step (the motor bridge's one-tick delay).
+
+Not the real stack: no processes, no message loss or latency, and the pose is the simulator's
+ground truth (no localiser, so no localisation error is reported). The numbers of record are
+those of ``humanav demo``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from typing import Any
+
+import numpy as np
+
+from services.base import ServiceContext
+from shared.bus import Counters
+from shared.keys import Keys
+from shared.messages import Confidence, Pose, WheelState
+
+ROBOT = "walker1"
+
+
+def _clip(v: float, lim: float) -> float:
+    return max(-lim, min(lim, float(v)))
+
+
+def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
+    """One run (a ``sim_cli.RunSpec``): returns the same metrics as a real-stack run."""
+    from services.controller import Controller
+    from shared.behavioural_map import BehaviouralMap, default_bmap_path
+    from shared.classifier import load_model
+    from shared.metrics import RunRecord, mode_code, run_metrics
+    from shared.reconstruction import PathReconstructor
+    from shared.route_reference import route_reference
+    from shared.scenario import GOAL_TOLERANCE_M, SimWorld
+    from shared.settings import SimScenario
+
+    base = ctx["settings"]
+    s = base.model_copy(deep=True)
+    s.controller.law = spec.controller
+    if spec.controller == "baseline":  # as in the real demo: the baseline steers without a confidence
+        s.controller.safe_behaviour = "max_lambda"
+    fmap = ctx["maps"][spec.map]
+    cache = ctx.setdefault("in_process_cache", {})
+    if ("bmap", spec.map) not in cache:
+        cache[("bmap", spec.map)] = BehaviouralMap.load(default_bmap_path(spec.map), fmap=fmap)
+    if "model" not in cache:
+        cache["model"] = load_model(s.classifier.model, threads=s.classifier.torch_threads)
+    bmap, model = cache[("bmap", spec.map)], cache["model"]
+    sc = SimScenario(**spec.scenario)
+    world = SimWorld(s, sc, fmap=fmap)
+    rr = route_reference(bmap, fmap, (float(sc.start[0]), float(sc.start[1])), sc.goal, model=model)
+    mission = rr.to_mission(f"inproc-{spec.index}", ROBOT)
+    ctl = Controller(ServiceContext(settings=s, bus=None, keys=Keys(ROBOT), counters=Counters(),  # type: ignore[arg-type]
+                                    stop=threading.Event(), log=logging.getLogger("humanav.in_process")))  # fmt: skip
+    ctl.on_mission(mission)
+    rec = PathReconstructor(n=s.windows.n, ds=s.windows.ds_m)
+    dt = 1.0 / s.sim.rate_hz
+    lim = min(s.motor.torque_limit_nm, s.controller.torque_limit_nm)
+    timeout = ctx["timeout"]
+    tl = tr = 0.0
+    torque, truth, diag, events = [], [], [], []
+    prev: tuple[float, float] | None = None
+    t_end: float | None = None
+    i = 0
+    while True:
+        step = world.step(dt, tl, tr)
+        t = world.t
+        st = world.state
+        v = 0.0 if prev is None else math.hypot(st.x - prev[0], st.y - prev[1]) / dt
+        prev = (st.x, st.y)
+        ctl.pose = Pose(robot_id=ROBOT, seq=i, x_m=st.x, y_m=st.y, theta_rad=st.theta, v_mps=min(v, 19.0), odom_seq=i)
+        ctl.pose_rx = t
+        ctl.wheels = WheelState(robot_id=ROBOT, seq=i, alpha_left_rad=st.alpha_l, alpha_right_rad=st.alpha_r,
+                                effort_left_nm=_clip(step.act.effort_l, 999.0),
+                                effort_right_nm=_clip(step.act.effort_r, 999.0))  # fmt: skip
+        ctl.wheels_rx = t
+        win = rec.push(t, st.x, st.y, st.theta) if world.started else None
+        if win is not None:
+            p, z = model.classify_one(np.asarray(win.features, dtype=np.float32))
+            p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
+            p = p / p.sum()
+            ctl.conf = Confidence(robot_id=ROBOT, seq=i, p_left=float(p[0]), p_right=float(p[1]),
+                                  p_straight=float(max(0.0, 1.0 - p[0] - p[1])), latent=[float(v) for v in z],
+                                  x_m=float(win.x), y_m=float(win.y))  # fmt: skip
+            ctl.conf_rx = t
+        cl, cr, d = ctl._compute(t)
+        ctl.last_torque = (cl, cr)
+        i += 1
+        if world.started:
+            t0 = world.t_start
+            # the torque applied during this step is the command of the previous one
+            torque.append((t - t0, tl, tr))
+            truth.append((t - t0, st.x, st.y, st.theta))
+            diag.append((t - t0, mode_code(d["mode"]), float(d.get("lambda", 0.0)), float(d.get("epsilon", 0.0)),
+                         float(bool(d.get("in_danger_zone", False)))))  # fmt: skip
+            events.extend((t - t0, k, msg) for k, msg in step.events)
+            el = t - t0
+            if world.goal_reached_t is not None and el - world.goal_reached_t > 0.5:
+                t_end = world.goal_reached_t + 0.5
+            elif world.person.arrived and world.person.v == 0.0 and el > 0.5:
+                t_end = el
+            elif el > timeout:
+                t_end = timeout
+            if t_end is not None:
+                break
+        elif t > 60.0:
+            return {"map": spec.map, "profile": spec.profile, "controller": spec.controller,
+                    "error": "the simulated person never started"}  # fmt: skip
+        tl, tr = _clip(cl, lim), _clip(cr, lim)
+    record = RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller,
+                       torque=np.asarray(torque, float).reshape(-1, 3), truth=np.asarray(truth, float).reshape(-1, 4),
+                       diag=np.asarray(diag, float).reshape(-1, 5), route=np.column_stack([mission.route_x_m, mission.route_y_m]),
+                       goal=(mission.goal_x_m, mission.goal_y_m), events=events, duration_s=float(t_end),
+                       notes=["in-process: ground-truth pose, no bus"])  # fmt: skip
+    out = run_metrics(record, s.sim.perception_threshold_nm, GOAL_TOLERANCE_M)
+    out.update(duration_s=round(float(t_end), 2), mission_via="in-process")
+    ctx["records"][spec.label] = record
+    return out
