@@ -10,12 +10,24 @@ single window goes through the model's numpy fast path.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 import zenoh
 
 from services.base import Service
 from shared.messages import ClassifyReply, ClassifyRequest, Confidence, DecodeError, PathWindow, decode, encode
+
+
+def window_confidence(model: Any, features: np.ndarray, **fields: Any) -> Confidence:
+    """The Confidence of one (5, n) window: the model's probabilities, clipped and renormalised
+    (p_straight takes the remainder, so the three sum to 1), and its latent; ``fields`` are the
+    message's other fields (robot_id, seq, x_m, …)."""
+    p, z = model.classify_one(np.asarray(features, dtype=np.float32))
+    p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
+    p = p / p.sum()
+    return Confidence(p_left=float(p[0]), p_right=float(p[1]), p_straight=float(max(0.0, 1.0 - p[0] - p[1])),
+                      latent=[float(v) for v in z], **fields)
 
 
 class ClassifierService(Service):
@@ -40,14 +52,10 @@ class ClassifierService(Service):
         if w.n != self.model.n:
             self.counters.inc("rejected.window.n")
             return
-        p, z = self.model.classify_one(np.asarray(w.features, dtype=np.float32).reshape(5, w.n))
-        p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
-        p = p / p.sum()
         self.pub.put(
-            Confidence(robot_id=self.keys.robot_id, seq=self.seq, window_seq=w.seq, p_left=float(p[0]),
-                       p_right=float(p[1]), p_straight=float(max(0.0, 1.0 - p[0] - p[1])),
-                       latent=[float(v) for v in z], x_m=w.x_m, y_m=w.y_m, s_m=w.s_m,
-                       odom_seq=w.odom_seq, odom_stamp_s=w.odom_stamp_s)
+            window_confidence(self.model, np.asarray(w.features, dtype=np.float32).reshape(5, w.n),
+                              robot_id=self.keys.robot_id, seq=self.seq, window_seq=w.seq, x_m=w.x_m, y_m=w.y_m,
+                              s_m=w.s_m, odom_seq=w.odom_seq, odom_stamp_s=w.odom_stamp_s)
         )  # fmt: skip
         self.seq += 1
 

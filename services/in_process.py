@@ -23,9 +23,10 @@ from typing import Any
 import numpy as np
 
 from services.base import ServiceContext
+from services.classifier import window_confidence
 from shared.bus import Counters
 from shared.keys import Keys
-from shared.messages import Confidence, Pose, WheelState
+from shared.messages import Pose, WheelState
 
 ROBOT = "walker1"
 
@@ -45,11 +46,11 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     from shared.scenario import GOAL_TOLERANCE_M, SimWorld
     from shared.settings import SimScenario
 
-    base = ctx["settings"]
-    s = base.model_copy(deep=True)
-    s.controller.law = spec.controller
-    if spec.controller == "baseline":  # as in the real demo: the baseline steers without a confidence
-        s.controller.safe_behaviour = "max_lambda"
+    from services.cli.sim_cli import controller_overrides
+
+    s = ctx["settings"].model_copy(deep=True)
+    for k, v in controller_overrides(spec.controller).items():  # as the real demo's per-run environment
+        setattr(s.controller, k, v)
     fmap = ctx["maps"][spec.map]
     cache = ctx.setdefault("in_process_cache", {})
     if ("bmap", spec.map) not in cache:
@@ -87,12 +88,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
         ctl.wheels_rx = t
         win = rec.push(t, st.x, st.y, st.theta) if world.started else None
         if win is not None:
-            p, z = model.classify_one(np.asarray(win.features, dtype=np.float32))
-            p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
-            p = p / p.sum()
-            ctl.conf = Confidence(robot_id=ROBOT, seq=i, p_left=float(p[0]), p_right=float(p[1]),
-                                  p_straight=float(max(0.0, 1.0 - p[0] - p[1])), latent=[float(v) for v in z],
-                                  x_m=float(win.x), y_m=float(win.y))  # fmt: skip
+            ctl.conf = window_confidence(model, win.features, robot_id=ROBOT, seq=i, x_m=float(win.x), y_m=float(win.y))
             ctl.conf_rx = t
         cl, cr, d = ctl._compute(t)
         ctl.last_torque = (cl, cr)

@@ -132,8 +132,8 @@ def behavioural_torque(
     ea_r = wrap(a_r_ref - alpha_right)
     eb_l = wrap((theta_ref + a_l_ref) - (theta + alpha_left))
     eb_r = wrap((theta_ref + a_r_ref) - (theta + alpha_right))
-    errs = (ea_l, ea_r, eb_l, eb_r)
-    d = diff.update(t, errs, rebase=reference_changed) if diff is not None else rates or (0.0, 0.0, 0.0, 0.0)
+    d = (diff.update(t, (ea_l, ea_r, eb_l, eb_r), rebase=reference_changed) if diff is not None
+         else rates or (0.0, 0.0, 0.0, 0.0))
     a = gains.a0 + gains.a1 * lam
     b = gains.b0 + gains.b1 * lam
     ab = gains.beta_a0 + gains.beta_a1 * lam

@@ -67,6 +67,10 @@ class MissionGeometry:
         self.cell_m = m.cell_m
         self.ox, self.oy = m.origin_x_m, m.origin_y_m
         self.cells: dict[tuple[int, int], CellReference] = {(c.ix, c.iy): c for c in m.cells}
+        # per cell its accepted (class, θ) modes, built once (reference() runs twice per control step)
+        self.modes: dict[tuple[int, int], tuple[tuple[str, float], ...]] = {
+            (c.ix, c.iy): tuple((a.cls, a.theta_rad) for a in c.accepted) for c in m.cells
+        }
         self.rx = np.asarray(m.route_x_m, float)
         self.ry = np.asarray(m.route_y_m, float)
         d = np.hypot(np.diff(self.rx), np.diff(self.ry))
@@ -152,7 +156,7 @@ class MissionGeometry:
                              float(self.rk[i]), dev, "route")  # fmt: skip
         # the cell's θ* is a direction of travel; keep it on the branch nearest the walker
         th_ref = theta + wrap(c.theta_rad - theta)
-        return Reference(ix, iy, c.cls, th_ref, c.kappa_1pm, dev, src, tuple((a.cls, a.theta_rad) for a in c.accepted))
+        return Reference(ix, iy, c.cls, th_ref, c.kappa_1pm, dev, src, self.modes[(c.ix, c.iy)])
 
     # ------------------------------------------------------------------ obstacles
     def remove_obstacle(self, oid: str) -> None:

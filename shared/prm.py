@@ -332,6 +332,14 @@ class PRM:
             f"{what} ({p[0]:.3f}, {p[1]:.3f}) cannot see any roadmap node (enclosed area, or too close to walls)"
         )
 
+    def _attach_endpoint(self, p: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray, bool, float]:
+        """A query end's visible nodes and segment costs, whether it lies in the inflated free space
+        and its clearance beyond the inflation (0 outside it)."""
+        inside = bool(self.checker.inside(np.array([p[0]]), np.array([p[1]]))[0])
+        clear = float(self.checker.distance(p[None])[0]) if inside else 0.0
+        idx, cost = self._attach(p, what, inside, clear)
+        return idx, cost, inside, clear
+
     def shortest_path(self, start: Any, goal: Any, *, return_nodes: bool = False) -> Any:
         """Waypoints (K,2) from start to goal along the roadmap (start and goal included).
 
@@ -343,12 +351,8 @@ class PRM:
         g = np.asarray(goal, float).reshape(2)
         self._check_point(s, "start")
         self._check_point(g, "goal")
-        s_in, g_in = self.checker.inside(np.array([s[0], g[0]]), np.array([s[1], g[1]])).tolist()
-        dsg = self.checker.distance(np.array([s, g]))
-        ds_ = float(dsg[0]) if s_in else 0.0
-        dg_ = float(dsg[1]) if g_in else 0.0
-        si, sc = self._attach(s, "start", s_in, ds_)
-        gi, gc = self._attach(g, "goal", g_in, dg_)
+        si, sc, s_in, ds_ = self._attach_endpoint(s, "start")
+        gi, gc, g_in, dg_ = self._attach_endpoint(g, "goal")
         common = np.intersect1d(self.components[si], self.components[gi])
         if len(common) == 0:
             raise PRMError(
@@ -415,9 +419,7 @@ class PRM:
         g = np.asarray(goal, float).reshape(2)
         pts = np.asarray(points, float).reshape(-1, 2)
         self._check_point(g, "goal")
-        g_in = bool(self.checker.inside(np.array([g[0]]), np.array([g[1]]))[0])
-        dg_ = float(self.checker.distance(g[None])[0]) if g_in else 0.0
-        gi, gc = self._attach(g, "goal", g_in, dg_)
+        gi, gc, _, _ = self._attach_endpoint(g, "goal")
         n = len(self.nodes)
         G = n
         rows, cols, w = self._graph

@@ -292,14 +292,13 @@ def resolve_goal(fmap: FloorMap, goal: tuple[float, float] | str) -> tuple[tuple
     return _check_point(fmap, goal, "destination"), None
 
 
-def _with_accepted(cells: list[CellRef], bmap: BehaviouralMap, tol: float, min_prior: float,
+def _with_accepted(cells: list[CellRef], flats: np.ndarray, bmap: BehaviouralMap, tol: float, min_prior: float,
                    route_theta: np.ndarray, goal_theta: np.ndarray) -> list[CellRef]:
-    """Each cell with its accepted modes (module doc, step 5); per cell the route's heading there
-    and the direction to the goal (NaN = none)."""
+    """Each cell (flat index ``flats``) with its accepted modes (module doc, step 5); per cell the
+    route's heading there and the direction to the goal (NaN = none)."""
     from dataclasses import replace
 
-    m, off, grid = bmap.modes, bmap._offsets, bmap.grid
-    flats = grid.flat(np.array([c.ix for c in cells], np.int64), np.array([c.iy for c in cells], np.int64))
+    m, off = bmap.modes, bmap._offsets
     out = []
     for c, flat, rth, gth in zip(cells, flats.tolist(), route_theta, goal_theta, strict=True):
         # on the route, the route's own behaviour there
@@ -316,18 +315,18 @@ def _with_accepted(cells: list[CellRef], bmap: BehaviouralMap, tol: float, min_p
     return out
 
 
-def _cell_points(cells: list[CellRef], path: SampledPath, grid: Any) -> np.ndarray:
-    """Where each cell is judged from: the mean of its route samples (route cells), else its centre."""
+def _cell_points(cells: list[CellRef], flats: np.ndarray, sample_cell: np.ndarray, path: SampledPath,
+                 grid: Any) -> np.ndarray:
+    """Where each cell (flat index ``flats``) is judged from: the mean of its route samples (route
+    cells; ``sample_cell`` = the cell of each path sample), else its centre."""
     ix = np.array([c.ix for c in cells], np.int64)
     iy = np.array([c.iy for c in cells], np.int64)
     pts = np.column_stack([grid.origin_x + (ix + 0.5) * grid.cell_m, grid.origin_y + (iy + 0.5) * grid.cell_m])
-    sample_cell = grid.flat_index(path.x, path.y)
     ok = sample_cell >= 0
     n = max(grid.n_cells, 1)
     cnt = np.bincount(sample_cell[ok], minlength=n).astype(float)
     sx = np.bincount(sample_cell[ok], weights=path.x[ok], minlength=n)
     sy = np.bincount(sample_cell[ok], weights=path.y[ok], minlength=n)
-    flats = grid.flat(ix, iy)
     on = np.array([c.distance_cells == 0 for c in cells]) & (flats >= 0)
     on[on] &= cnt[flats[on]] > 0
     pts[on, 0] = sx[flats[on]] / cnt[flats[on]]
@@ -481,13 +480,14 @@ def route_reference(
                 near.append(CellRef(int(qx[q]), int(qy[q]), src.cls, src.theta, src.kappa, src.z, src.support,
                                     int(dist[q]), src.route_theta, src.route_kappa, src.matched))
     cells_out = refs + near
-    pts = _cell_points(cells_out, path, grid)
+    flats = grid.flat(np.array([c.ix for c in cells_out], np.int64), np.array([c.iy for c in cells_out], np.int64))
+    pts = _cell_points(cells_out, flats, sample_cell, path, grid)
     goal_theta = _goal_headings(fmap, goal_xy, pts)
     # the route's heading: its mean over the cell on the route, at the nearest route sample off it
     nearest = cKDTree(np.column_stack([path.x, path.y])).query(pts)[1]
     route_theta = np.array([c.route_theta if c.distance_cells == 0 else float(path.theta[i])
                             for c, i in zip(cells_out, nearest, strict=True)])  # fmt: skip
-    cells_out = _with_accepted(cells_out, bmap, cfg.accept_tolerance_rad, cfg.accept_min_prior, route_theta,
+    cells_out = _with_accepted(cells_out, flats, bmap, cfg.accept_tolerance_rad, cfg.accept_min_prior, route_theta,
                                goal_theta)  # fmt: skip
     t4 = time.perf_counter()
     return RouteReference(

@@ -261,6 +261,14 @@ class Slot:
             self.stack.stop_all()
 
 
+def controller_overrides(controller: str) -> dict[str, str]:
+    """The controller settings of a run with this law (the real stack's env and --in-process)."""
+    out = {"law": controller}
+    if controller == "baseline":  # it does not use the classifier: without a fresh confidence it still steers (λ = 1)
+        out["safe_behaviour"] = "max_lambda"
+    return out
+
+
 def _run_env(spec: RunSpec, settings: Any) -> dict[str, str]:
     sc = spec.scenario
     return {
@@ -268,9 +276,7 @@ def _run_env(spec: RunSpec, settings: Any) -> dict[str, str]:
         "HUMANAV_MOTOR__DRIVER": "sim",
         "HUMANAV_SIM__SCENARIO": json.dumps(sc),
         "HUMANAV_LOCALISER__INITIAL_POSE": json.dumps([float(v) for v in sc["start"][:3]]),
-        "HUMANAV_CONTROLLER__LAW": spec.controller,
-        # the baseline does not use the classifier: without a fresh confidence it still steers (λ = 1)
-        **({"HUMANAV_CONTROLLER__SAFE_BEHAVIOUR": "max_lambda"} if spec.controller == "baseline" else {}),
+        **{f"HUMANAV_CONTROLLER__{k.upper()}": v for k, v in controller_overrides(spec.controller).items()},
     }
 
 
@@ -580,6 +586,19 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
     import matplotlib.pyplot as plt
 
     from shared.map_io import plot_map
+    from shared.metrics import mode_code
+
+    disengaged = mode_code("disengaged")
+
+    def save(fig: Any, title: str, name: str) -> None:
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=80)
+        plt.close(fig)
+
+    def traces(n: int) -> tuple[Any, Any]:
+        """One row per profile over a shared time axis."""
+        return plt.subplots(n, 1, figsize=(9, 1.9 * n), squeeze=False, sharex=True)
 
     for map_name, fmap in maps.items():
         recs = [r for r in records.values() if r.map == map_name]
@@ -587,6 +606,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
             continue
         profiles = list(dict.fromkeys(r.profile for r in recs))
         ctrls = list(dict.fromkeys(r.controller for r in recs))
+        run = {(r.controller, r.profile): r for r in recs}
         bmap = None
         try:
             from shared.behavioural_map import BehaviouralMap, default_bmap_path
@@ -599,7 +619,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
         for i, c in enumerate(ctrls):
             for j, p in enumerate(profiles):
                 ax = axes[i][j]
-                r = next((r for r in recs if r.controller == c and r.profile == p), None)
+                r = run.get((c, p))
                 drawn = False
                 if bmap is not None:
                     try:
@@ -623,23 +643,20 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
                         i_t = min(len(r.truth) - 1, int(abs(r.truth[:, 0] - t).argmin()))
                         ax.plot(r.truth[i_t, 1], r.truth[i_t, 2], "kx", ms=8)
                 if len(r.diag):
-                    dis = r.diag[:, 1] == 2
+                    dis = r.diag[:, 1] == disengaged
                     if dis.any() and len(r.truth):
                         idx = [int(abs(r.truth[:, 0] - t).argmin()) for t in r.diag[dis, 0]]
                         ax.plot(r.truth[idx, 1], r.truth[idx, 2], ".", color="orange", ms=3, label="disengaged")
                 ax.set_xlabel("")
                 ax.set_ylabel("")
         axes[0][0].legend(fontsize=7, loc="best")
-        fig.suptitle(f"{map_name}: walker trajectories (red) and route (green)")
-        fig.tight_layout()
-        fig.savefig(out / f"trajectories_{map_name}.png", dpi=80)
-        plt.close(fig)
+        save(fig, f"{map_name}: walker trajectories (red) and route (green)", f"trajectories_{map_name}.png")
         # ---- torque traces
-        fig, axes = plt.subplots(len(profiles), 1, figsize=(9, 1.9 * len(profiles)), squeeze=False, sharex=True)
+        fig, axes = traces(len(profiles))
         for j, p in enumerate(profiles):
             ax = axes[j][0]
             for c, col in zip(ctrls, ("tab:blue", "tab:orange", "tab:green"), strict=False):
-                r = next((r for r in recs if r.controller == c and r.profile == p), None)
+                r = run.get((c, p))
                 if r is not None and len(r.torque):
                     ax.plot(r.torque[:, 0], (r.torque[:, 1] + r.torque[:, 2]) / 2, color=col, lw=0.9, label=c)
             ax.axhline(0.5, color="grey", lw=0.5, ls=":")
@@ -647,27 +664,22 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
             ax.set_ylabel(f"{p}\nτ [N·m]", fontsize=8)
             ax.legend(fontsize=7, loc="upper right")
         axes[-1][0].set_xlabel("time since start [s]")
-        fig.suptitle(f"{map_name}: mean front-wheel torque (dotted: perception threshold)")
-        fig.tight_layout()
-        fig.savefig(out / f"torque_{map_name}.png", dpi=80)
-        plt.close(fig)
+        save(fig, f"{map_name}: mean front-wheel torque (dotted: perception threshold)", f"torque_{map_name}.png")
         # ---- confidence / λ traces (behavioural law)
-        fig, axes = plt.subplots(len(profiles), 1, figsize=(9, 1.9 * len(profiles)), squeeze=False, sharex=True)
+        fig, axes = traces(len(profiles))
         for j, p in enumerate(profiles):
             ax = axes[j][0]
-            r = next((r for r in recs if r.controller == "behavioural" and r.profile == p), None)
+            r = run.get(("behavioural", p))
             if r is not None and len(r.diag):
                 g = r.diag
-                ax.plot(g[:, 0], g[:, 3], color="tab:purple", lw=0.9, label="ε (confidence of c*)")
+                ax.plot(g[:, 0], g[:, 3], color="tab:purple", lw=0.9, label="ε (confidence of an accepted behaviour)")
                 ax.plot(g[:, 0], g[:, 2], color="tab:gray", lw=0.9, label="λ = 1 − ε")
-                dis = g[:, 1] == 2
+                dis = g[:, 1] == disengaged
                 if dis.any():
                     ax.fill_between(g[:, 0], 0, 1, where=dis, color="orange", alpha=0.25, label="disengaged")
             ax.set_ylim(-0.05, 1.05)
             ax.set_ylabel(p, fontsize=8)
             ax.legend(fontsize=7, loc="upper right")
         axes[-1][0].set_xlabel("time since start [s]")
-        fig.suptitle(f"{map_name}: classifier confidence of the cell's reference class (behavioural law)")
-        fig.tight_layout()
-        fig.savefig(out / f"confidence_{map_name}.png", dpi=80)
-        plt.close(fig)
+        save(fig, f"{map_name}: classifier confidence ε of the cell's accepted behaviours (behavioural law)",
+             f"confidence_{map_name}.png")
