@@ -14,6 +14,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 AREAS = [
     "services.cli.core",  # run, router, up, ps, health, settings
@@ -30,6 +31,16 @@ AREAS = [
 
 class CLIError(Exception):
     """An error a user can act on: printed without a traceback, exit code 2."""
+
+
+def load_map_arg(name: str) -> Any:
+    """A map file or bundled map name given on the command line; a MapError becomes a CLIError."""
+    from shared.maps import MapError, load_map
+
+    try:
+        return load_map(name)
+    except MapError as exc:
+        raise CLIError(str(exc)) from exc
 
 
 def build_parser() -> argparse.ArgumentParser:

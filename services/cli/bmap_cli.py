@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from services.cli import CLIError
+from services.cli import CLIError, load_map_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -77,15 +77,6 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
 
 
 # ---------------------------------------------------------------------- helpers
-def _load_map(name: str) -> Any:
-    from shared.maps import MapError, load_map
-
-    try:
-        return load_map(name)
-    except MapError as exc:
-        raise CLIError(str(exc)) from exc
-
-
 def _load_model(name: str | None) -> Any:
     from shared.classifier import ClassifierError, load_model
 
@@ -120,10 +111,10 @@ def _load_bmap(path: str | Path, fmap: Any = None) -> Any:
 
 def _map_for(bm: Any, name: str | None) -> Any:
     if name is not None:
-        return _load_map(name)
+        return load_map_arg(name)
     src = bm.meta.get("map_source") or bm.map_name
     try:
-        return _load_map(src)
+        return load_map_arg(src)
     except CLIError as exc:
         raise CLIError(f"{exc}; pass --map with the map this behavioural map was built for") from None
 
@@ -162,7 +153,7 @@ def _summary_line(bm: Any) -> str:
 def cmd_build(args: argparse.Namespace) -> int:
     from shared.behavioural_map import BehaviouralMapError, build_behavioural_map
 
-    fmap = _load_map(args.map)
+    fmap = load_map_arg(args.map)
     model = _load_model(args.model)
     t0 = time.perf_counter()
     try:
@@ -256,7 +247,7 @@ def bench_bmap(args: argparse.Namespace) -> int:
     from shared.paths import get_prm
     from shared.route_reference import RouteError, route_reference
 
-    fmap = _load_map(args.map)
+    fmap = load_map_arg(args.map)
     model = _load_model(args.model)
     t0 = time.perf_counter()
     bm = build_behavioural_map(fmap, model, seed=args.seed, workers=args.workers, progress=not args.json,

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from services.cli import CLIError
+from services.cli import CLIError, load_map_arg
 
 TRAIN_NS, EVAL_NS = "train", "eval"
 
@@ -34,15 +34,6 @@ def _load_classifier(name: str | None, threads: int | None = None) -> Any:
     try:
         return load_model(name, threads=threads if threads is not None else _settings().classifier.torch_threads)
     except ClassifierError as exc:
-        raise CLIError(str(exc)) from exc
-
-
-def _load_map(name: str) -> Any:
-    from shared.maps import MapError, load_map
-
-    try:
-        return load_map(name)
-    except MapError as exc:
         raise CLIError(str(exc)) from exc
 
 
@@ -127,7 +118,7 @@ def train_model(
     count = paths or s.classifier.train_paths
     t0 = time.perf_counter()
     c0 = time.process_time()
-    fmap = _load_map(map_name)
+    fmap = load_map_arg(map_name)
     path_seed = derive_seed(TRAIN_NS, seed)
     ps = cross_paths(fmap, count, path_seed, workers, progress, use_cache)
     t_paths = time.perf_counter() - t0
@@ -263,7 +254,7 @@ def eval_model(
     if log is not None and seed == train_seeds.get("seed"):
         print(f"note: --seed {seed} equals the training seed; eval paths use the disjoint '{EVAL_NS}' seed namespace "
               f"(path seed {path_seed} ≠ training path seeds {train_seeds.get('path_seeds')})", file=log)
-    fmap = _load_map(map_name)
+    fmap = load_map_arg(map_name)
     ps = cross_paths(fmap, count, path_seed, workers, progress, use_cache=False)
     protocol = labels or clf.label_protocol
     thr = meta.get("thresholds", {})

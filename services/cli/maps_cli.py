@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from services.cli import CLIError
+from services.cli import CLIError, load_map_arg
 
 _COLOURS = {0: "tab:blue", 1: "tab:red", 2: "tab:green"}
 
@@ -54,16 +54,6 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
 
 
 # ---------------------------------------------------------------------- helpers
-def _load(name: str) -> Any:
-    from shared.maps import MapError, load_map
-
-    try:
-        fmap = load_map(name)
-    except MapError as exc:
-        raise CLIError(str(exc)) from exc
-    return fmap
-
-
 def _rotations(text: str) -> tuple[int, ...]:
     try:
         rots = tuple(int(r) for r in text.split(",") if r.strip())
@@ -166,7 +156,7 @@ def plot_paths(fmap: Any, pathset: Any, out: str | Path, *, prm: Any = None, max
 def cmd_paths(args: argparse.Namespace) -> int:
     from shared.settings import get_settings
 
-    fmap = _load(args.map)
+    fmap = load_map_arg(args.map)
     protocol = _protocol(fmap, args.protocol)
     count = args.count if args.count is not None else (get_settings().paths.cross_paths if protocol == "cross" else 100)
     ps = _generate(fmap, protocol, count, args.seed, _rotations(args.rotations), args.workers, progress=True)
@@ -189,7 +179,7 @@ def cmd_paths(args: argparse.Namespace) -> int:
 def bench_paths(args: argparse.Namespace) -> int:
     from shared.clothoid_spline import G2Spline  # noqa: F401 - import cost outside the timing
 
-    fmap = _load(args.map)
+    fmap = load_map_arg(args.map)
     fmap.free_space  # noqa: B018 - geometry outside the timing (it is part of loading the map)
     protocol = _protocol(fmap, args.protocol)
     workers = args.workers or os.cpu_count() or 1
@@ -226,7 +216,7 @@ def bench_paths(args: argparse.Namespace) -> int:
 def bench_prm(args: argparse.Namespace) -> int:
     from shared.prm import PRM, PRMError
 
-    fmap = _load(args.map)
+    fmap = load_map_arg(args.map)
     t_geom = time.perf_counter()
     fmap.free_space  # noqa: B018
     t_geom = time.perf_counter() - t_geom

@@ -10,9 +10,8 @@ import time
 import psutil
 import pytest
 
-from services.cli.core import live_services
 from shared.bus import config_endpoints, is_loopback_endpoint, make_config
-from shared.messages import ServiceStatus, SimEvent
+from shared.messages import SimEvent
 
 pytestmark = pytest.mark.integration
 

@@ -125,7 +125,7 @@ def test_opposition_disengages_then_reengages(harness):
     cmds, diags = start(harness)
     harness.publish(harness.keys.mission, straight_mission())
     with Feeder(harness, theta=-0.5, p_straight=0.1, effort=-5.0) as f:  # pushes against the left turn
-        d = settle(diags, lambda m: m.mode == "disengaged", timeout=5)
+        settle(diags, lambda m: m.mode == "disengaged", timeout=5)
         c = settle(cmds, lambda m: m.mode == "disengaged")
         assert c.torque_left_nm == 0.0 and c.torque_right_nm == 0.0
         f.effort = 0.0

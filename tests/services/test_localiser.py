@@ -6,7 +6,6 @@ camera; process level: the real motor bridge (sim driver) and localiser processe
 
 import json
 import math
-import time
 
 import numpy as np
 import pytest

@@ -28,7 +28,7 @@ def test_random_protocol_on_a_map_file(tmp_path) -> None:
     txt = tmp_path / "room.txt"
     # txt maps: every block is an obstacle; the free space is their bounding box minus them
     blocks = [((0, 0), (1, 0), (1, 1), (0, 1)), ((9, 7), (10, 7), (10, 8), (9, 8)), ((4, 3), (6, 3), (6, 5), (4, 5))]
-    txt.write_text("".join(f"5\n" + "".join(f"{x} {y}\n" for x, y in (*b, b[0])) for b in blocks))
+    txt.write_text("".join("5\n" + "".join(f"{x} {y}\n" for x, y in (*b, b[0])) for b in blocks))
     out = tmp_path / "r.npz"
     assert main(["paths", "--map", str(txt), "--count", "5", "--out", str(out), "--workers", "1"]) == 0
     ps = PathSet.load(out)

@@ -10,7 +10,6 @@ from shared.messages import (
     ClassifyReply,
     ClassifyRequest,
     Confidence,
-    Mission,
     PathWindow,
     Pose,
     decode,
