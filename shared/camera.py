@@ -37,9 +37,8 @@ class CameraParams:
 
     @classmethod
     def from_settings(cls, sim: object) -> CameraParams:
-        return cls(range_m=sim.camera_range_m, fov_rad=sim.camera_fov_rad, dropout=sim.camera_dropout,  # type: ignore[attr-defined]
-                   sigma_m=sim.camera_sigma_m, sigma_rad=sim.camera_sigma_rad, rate_hz=sim.camera_rate_hz,  # type: ignore[attr-defined]
-                   offset_m=sim.camera_offset_m)  # type: ignore[attr-defined]  # fmt: skip
+        """From ``settings.sim``: each field is ``camera_<field>`` there."""
+        return cls(**{f: getattr(sim, f"camera_{f}") for f in cls.__dataclass_fields__})
 
 
 @dataclass(frozen=True)
