@@ -114,7 +114,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
             return {"map": spec.map, "profile": spec.profile, "controller": spec.controller,
                     "error": "the simulated person never started"}  # fmt: skip
         tl, tr = _clip(cl, lim), _clip(cr, lim)
-    record = RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller,
+    record = RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller, person=spec.person,
                        torque=np.asarray(torque, float).reshape(-1, 3), truth=np.asarray(truth, float).reshape(-1, 4),
                        diag=np.asarray(diag, float).reshape(-1, 5), route=np.column_stack([mission.route_x_m, mission.route_y_m]),
                        goal=(mission.goal_x_m, mission.goal_y_m), events=events, duration_s=float(t_end),

@@ -28,7 +28,7 @@ or at ``sim.mission_timeout_s``; only samples up to that end are counted.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,6 +42,7 @@ class RunRecord:
     map: str
     profile: str
     controller: str
+    person: int = 0  # which person of the profile (the scenario seed offset of ``humanav demo --people``)
     # motor bridge applied torque: (t, τ_l, τ_r)
     torque: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     # ground truth (t, x, y, θ)
@@ -88,7 +89,7 @@ def _time_weights(t: np.ndarray) -> np.ndarray:
 
 def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5, goal_tolerance_m: float = 0.5) -> dict[str, Any]:
     """The metrics of one run (see module docstring)."""
-    out: dict[str, Any] = {"map": rec.map, "profile": rec.profile, "controller": rec.controller}
+    out: dict[str, Any] = {"map": rec.map, "profile": rec.profile, "controller": rec.controller, "person": rec.person}
     end = rec.duration_s
     goal_t = next((t for t, k, _ in rec.events if k == "goal"), None)
     if goal_t is None and rec.goal is not None and len(rec.truth):
@@ -186,6 +187,21 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
         "disengaged_in_danger_s_ours": round(float(sum(r.get("disengaged_in_danger_s", 0.0) for r in runs
                                                        if r["controller"] == "behavioural")), 2),  # fmt: skip
     }
+    people = sorted({int(r.get("person", 0)) for r in runs})
+    if len(people) > 1:  # a population (``humanav demo --people``): each person's own ratio, and the spread
+        out["people"] = len(people)
+        per = []
+        for k in people:
+            mine = [r for r in runs if int(r.get("person", 0)) == k]
+            o = _mean(r["intervention_fraction"] for r in mine if r["controller"] == "behavioural" and r["profile"] in COMPLIANT)
+            b = _mean(r["intervention_fraction"] for r in mine if r["controller"] == "baseline" and r["profile"] in COMPLIANT)
+            per.append(None if o is None or not b else round(o / b, 4))
+        out["intervention_ratio_by_person"] = per
+    out["intervention_by_profile"] = {
+        p: {c: round(v, 4) for c in sorted({r["controller"] for r in runs})
+            if (v := _mean(r["intervention_fraction"] for r in runs if r["profile"] == p and r["controller"] == c)) is not None}
+        for p in dict.fromkeys(r["profile"] for r in runs)
+    }  # fmt: skip
     out["goals"] = goal_checks(runs, out)
     return out
 
@@ -193,18 +209,19 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
 def goal_checks(runs: Sequence[dict[str, Any]], s: dict[str, Any]) -> dict[str, bool | None]:
     """The issue's goals as booleans (None = not measured in these runs)."""
 
-    def one(ctrl: str, prof: str) -> dict[str, Any] | None:
-        return next((r for r in runs if r["controller"] == ctrl and r["profile"] == prof), None)
+    def every(ctrl: str, prof: str, ok: Callable[[dict[str, Any]], bool]) -> bool | None:
+        """Whether ``ok`` holds for every run of ``prof`` with ``ctrl`` (all people); None = no run."""
+        rs = [r for r in runs if r["controller"] == ctrl and r["profile"] == prof]
+        return None if not rs else all(ok(r) for r in rs)
 
-    dev = one("behavioural", "deviating")
-    forc = one("behavioural", "forcing")
     ratio = s["intervention_ratio_ours_vs_baseline_compliant"]
     dvr = s["deviating_vs_diligent_intervention_ours"]
     return {
         "ratio_le_0.2": None if ratio is None else ratio <= 0.2,
         "deviating_vs_diligent_ge_3": None if dvr is None else dvr >= 3.0,
-        "yielding_deviating_reaches_goal": None if dev is None else bool(dev["goal_reached"]),
-        "forcing_disengages_outside_danger": None if forc is None else (forc["disengagements"] > 0 and forc["disengaged_in_danger_s"] == 0.0),
+        "yielding_deviating_reaches_goal": every("behavioural", "deviating", lambda r: bool(r["goal_reached"])),
+        "forcing_disengages_outside_danger": every("behavioural", "forcing",
+                                                   lambda r: r["disengagements"] > 0 and r["disengaged_in_danger_s"] == 0.0),
         # the exception, where some run of ours entered a danger zone: guidance never disengaged there
         "guidance_kept_in_danger_zones": None if not s.get("danger_zone_s_ours") else s["disengaged_in_danger_s_ours"] == 0.0,
         "no_collisions": s["collisions"] == 0,
@@ -222,10 +239,13 @@ TABLE_COLUMNS = (
 
 def table(runs: Sequence[dict[str, Any]]) -> str:
     """A fixed-width table of the runs (stdout summary)."""
-    rows = [[h for h, _, _ in TABLE_COLUMNS]]
+    cols = TABLE_COLUMNS
+    if any(r.get("person", 0) for r in runs):  # a population: which person
+        cols = (("person", "person", "{}"), *TABLE_COLUMNS)
+    rows = [[h for h, _, _ in cols]]
     for r in runs:
         row = []
-        for _, k, fmt in TABLE_COLUMNS:
+        for _, k, fmt in cols:
             v = r.get(k)
             row.append("-" if v is None else (("yes" if v else "no") if isinstance(v, bool) else fmt.format(v)))
         rows.append(row)

@@ -188,8 +188,10 @@ def choose_wrong_goal(fmap: Any, start: Any, goal: Any, min_dist_m: float = 3.0)
 
 
 def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_goal: Any = None,
-                  theta0: float | None = None) -> tuple[Any, tuple[float, float]]:
-    """The person's own path and the goal they walk to (the wrong one for ``wrong_exit``)."""
+                  theta0: float | None = None, person: int = 0) -> tuple[Any, tuple[float, float]]:
+    """The person's own path and the goal they walk to (the wrong one for ``wrong_exit``).
+    ``person`` (the scenario seed) picks one person of the profile: an ``alternative`` person
+    walks on their own roadmap, seed ``alt_seed + person``."""
     from shared.paths import get_prm, plan_path
 
     s = _xy(fmap, start)
@@ -197,7 +199,7 @@ def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_g
     if profile.intent == "route":  # exactly the planned route (route_reference plans without a start heading)
         return plan_path(fmap, s, g), g
     if profile.intent == "alternative":
-        prm = get_prm(fmap, seed=profile.alt_seed, clearance=profile.alt_clearance_m)
+        prm = get_prm(fmap, seed=profile.alt_seed + int(person), clearance=profile.alt_clearance_m)
         return plan_path(prm, s, g, theta0=theta0), g
     if profile.wrong_goal is not None:
         wrong_goal = profile.wrong_goal

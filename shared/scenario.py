@@ -86,7 +86,8 @@ class SimWorld:
         theta0 = float(scenario.start[2]) if len(scenario.start) > 2 else None
         wrong = scenario.wrong_goal
         try:
-            path, own_goal = intended_path(self.profile, self.fmap, (sx, sy), self.goal, wrong_goal=wrong, theta0=theta0)
+            path, own_goal = intended_path(self.profile, self.fmap, (sx, sy), self.goal, wrong_goal=wrong, theta0=theta0,
+                                           person=scenario.seed)
         except Exception as exc:  # noqa: BLE001 - PathError / MapError with a reason
             raise ScenarioError(f"no intended path for profile {self.profile.name!r}: {exc}") from None
         self.intended = path

@@ -35,6 +35,7 @@ from typing import Any
 
 DEFAULT_PROFILES = ("diligent", "alternative", "rough", "deviating", "forcing")
 DEFAULT_CONTROLLERS = ("behavioural", "baseline")
+MAX_PEOPLE = 50
 SERVICES_PER_RUN = ("localiser", "motor-bridge")  # restarted with each run's scenario
 SERVICES_PER_SLOT = ("reconstructor", "controller")  # kept up (reset by the new mission); controller restarted on a law change
 
@@ -54,7 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="demo-out", help="output directory (default: demo-out/)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per run before giving up (default sim.mission_timeout_s)")
     p.add_argument("--parallel", type=int, default=2, help="runs executed at the same time (robots on one router; default 2)")
-    p.add_argument("--seed", type=int, default=0, help="person noise seed")
+    p.add_argument("--seed", type=int, default=0, help="person seed: noise, and the alternative person's own roadmap")
+    p.add_argument("--people", type=int, default=1,
+                   help="people per profile (seeds --seed … --seed+N−1); the summary pools them, the plots show the first")
     p.add_argument("--start", default=None, help="override the start pose 'x,y,theta'")
     p.add_argument("--goal", default=None, help="override the goal: 'x,y' or a place name")
     p.add_argument("--wrong-goal", default=None, help="override the wrong exit: 'x,y' or a place name")
@@ -90,10 +93,12 @@ class RunSpec:
     controller: str
     scenario: dict[str, Any]
     index: int = 0
+    person: int = 0  # k of ``--people``: scenario seed = --seed + k
 
     @property
     def label(self) -> str:
-        return f"{self.map}/{self.profile}/{self.controller}"
+        base = f"{self.map}/{self.profile}/{self.controller}"
+        return base if self.person == 0 else f"{base}/p{self.person}"
 
 
 @dataclass
@@ -170,7 +175,7 @@ class Recorder:
             events = [(t - t0, k, d) for t, k, d in self.events if t >= t0 - 0.5]
             mission = next((m for m in reversed(self.missions) if mission_id is None or m.mission_id == mission_id), None)
         route = np.column_stack([mission.route_x_m, mission.route_y_m]) if mission is not None else np.zeros((0, 2))
-        return RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller, torque=torque,
+        return RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller, person=spec.person, torque=torque,
                          truth=np.array(truth_rows, float).reshape(-1, 4), loc_err=np.array(errs, float).reshape(-1, 2),
                          diag=diag, route=route, goal=goal, events=events, duration_s=t_end - t0, notes=notes)  # fmt: skip
 
@@ -405,6 +410,9 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
     for c in controllers:
         if c not in DEFAULT_CONTROLLERS:
             raise CLIError(f"unknown controller {c!r}; choose from {', '.join(DEFAULT_CONTROLLERS)}")
+    people = int(getattr(args, "people", 1))
+    if not 1 <= people <= MAX_PEOPLE:
+        raise CLIError(f"--people must be 1 … {MAX_PEOPLE}, got {people}")
     specs = []
     for map_name in [m.strip() for m in args.map.split(",") if m.strip()]:
         base = dict(DEMO_SCENARIOS.get(map_name, {}))
@@ -417,10 +425,11 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
         for p in extra:
             if p not in known:
                 raise CLIError(f"map {map_name!r}: demo profile {p!r} is not defined; known: {', '.join(sorted(known))}")
-        for prof in profiles + extra:
-            for ctrl in controllers:
-                sc = {"map": map_name, "profile": prof, "seed": args.seed, "start_delay_s": 0.5, **base}
-                specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs)))
+        for k in range(people):
+            for prof in profiles + extra:
+                for ctrl in controllers:
+                    sc = {"map": map_name, "profile": prof, "seed": args.seed + k, "start_delay_s": 0.5, **base}
+                    specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs), person=k))
     return specs
 
 
@@ -601,7 +610,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
         return plt.subplots(n, 1, figsize=(9, 1.9 * n), squeeze=False, sharex=True)
 
     for map_name, fmap in maps.items():
-        recs = [r for r in records.values() if r.map == map_name]
+        recs = [r for r in records.values() if r.map == map_name and r.person == 0]  # --people: the first person
         if not recs:
             continue
         profiles = list(dict.fromkeys(r.profile for r in recs))

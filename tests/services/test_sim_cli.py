@@ -29,6 +29,19 @@ def test_default_runs_and_the_atriums_danger_zone_profile():
     assert [(r.profile, r.controller) for r in only] == [("forcing", "behavioural")]
 
 
+def test_people_repeat_every_run_with_the_next_seed():
+    s = load_settings()
+    pop = _plan_specs(args(people=3, seed=5), s)
+    assert len(pop) == 3 * 2 * len(DEFAULT_PROFILES)
+    assert sorted({(r.person, r.scenario["seed"]) for r in pop}) == [(0, 5), (1, 6), (2, 7)]
+    labels = [r.label for r in pop]
+    assert len(set(labels)) == len(labels) and labels[0] == "cross/diligent/behavioural"
+    assert pop[-1].label == "cross/forcing/baseline/p2"
+    for bad in (0, 51):
+        with pytest.raises(CLIError, match="--people"):
+            _plan_specs(args(people=bad), s)
+
+
 def test_unknown_profile_or_controller_is_refused():
     s = load_settings()
     with pytest.raises(CLIError, match="unknown profile"):

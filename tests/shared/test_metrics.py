@@ -6,7 +6,8 @@ import pytest
 from shared.metrics import RunRecord, mode_code, run_metrics, summary, table
 
 
-def record(profile="diligent", controller="behavioural", torque_on=(2.0, 4.0), dis=(), danger=(), coll=0, goal=True):
+def record(profile="diligent", controller="behavioural", torque_on=(2.0, 4.0), dis=(), danger=(), coll=0, goal=True,
+           person=0):
     t = np.arange(0.0, 10.0, 0.01)
     tau = np.where((t >= torque_on[0]) & (t < torque_on[1]), 1.0, 0.1)
     torque = np.column_stack([t, tau, -tau])
@@ -23,7 +24,7 @@ def record(profile="diligent", controller="behavioural", torque_on=(2.0, 4.0), d
     loc = np.column_stack([t, np.full(len(t), 0.05)])
     events = [(8.0, "goal", "")] if goal else []
     events += [(3.0 + i, "collision", "") for i in range(coll)]
-    return RunRecord(map="cross", profile=profile, controller=controller, torque=torque, truth=truth, loc_err=loc,
+    return RunRecord(map="cross", profile=profile, controller=controller, person=person, torque=torque, truth=truth, loc_err=loc,
                      diag=diag, route=np.array([[0.0, 0.0], [20.0, 0.0]]), goal=(8.0, 0.0), events=events,
                      duration_s=10.0)  # fmt: skip
 
@@ -69,3 +70,27 @@ def test_summary_and_goals():
     kept = summary([run_metrics(record("reckless", "behavioural", dis=[(1, 3)], danger=[(4, 9)]))])
     assert kept["goals"]["guidance_kept_in_danger_zones"] is True and kept["danger_zone_s_ours"] > 0
     assert "diligent" in table(runs) and "interv" in table(runs)
+
+
+def test_a_population_pools_its_people_and_every_person_must_meet_the_run_goals():
+    def person(k, alt_on, forcing_dis=((5, 8),)):
+        return [
+            run_metrics(record("diligent", "behavioural", (0, 0.1), person=k)),
+            run_metrics(record("alternative", "behavioural", (0, alt_on), person=k)),
+            run_metrics(record("diligent", "baseline", (0, 4.0), person=k)),
+            run_metrics(record("alternative", "baseline", (0, 6.0), person=k)),
+            run_metrics(record("forcing", "behavioural", (0, 5.0), dis=forcing_dis, person=k)),
+        ]
+
+    runs = person(0, 0.3) + person(1, 2.9)
+    s = summary(runs)
+    assert s["people"] == 2 and runs[5]["person"] == 1
+    assert s["intervention_ratio_by_person"] == [pytest.approx(0.02 / 0.5, rel=0.05), pytest.approx(0.15 / 0.5, rel=0.05)]
+    assert s["intervention_ratio_ours_vs_baseline_compliant"] == pytest.approx(0.085 / 0.5, rel=0.05)
+    assert s["intervention_by_profile"]["alternative"]["behavioural"] == pytest.approx(0.16, abs=0.002)
+    assert s["goals"]["forcing_disengages_outside_danger"] is True
+    assert "person" in table(runs).splitlines()[0]
+    # one forcing person who never disengaged fails the goal for the population
+    assert summary(person(0, 0.3) + person(1, 0.3, forcing_dis=()))["goals"]["forcing_disengages_outside_danger"] is False
+    one = summary(person(0, 0.3))
+    assert "people" not in one and "person" not in table(person(0, 0.3)).splitlines()[0]

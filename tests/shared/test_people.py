@@ -68,6 +68,20 @@ def test_alternative_walks_its_own_path_to_the_same_goal(unguided, route):
     assert route_distance(tr.x, tr.y, route).max() > route_distance(unguided["diligent"].x, unguided["diligent"].y, route).max()
 
 
+def test_each_alternative_person_walks_their_own_roadmap():
+    from shared.maps import load_map
+    from shared.people import get_profile, intended_path
+
+    fmap = load_map("cross")
+    prof = get_profile("alternative")
+    a, g = intended_path(prof, fmap, (4.0, 10.0), (10.0, 16.0), theta0=0.0)
+    again, _ = intended_path(prof, fmap, (4.0, 10.0), (10.0, 16.0), theta0=0.0, person=0)
+    other, g1 = intended_path(prof, fmap, (4.0, 10.0), (10.0, 16.0), theta0=0.0, person=1)
+    assert g == g1 == (10.0, 16.0)
+    assert np.array_equal(a.x, again.x)  # person 0 is the profile's own roadmap seed
+    assert len(a.x) != len(other.x) or not np.allclose(a.x, other.x)
+
+
 def test_rough_is_noisy_but_arrives(unguided, route):
     tr, dil = unguided["rough"], unguided["diligent"]
     assert tr.goal_reached and tr.world.collisions == 0
