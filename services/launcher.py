@@ -147,8 +147,13 @@ class Stack:
         argv += list(args)
         return self._spawn(name, argv, self.env_for(extra_env))
 
-    def wait_alive(self, names: Iterable[str], timeout: float = 30.0) -> None:
-        """Wait until each name's liveliness token is present; clear error otherwise."""
+    def wait_alive(self, names: Iterable[str], timeout: float = 30.0, *, user: str | None = None,
+                   password: str | None = None) -> None:
+        """Wait until each name's liveliness token is present; clear error otherwise.
+
+        The watching session logs in as ``user`` / ``password`` (default: the stack's own
+        ``HUMANAV_BUS__USER`` / ``HUMANAV_BUS__PASSWORD``, none on an open router); behind an
+        ACL router that user must be allowed to read liveliness (``ops`` is)."""
         from shared.bus import open_bus
         from shared.keys import Keys
         from shared.settings import BusSettings
@@ -156,7 +161,10 @@ class Stack:
         wanted = set(names)
         keys = Keys(self.robot_id)
         deadline = time.monotonic() + timeout
-        bus_settings = BusSettings(robot_id=self.robot_id, connect=[self.endpoint])
+        if user is None:
+            user, password = self.base_env.get("HUMANAV_BUS__USER"), self.base_env.get("HUMANAV_BUS__PASSWORD")
+        bus_settings = BusSettings(robot_id=self.robot_id, connect=[self.endpoint], user=user or None,
+                                   password=password or None)  # fmt: skip
         with open_bus(bus_settings, wait_s=max(0.5, timeout)) as bus:
             present: set[str] = set()
             while True:

@@ -505,12 +505,15 @@ def resolve_key(keys: Keys, attr: str) -> str:
 def rejected_counter(service: str, key: str) -> str:
     """The status counter a service increments for a bad payload on ``key``.
 
-    Services count ``rejected.<topic>`` (shared.bus); the API's bus bridge counts by the
-    topic's first segment (``motor/state`` → ``rejected.motor``)."""
+    Every process counts ``rejected.<topic>`` (shared.bus: ``motor/state`` →
+    ``rejected.motor/state``); the API watches every service's status on one wildcard
+    subscriber and counts those as ``rejected.status``."""
     from shared.bus import topic_of
 
     topic = topic_of(key)
-    return f"rejected.{topic.split('/')[0] if service == 'api' else topic}"
+    if service == "api" and topic.startswith("status/"):
+        topic = "status"
+    return f"rejected.{topic}"
 
 
 def fuzz_targets(keys: Keys, services: Iterable[str]) -> list[FuzzTarget]:

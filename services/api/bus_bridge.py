@@ -172,7 +172,7 @@ class BusBridge:
         session = self.bus.session
         for topic, model in _TOPICS:
             key = f"{PREFIX}/*/{topic}"
-            self._decls.append(session.declare_subscriber(key, self._handler(topic.split("/")[0], model)))
+            self._decls.append(session.declare_subscriber(key, self._handler(topic.removesuffix("/*"), model)))
         self._decls.append(self.bus.watch_liveliness(f"{PREFIX}/*/alive/*", self._on_alive))
         return self
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +13,7 @@ import json5
 import pytest
 
 from services import compose
-from services.launcher import LaunchError, Stack
+from services.launcher import Stack
 from shared.bus import Bus, open_bus
 from shared.keys import Keys
 from shared.settings import REPO_ROOT, BusSettings
@@ -57,20 +56,9 @@ class SecureRouter:
     def service_env(self, user: str) -> dict[str, str]:
         return {"HUMANAV_BUS__USER": user, "HUMANAV_BUS__PASSWORD": self.passwords[user]}
 
-    def wait_alive(self, bus: Bus, names: list[str], timeout: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout
-        while True:
-            present = {self.keys.service_from_alive(k) for k in bus.alive(timeout=0.5)}
-            if set(names) <= present:
-                return
-            for n in names:
-                c = self.stack.children.get(n)
-                if c is not None and not c.alive():
-                    raise LaunchError(f"{n} exited ({c.proc.returncode}):\n{c.log_tail()}")
-            if time.monotonic() > deadline:
-                tails = "\n".join(self.stack.children[n].log_tail() for n in names if n in self.stack.children)
-                raise LaunchError(f"not alive after {timeout} s: {sorted(set(names) - present)}\n{tails}")
-            time.sleep(0.1)
+    def wait_alive(self, names: list[str], timeout: float = 60.0, user: str = "ops") -> None:
+        """:meth:`Stack.wait_alive`, logged in as ``user`` (default ``ops``, who may read liveliness)."""
+        self.stack.wait_alive(names, timeout, user=user, password=self.passwords[user])
 
 
 def start_secure_router(tmp_path: Path, config_name: str = "router-secure.json5") -> SecureRouter:

@@ -191,7 +191,7 @@ def test_motor_bridge_accepts_steering_from_controller_only(secure_router: Secur
     with r.session("ops") as ops, r.session("classifier") as cls, r.session("controller") as ctl:
         ops.subscribe(k.status("motor-bridge"), ServiceStatus, on_status)
         ops.subscribe(k.motor_state, MotorState, states.append)
-        r.wait_alive(ops, ["motor-bridge"])
+        r.wait_alive(["motor-bridge"])
         sent_by_controller = 0
 
         def controller_until_accepted(seq: int) -> None:

@@ -91,14 +91,13 @@ class Topology:
         cmd = COMPOSE["services"][name]["command"]
         assert cmd[:2] == ["run", name]
         self.router.stack.start_service(name, extra_env=self.env(name), args=cmd[2:])
-        with self.router.session("ops", wait_s=20.0) as ops:
-            try:
-                self.router.wait_alive(ops, [name], timeout=timeout)
-            except LaunchError as exc:
-                missing = re.search(r"No module named '((?:shared|services)\.[\w.]+)'", str(exc))
-                if missing:  # a colleague's module it needs has not landed in this checkout yet
-                    pytest.skip(f"{name}: needs {missing.group(1)}, not in the code base yet")
-                raise
+        try:
+            self.router.wait_alive([name], timeout=timeout)
+        except LaunchError as exc:
+            missing = re.search(r"No module named '((?:shared|services)\.[\w.]+)'", str(exc))
+            if missing:  # a colleague's module it needs has not landed in this checkout yet
+                pytest.skip(f"{name}: needs {missing.group(1)}, not in the code base yet")
+            raise
 
 
 @pytest.fixture(scope="module")
@@ -209,7 +208,7 @@ def test_hardware_override_plugs_a_registered_driver(tmp_path: Path):
         assert cmd[:2] == ["run", "motor-bridge"] and cmd[2:] == ["--target", "walker_driver:MotorBridge"]
         router.stack.start_service("motor-bridge", extra_env=env, args=cmd[2:])
         with router.session("ops", wait_s=20.0) as ops:
-            router.wait_alive(ops, ["motor-bridge"])
+            router.wait_alive(["motor-bridge"])
             got: list[MotorState] = []
             ops.subscribe(ops.keys.motor_state, MotorState, got.append)
             deadline = time.monotonic() + 10

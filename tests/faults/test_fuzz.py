@@ -100,8 +100,10 @@ def test_registry_subscribes_matches_what_the_service_subscribes_to(name: str) -
         svc.teardown()
 
 
-def test_api_counts_rejections_by_the_first_topic_segment() -> None:
-    assert rejected_counter("api", KEYS.motor_state) == "rejected.motor"
+def test_every_process_counts_rejections_by_the_whole_topic() -> None:
+    assert rejected_counter("api", KEYS.motor_state) == "rejected.motor/state"
+    assert rejected_counter("api", KEYS.status("controller")) == "rejected.status"
+    assert rejected_counter("localiser", KEYS.status("controller")) == "rejected.status/controller"
     assert rejected_counter("controller", KEYS.mission_cancel) == "rejected.mission/cancel"
 
 
