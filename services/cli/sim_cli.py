@@ -433,10 +433,125 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
     return specs
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
+def _failed(spec: RunSpec, exc: Exception) -> dict[str, Any]:
+    return {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def _progress(args: argparse.Namespace, spec: RunSpec, r: dict[str, Any], seconds: float) -> None:
+    if "error" in r:
+        _say(args, f"  {spec.label}: error: {r['error'][:300]}")
+        return
+    loc = f", loc {r['localisation_rms_m']}" if r.get("localisation_rms_m") is not None else ""
+    _say(args, f"  {spec.label}: goal {'yes' if r['goal_reached'] else 'no'}, interv {r['intervention_fraction']}, "
+               f"diseng {r['disengagements']}, coll {r['collisions']}{loc} ({seconds:.1f} s)")  # fmt: skip
+
+
+Results = list[tuple[int, dict[str, Any]]]  # (RunSpec.index, run metrics or {"error": …})
+
+
+def _run_in_process(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[str, Any]) -> Results:
+    """Every run in this process, one after another (services/in_process.py)."""
+    from services.in_process import run_in_process
+
+    _say(args, f"demo: {len(specs)} runs in this process (no bus, ground-truth pose)")
+    results: Results = []
+    for spec in specs:
+        t = time.monotonic()
+        try:
+            r = run_in_process(spec, ctx)
+        except Exception as exc:  # noqa: BLE001 - one failed run does not stop the others
+            r = _failed(spec, exc)
+        results.append((spec.index, r))
+        _progress(args, spec, r, time.monotonic() - t)
+    return results
+
+
+def _run_stack(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[str, Any]) -> Results | None:
+    """Every run through the real stack: one router (and the API), ``--parallel`` robot slots
+    taking runs from a queue. None if the stack did not start (the reason is said)."""
     from services import registry
-    from services.cli import CLIError
     from services.launcher import LaunchError, Stack, free_port
+
+    out = ctx["out"]
+    t0 = time.monotonic()
+    n_slots = max(1, min(args.parallel, len(specs)))
+    robots = [f"walker{i + 1}" for i in range(n_slots)]
+    stream = sys.stderr if args.verbose else None
+    token = secrets.token_hex(12)
+    base_env = {"HUMANAV_LOG_LEVEL": "WARNING" if not args.verbose else "INFO"}
+    main = Stack(env=base_env, log_dir=out / "logs", stream=stream)
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    slots: list[Slot] = []
+    results: Results = []
+    try:
+        main.start_router()
+        main.wait_alive(["router"], timeout=30)
+        if registry.get("api").exists() and not args.no_api:
+            import shutil
+
+            shutil.rmtree(out / "api-data", ignore_errors=True)  # a fresh registry: the bundled maps as shipped now
+            port = free_port()
+            api_env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token,
+                       "HUMANAV_API__DATA_DIR": str((out / "api-data").resolve()),
+                       "HUMANAV_API__ROBOTS": json.dumps(robots), "HUMANAV_API__POSE_MAX_AGE_S": "0"}  # fmt: skip
+            main.start_service("api", extra_env=api_env)
+            ctx.update(api_port=port, api_token=token)
+        ctrls = list(dict.fromkeys(sp.controller for sp in specs))
+        for i, rid in enumerate(robots):
+            slot = Slot(rid, main.port, out / "logs", stream, base_env)
+            slot.preferred = ctrls[i % len(ctrls)]
+            slot.open()
+            slots.append(slot)
+            if registry.get("classifier").exists():
+                slot.stack.start_service("classifier")
+        if registry.get("classifier").exists():
+            for slot in slots:
+                try:
+                    slot.stack.wait_alive(["classifier"], timeout=90)
+                except LaunchError as exc:
+                    ctx.setdefault("global_notes", []).append(f"{slot.robot_id}: classifier not running: {str(exc)[-300:]}")
+                    _say(args, f"demo: warning: classifier not running for {slot.robot_id}: {str(exc)[-300:]}")
+        if ctx.get("api_port"):
+            main.wait_alive(["api"], timeout=90)
+        _say(args, f"demo: {len(specs)} runs in {n_slots} slot(s); stack up after {time.monotonic() - t0:.1f} s")
+        queue = list(specs)
+        qlock = threading.Lock()
+
+        def worker(slot: Slot) -> None:
+            while True:
+                with qlock:
+                    if not queue:
+                        return
+                    law = slot.env.get("controller", {}).get("HUMANAV_CONTROLLER__LAW")
+                    mine = [i for i, q in enumerate(queue) if q.controller == (law or slot.preferred)]
+                    spec = queue.pop(mine[0] if mine else 0)
+                t = time.monotonic()
+                try:
+                    r = run_one(slot, spec, ctx)
+                except Exception as exc:  # noqa: BLE001 - one failed run does not stop the others
+                    r = _failed(spec, exc)
+                r["robot_id"] = slot.robot_id
+                with qlock:
+                    results.append((spec.index, r))
+                _progress(args, spec, r, time.monotonic() - t)
+
+        threads = [threading.Thread(target=worker, args=(s,), daemon=True) for s in slots]
+        for th in threads:
+            th.start()
+        for th in threads:
+            th.join()
+    except LaunchError as exc:
+        _say(args, f"demo: {exc}")
+        return None
+    finally:
+        for s in slots:
+            s.close()
+        main.stop_all()
+    return results
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from services.cli import CLIError
     from shared.maps import load_map
     from shared.metrics import summary, table
     from shared.settings import get_settings
@@ -452,101 +567,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 maps[s.map] = load_map(s.map)
             except Exception as exc:  # noqa: BLE001
                 raise CLIError(f"cannot load map {s.map!r}: {exc}") from None
-    n_slots = max(1, min(args.parallel, len(specs)))
-    robots = [f"walker{i + 1}" for i in range(n_slots)]
-    stream = sys.stderr if args.verbose else None
-    token = secrets.token_hex(12)
-    base_env = {"HUMANAV_LOG_LEVEL": "WARNING" if not args.verbose else "INFO"}
-    main = Stack(env=base_env, log_dir=out / "logs", stream=stream)
-    (out / "logs").mkdir(parents=True, exist_ok=True)
     ctx: dict[str, Any] = {"settings": settings, "maps": maps, "records": {}, "no_api": args.no_api, "out": out,
                            "timeout": args.timeout or settings.sim.mission_timeout_s}  # fmt: skip
-    slots: list[Slot] = []
-    results: list[dict[str, Any]] = []
     t0 = time.monotonic()
-    if args.in_process:
-        from services.in_process import run_in_process
-
-        _say(args, f"demo: {len(specs)} runs in this process (no bus, ground-truth pose)")
-        for spec in specs:
-            t = time.monotonic()
-            try:
-                r = run_in_process(spec, ctx)
-            except Exception as exc:  # noqa: BLE001 - one failed run does not stop the others
-                r = {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
-            results.append((spec.index, r))  # type: ignore[arg-type]
-            _say(args, f"  {spec.label}: " + (f"error: {r['error'][:300]}" if "error" in r else
-                  f"goal {'yes' if r['goal_reached'] else 'no'}, interv {r['intervention_fraction']}, "
-                  f"diseng {r['disengagements']}, coll {r['collisions']} ({time.monotonic() - t:.1f} s)"))  # fmt: skip
-    else:
-        try:
-            main.start_router()
-            main.wait_alive(["router"], timeout=30)
-            if registry.get("api").exists() and not args.no_api:
-                import shutil
-
-                shutil.rmtree(out / "api-data", ignore_errors=True)  # a fresh registry: the bundled maps as shipped now
-                port = free_port()
-                api_env = {"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token,
-                           "HUMANAV_API__DATA_DIR": str((out / "api-data").resolve()),
-                           "HUMANAV_API__ROBOTS": json.dumps(robots), "HUMANAV_API__POSE_MAX_AGE_S": "0"}  # fmt: skip
-                main.start_service("api", extra_env=api_env)
-                ctx.update(api_port=port, api_token=token)
-            ctrls = list(dict.fromkeys(sp.controller for sp in specs))
-            for i, rid in enumerate(robots):
-                slot = Slot(rid, main.port, out / "logs", stream, base_env)
-                slot.preferred = ctrls[i % len(ctrls)]
-                slot.open()
-                slots.append(slot)
-                if registry.get("classifier").exists():
-                    slot.stack.start_service("classifier")
-            if registry.get("classifier").exists():
-                for slot in slots:
-                    try:
-                        slot.stack.wait_alive(["classifier"], timeout=90)
-                    except LaunchError as exc:
-                        ctx.setdefault("global_notes", []).append(f"{slot.robot_id}: classifier not running: {str(exc)[-300:]}")
-                        _say(args, f"demo: warning: classifier not running for {slot.robot_id}: {str(exc)[-300:]}")
-            if ctx.get("api_port"):
-                main.wait_alive(["api"], timeout=90)
-            _say(args, f"demo: {len(specs)} runs in {n_slots} slot(s); stack up after {time.monotonic() - t0:.1f} s")
-            queue = list(specs)
-            qlock = threading.Lock()
-
-            def worker(slot: Slot) -> None:
-                while True:
-                    with qlock:
-                        if not queue:
-                            return
-                        law = slot.env.get("controller", {}).get("HUMANAV_CONTROLLER__LAW")
-                        mine = [i for i, q in enumerate(queue) if q.controller == (law or slot.preferred)]
-                        spec = queue.pop(mine[0] if mine else 0)
-                    t = time.monotonic()
-                    try:
-                        r = run_one(slot, spec, ctx)
-                    except Exception as exc:  # noqa: BLE001 - one failed run does not stop the others
-                        r = {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
-                    r["robot_id"] = slot.robot_id
-                    with qlock:
-                        results.append((spec.index, r))  # type: ignore[arg-type]
-                    _say(args, f"  {spec.label}: " + (f"error: {r['error'][:300]}" if "error" in r else
-                          f"goal {'yes' if r['goal_reached'] else 'no'}, interv {r['intervention_fraction']}, "
-                          f"diseng {r['disengagements']}, coll {r['collisions']}, loc {r['localisation_rms_m']} "
-                          f"({time.monotonic() - t:.0f} s)"))  # fmt: skip
-
-            threads = [threading.Thread(target=worker, args=(s,), daemon=True) for s in slots]
-            for th in threads:
-                th.start()
-            for th in threads:
-                th.join()
-        except LaunchError as exc:
-            _say(args, f"demo: {exc}")
-            return 1
-        finally:
-            for s in slots:
-                s.close()
-            main.stop_all()
-    runs = [r for _, r in sorted(results, key=lambda x: x[0])]  # type: ignore[index]
+    results = _run_in_process(args, specs, ctx) if args.in_process else _run_stack(args, specs, ctx)
+    if results is None:
+        return 1
+    runs = [r for _, r in sorted(results, key=lambda x: x[0])]
     good = [r for r in runs if "error" not in r]
     summ: dict[str, Any] = {}
     by_map: dict[str, Any] = {}
