@@ -142,6 +142,18 @@ def _mean(vals: Iterable[float | None]) -> float | None:
     return float(np.mean(v)) if v else None
 
 
+def _interventions(runs: Sequence[dict[str, Any]], controller: str, profiles: Iterable[str]) -> float | None:
+    """Mean intervention fraction of ``controller``'s runs with these profiles (None = no run)."""
+    ps = set(profiles)
+    return _mean(r["intervention_fraction"] for r in runs if r["controller"] == controller and r["profile"] in ps)
+
+
+def _compliant(runs: Sequence[dict[str, Any]]) -> tuple[float | None, float | None, float | None]:
+    """(ours, baseline, ours ÷ baseline) mean intervention over the compliant profiles."""
+    ours, base = _interventions(runs, "behavioural", COMPLIANT), _interventions(runs, "baseline", COMPLIANT)
+    return ours, base, None if ours is None or not base else round(ours / base, 4)
+
+
 def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
             loc_sq: Sequence[tuple[float, int]] | None = None) -> dict[str, Any]:
     """The study's numbers over runs (dicts of :func:`run_metrics`).
@@ -155,15 +167,9 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
     - ``localisation_rms_m``: RMS position error pooled over every run.
     """
 
-    def sel(ctrl: str, profiles: Iterable[str]) -> list[dict[str, Any]]:
-        ps = set(profiles)
-        return [r for r in runs if r["controller"] == ctrl and r["profile"] in ps]
-
-    ours_c = _mean(r["intervention_fraction"] for r in sel("behavioural", COMPLIANT))
-    base_c = _mean(r["intervention_fraction"] for r in sel("baseline", COMPLIANT))
-    ratio = None if ours_c is None or not base_c else round(ours_c / base_c, 4)
-    dev = _mean(r["intervention_fraction"] for r in sel("behavioural", ["deviating"]))
-    dil = _mean(r["intervention_fraction"] for r in sel("behavioural", ["diligent"]))
+    ours_c, base_c, ratio = _compliant(runs)
+    dev = _interventions(runs, "behavioural", ["deviating"])
+    dil = _interventions(runs, "behavioural", ["diligent"])
     dev_ratio = None if dev is None or dil is None else round(dev / max(dil, diligent_floor), 3)
     grf: dict[str, float] = {}
     for ctrl in sorted({r["controller"] for r in runs}):
@@ -188,20 +194,16 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
                                                        if r["controller"] == "behavioural")), 2),  # fmt: skip
     }
     people = sorted({int(r.get("person", 0)) for r in runs})
-    if len(people) > 1:  # a population (``humanav demo --people``): each person's own ratio, and the spread
+    if len(people) > 1:  # a population (``humanav demo --people``): each person's own ratio
         out["people"] = len(people)
-        per = []
-        for k in people:
-            mine = [r for r in runs if int(r.get("person", 0)) == k]
-            o = _mean(r["intervention_fraction"] for r in mine if r["controller"] == "behavioural" and r["profile"] in COMPLIANT)
-            b = _mean(r["intervention_fraction"] for r in mine if r["controller"] == "baseline" and r["profile"] in COMPLIANT)
-            per.append(None if o is None or not b else round(o / b, 4))
-        out["intervention_ratio_by_person"] = per
-    out["intervention_by_profile"] = {
-        p: {c: round(v, 4) for c in sorted({r["controller"] for r in runs})
-            if (v := _mean(r["intervention_fraction"] for r in runs if r["profile"] == p and r["controller"] == c)) is not None}
-        for p in dict.fromkeys(r["profile"] for r in runs)
-    }  # fmt: skip
+        out["intervention_ratio_by_person"] = [_compliant([r for r in runs if int(r.get("person", 0)) == k])[2]
+                                               for k in people]  # fmt: skip
+    ctrls = sorted({r["controller"] for r in runs})
+    by_profile: dict[str, dict[str, float]] = {}
+    for p in dict.fromkeys(r["profile"] for r in runs):
+        means = {c: _interventions(runs, c, [p]) for c in ctrls}
+        by_profile[p] = {c: round(v, 4) for c, v in means.items() if v is not None}
+    out["intervention_by_profile"] = by_profile
     out["goals"] = goal_checks(runs, out)
     return out
 

@@ -410,7 +410,7 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
     for c in controllers:
         if c not in DEFAULT_CONTROLLERS:
             raise CLIError(f"unknown controller {c!r}; choose from {', '.join(DEFAULT_CONTROLLERS)}")
-    people = int(getattr(args, "people", 1))
+    people = int(args.people)
     if not 1 <= people <= MAX_PEOPLE:
         raise CLIError(f"--people must be 1 … {MAX_PEOPLE}, got {people}")
     specs = []

@@ -11,7 +11,7 @@ from shared.settings import load_settings
 
 def args(**kw):
     base = dict(map="cross", profiles=None, controllers="behavioural,baseline", start=None, goal=None, wrong_goal=None,
-                seed=0)  # fmt: skip
+                seed=0, people=1)  # fmt: skip
     base.update(kw)
     return argparse.Namespace(**base)
 
