@@ -11,7 +11,10 @@ Build (:func:`build_behavioural_map`):
    (:func:`shared.paths.generate_random_paths`, every core), plus pairs between named
    places if the map has two or more; sized for ``mean_windows_per_cell`` windows per
    reachable cell on small maps (on large maps at most 200 paths beyond twice the coverage
-   target). Each later round aims short paths (:func:`shared.paths.plan_path`, the same
+   target); then the same numbers of random and place pairs again on a roadmap of each of
+   ``population_clearances_m`` (own seeds): the population also holds people who keep further
+   from walls, with wider turns (not in the paper, whose paths all come from one roadmap).
+   Each later round aims short paths (:func:`shared.paths.plan_path`, the same
    roadmap + G2 spline, in a process pool when worth it) at the reachable cells that still
    have fewer than ``min_samples_per_cell`` windows (at most one per 3 × 3 block per round:
    a path ending in a cell also crosses its neighbours): goal inside the cell, start in a
@@ -747,7 +750,8 @@ def build_behavioural_map(
     ``paths``: use exactly these paths (no coverage rounds). ``workers``: processes for path
     generation (None = every core when a round is long enough to pay for a process pool).
     """
-    from shared.paths import generate_random_paths, get_prm
+    from shared.paths import PathError, generate_random_paths, get_prm
+    from shared.prm import PRMError
     from shared.settings import get_settings
 
     cfg = get_settings().bmap
@@ -804,14 +808,25 @@ def build_behavioural_map(
             n_places = min(count0 // 4, 20 * len(places)) if len(places) >= 2 else 0
             n_rand = count0 - n_places
             w0 = workers if workers is not None else (1 if n_rand * 0.004 * wpp / 100 < 3.0 else None)
-            ts = time.perf_counter()
-            ps = generate_random_paths(fmap, n_rand, seed * 1000, workers=w0, progress=progress)
-            absorb(ps.paths, "random", time.perf_counter() - ts)
-            if n_places:
-                ts = time.perf_counter()
-                ps = generate_random_paths(fmap, n_places, seed * 1000 + 999, areas=places, workers=1,
-                                           progress=progress)
-                absorb(ps.paths, "places", time.perf_counter() - ts)
+            # the first round on the roadmap, then again on one of each population clearance
+            for r, clr in enumerate([None, *cfg.population_clearances_m]):
+                pp = None if clr is None else {"clearance": float(clr)}
+                tag = "" if clr is None else f"@{clr:g}m"
+                s_rand, s_places = (seed * 1000, seed * 1000 + 999) if clr is None else (
+                    seed * 1000 + 100 * r, seed * 1000 + 100 * r + 99)  # fmt: skip
+                try:
+                    ts = time.perf_counter()
+                    ps = generate_random_paths(fmap, n_rand, s_rand, workers=w0, progress=progress, prm_params=pp)
+                    absorb(ps.paths, "random" + tag, time.perf_counter() - ts)
+                    if n_places:
+                        ts = time.perf_counter()
+                        ps = generate_random_paths(fmap, n_places, s_places, areas=places, workers=1,
+                                                   progress=progress, prm_params=pp)
+                        absorb(ps.paths, "places" + tag, time.perf_counter() - ts)
+                except (PRMError, PathError) as exc:
+                    if clr is None:
+                        raise
+                    rounds.append({"kind": "random" + tag, "paths": 0, "skipped": str(exc)[:200]})
             # aimed rounds: short paths ending in the cells that still miss windows
             near = (1.5 * grid.cell_m, 4.0 * grid.cell_m + 1.0)
             fails = np.zeros(grid.n_cells, np.int64)

@@ -17,7 +17,7 @@ import os
 import tomllib
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
@@ -130,6 +130,10 @@ class BehaviouralMapSettings(_Section):
         description="route reference: a cell's behaviour mode is goal-directed (its class accepted by ε) if its heading is this close to the route's there",
     )
     accept_min_prior: float = Field(0.05, ge=0, le=1, description="route reference: goal-directed modes with a smaller prior are not accepted")
+    population_clearances_m: list[Annotated[float, Field(ge=0, le=5)]] = Field(
+        default_factory=lambda: [0.6], max_length=8,
+        description="build: the first round (random and place pairs) is repeated on a roadmap of each of these clearances: people who keep further from walls than prm.clearance_m (not in the paper)",
+    )
     reachable_min_fraction: float = Field(
         0.05, ge=0, le=1,
         description="coverage counts a valid cell only if this fraction of it is reachable by paths (free space shrunk by prm.clearance_m, largest roadmap component)",

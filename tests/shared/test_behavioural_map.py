@@ -223,6 +223,34 @@ def test_build_with_coverage_rounds_covers_every_reachable_cell() -> None:
     assert again.bmap_id == bm.bmap_id
 
 
+def test_first_round_repeats_on_each_population_clearance_and_skips_one_the_map_cannot_take(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from shared import settings
+
+    fmap = FloorMap("room", sq(0, 0, 8, 3))
+    default = build_behavioural_map(fmap, FakeModel(), seed=3, min_samples=20)
+    kinds = [r["kind"] for r in default.coverage["rounds"]]
+    assert kinds[:2] == ["random", "random@0.6m"]
+    assert default.coverage["rounds"][1]["paths"] > 0
+    monkeypatch.setenv("HUMANAV_BMAP__POPULATION_CLEARANCES_M", "[]")
+    settings.get_settings.cache_clear()
+    try:
+        one = build_behavioural_map(fmap, FakeModel(), seed=3, min_samples=20)
+        assert [r["kind"] for r in one.coverage["rounds"]][1:2] != ["random@0.6m"]
+        assert one.coverage["windows"] < default.coverage["windows"]
+        # a clearance wider than the room: that population is skipped with its reason
+        monkeypatch.setenv("HUMANAV_BMAP__POPULATION_CLEARANCES_M", "[2.0]")
+        settings.get_settings.cache_clear()
+        wide = build_behavioural_map(fmap, FakeModel(), seed=3, min_samples=20)
+        skipped = [r for r in wide.coverage["rounds"] if r["kind"] == "random@2m"]
+        assert skipped and skipped[0]["paths"] == 0 and "2.0 m" in skipped[0]["skipped"]
+        assert wide.coverage["covered_fraction"] == 1.0
+    finally:
+        monkeypatch.delenv("HUMANAV_BMAP__POPULATION_CLEARANCES_M")
+        settings.get_settings.cache_clear()
+
+
 def test_model_identity_prefers_explicit_id_and_hashes_files(tmp_path: Path) -> None:
     assert model_identity(FakeModel("abc")) == "abc"
 
