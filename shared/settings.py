@@ -131,7 +131,7 @@ class BehaviouralMapSettings(_Section):
     )
     accept_min_prior: float = Field(0.05, ge=0, le=1, description="route reference: goal-directed modes with a smaller prior are not accepted")
     population_clearances_m: list[Annotated[float, Field(ge=0, le=5)]] = Field(
-        default_factory=lambda: [0.6], max_length=8,
+        [0.6], max_length=8,
         description="build: the first round (random and place pairs) is repeated on a roadmap of each of these clearances: people who keep further from walls than prm.clearance_m (not in the paper)",
     )
     reachable_min_fraction: float = Field(
