@@ -814,19 +814,21 @@ def build_behavioural_map(
                 tag = "" if clr is None else f"@{clr:g}m"
                 s_rand, s_places = (seed * 1000, seed * 1000 + 999) if clr is None else (
                     seed * 1000 + 100 * r, seed * 1000 + 100 * r + 99)  # fmt: skip
+                stage = "random" + tag
                 try:
                     ts = time.perf_counter()
                     ps = generate_random_paths(fmap, n_rand, s_rand, workers=w0, progress=progress, prm_params=pp)
-                    absorb(ps.paths, "random" + tag, time.perf_counter() - ts)
+                    absorb(ps.paths, stage, time.perf_counter() - ts)
                     if n_places:
+                        stage = "places" + tag
                         ts = time.perf_counter()
                         ps = generate_random_paths(fmap, n_places, s_places, areas=places, workers=1,
                                                    progress=progress, prm_params=pp)
-                        absorb(ps.paths, "places" + tag, time.perf_counter() - ts)
+                        absorb(ps.paths, stage, time.perf_counter() - ts)
                 except (PRMError, PathError) as exc:
                     if clr is None:
                         raise
-                    rounds.append({"kind": "random" + tag, "paths": 0, "skipped": str(exc)[:200]})
+                    rounds.append({"kind": stage, "paths": 0, "skipped": str(exc)[:200]})
             # aimed rounds: short paths ending in the cells that still miss windows
             near = (1.5 * grid.cell_m, 4.0 * grid.cell_m + 1.0)
             fails = np.zeros(grid.n_cells, np.int64)
