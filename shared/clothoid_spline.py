@@ -27,6 +27,7 @@ continuity through the kept waypoints; smoothness comes from shortcutting instea
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -124,6 +125,17 @@ def _thomas(a: list[float], b: list[float], c: list[float], d: list[float]) -> n
     for i in range(n - 2, -1, -1):
         x[i] = dp[i] - cp[i] * x[i + 1]
     return np.array(x)
+
+
+def _continuous_headings(th: np.ndarray, k0: np.ndarray, dk: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """Node headings on the branch each span really turns to: a span may turn by more than π
+    (a loop forced by fixed end headings), so node i+1 gets the multiple of 2π that puts it at
+    span i's own end heading θ_i + κ0·L + κ′·L²/2 (values unchanged modulo 2π)."""
+    out = np.asarray(th, float).copy()
+    for i in range(len(L)):
+        end = out[i] + k0[i] * L[i] + 0.5 * dk[i] * L[i] * L[i]
+        out[i + 1] += 2.0 * math.pi * round((end - out[i + 1]) / (2.0 * math.pi))
+    return out
 
 
 @dataclass(frozen=True)
@@ -240,8 +252,9 @@ class G2Spline:
                 raise SplineError(f"G2 spline: line search failed (residual {norm:.3g} 1/m)")
             last_ratio = norm_new / norm if norm > 0 else 0.0
             th, r, ks, ke, dk, L, norm = th_new, r_new, ks_new, ke_new, dk_new, L_new, norm_new
-        k0 = ks
-        return cls(waypoints=P, theta=th, k0=k0, dk=dk, L=L, iterations=it)
+        k0 = np.asarray(ks, float)
+        return cls(waypoints=P, theta=_continuous_headings(th, k0, np.asarray(dk, float), np.asarray(L, float)),
+                   k0=k0, dk=dk, L=L, iterations=it)
 
     # ------------------------------------------------------------------ evaluation
     def _eval(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

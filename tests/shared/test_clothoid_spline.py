@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pyclothoids import Clothoid
 
@@ -44,6 +44,8 @@ def _node_positions(sp: G2Spline) -> np.ndarray:
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(P=waypoint_sets(), ends=st.sampled_from(["natural", "fixed", "start", "end"]),
        th0=st.floats(-3.0, 3.0), th1=st.floats(-3.0, 3.0))
+# found by hypothesis: fixed ends force a loop whose first span turns by more than π
+@example(P=np.array([[0.0, 0.0], [-1.0, -5.66553890e-16], [-2.0, -1.13310778e-15]]), ends="fixed", th0=0.0, th1=0.0)
 def test_spline_interpolates_with_continuous_curvature(P: np.ndarray, ends: str, th0: float, th1: float) -> None:
     t0 = th0 if ends in ("fixed", "start") else None
     t1 = th1 if ends in ("fixed", "end") else None
