@@ -43,7 +43,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     from shared.metrics import RunRecord, mode_code, run_metrics
     from shared.reconstruction import PathReconstructor
     from shared.route_reference import route_reference
-    from shared.scenario import GOAL_TOLERANCE_M, SimWorld
+    from shared.scenario import GOAL_TOLERANCE_M, ScenarioError, SimWorld
     from shared.settings import SimScenario
 
     from services.cli.sim_cli import controller_overrides
@@ -111,8 +111,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
             if t_end is not None:
                 break
         elif t > 60.0:
-            return {"map": spec.map, "profile": spec.profile, "controller": spec.controller,
-                    "error": "the simulated person never started"}  # fmt: skip
+            raise ScenarioError("the simulated person never started")
         tl, tr = _clip(cl, lim), _clip(cr, lim)
     record = RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller, person=spec.person,
                        torque=np.asarray(torque, float).reshape(-1, 3), truth=np.asarray(truth, float).reshape(-1, 4),

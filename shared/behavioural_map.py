@@ -812,8 +812,8 @@ def build_behavioural_map(
             for r, clr in enumerate([None, *cfg.population_clearances_m]):
                 pp = None if clr is None else {"clearance": float(clr)}
                 tag = "" if clr is None else f"@{clr:g}m"
-                s_rand, s_places = (seed * 1000, seed * 1000 + 999) if clr is None else (
-                    seed * 1000 + 100 * r, seed * 1000 + 100 * r + 99)  # fmt: skip
+                s_rand = seed * 1000 + 100 * r  # places: s_rand + 999 on the roadmap, s_rand + 99 on the others
+                s_places = s_rand + (999 if clr is None else 99)
                 stage = "random" + tag
                 try:
                     ts = time.perf_counter()

@@ -171,8 +171,9 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
     dev = _interventions(runs, "behavioural", ["deviating"])
     dil = _interventions(runs, "behavioural", ["diligent"])
     dev_ratio = None if dev is None or dil is None else round(dev / max(dil, diligent_floor), 3)
+    ctrls = sorted({r["controller"] for r in runs})
     grf: dict[str, float] = {}
-    for ctrl in sorted({r["controller"] for r in runs}):
+    for ctrl in ctrls:
         rs = [r for r in runs if r["controller"] == ctrl]
         grf[ctrl] = round(sum(bool(r["goal_reached"]) for r in rs) / len(rs), 3)
     if loc_sq:
@@ -189,16 +190,14 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
         "intervention_compliant": {"behavioural": None if ours_c is None else round(ours_c, 4),
                                    "baseline": None if base_c is None else round(base_c, 4)},  # fmt: skip
         "collisions": int(sum(r["collisions"] for r in runs)),
-        "danger_zone_s_ours": round(float(sum(r.get("danger_zone_s", 0.0) for r in runs if r["controller"] == "behavioural")), 2),
-        "disengaged_in_danger_s_ours": round(float(sum(r.get("disengaged_in_danger_s", 0.0) for r in runs
-                                                       if r["controller"] == "behavioural")), 2),  # fmt: skip
+        **{f"{k}_ours": round(float(sum(r.get(k, 0.0) for r in runs if r["controller"] == "behavioural")), 2)
+           for k in ("danger_zone_s", "disengaged_in_danger_s")},
     }
     people = sorted({int(r.get("person", 0)) for r in runs})
     if len(people) > 1:  # a population (``humanav demo --people``): each person's own ratio
         out["people"] = len(people)
         out["intervention_ratio_by_person"] = [_compliant([r for r in runs if int(r.get("person", 0)) == k])[2]
                                                for k in people]  # fmt: skip
-    ctrls = sorted({r["controller"] for r in runs})
     by_profile: dict[str, dict[str, float]] = {}
     for p in dict.fromkeys(r["profile"] for r in runs):
         means = {c: _interventions(runs, c, [p]) for c in ctrls}

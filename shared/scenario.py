@@ -12,9 +12,9 @@ at their own goal).
 off when None) — used by the tests and for tuning; the demo (``humanav demo``) runs the
 same worlds inside the real stack instead.
 
-:data:`DEMO_SCENARIOS` are the default demo runs per map: start, goal, the wrong exit of
-the ``deviating`` and ``forcing`` profiles and the profiles the demo runs there besides the
-five bundled ones (``extra_profiles``).
+:data:`DEMO_SCENARIOS` are the default demo runs per map: start, goal and the wrong exit of
+the ``deviating`` and ``forcing`` profiles; :data:`DEMO_EXTRA_PROFILES` the profiles the demo
+runs there besides the five bundled ones.
 """
 
 from __future__ import annotations
@@ -39,10 +39,11 @@ DEMO_SCENARIOS: dict[str, dict[str, Any]] = {
     "cross": {"start": [4.0, 10.0, 0.0], "goal": [10.0, 16.0], "wrong_goal": [15.5, 10.0]},
     # Povo 2 atrium: from inside the west door to the east bay; the wrong exit is the south corridor
     # (the route from the door itself passes a corner at 0.25 m: closer than the walker's footprint)
-    # ``reckless`` also runs here: past the bay up the stairs (a danger zone) to the north passage
-    "povo2Atrium": {"start": [-1.5, 1.0, 0.0], "goal": "east_bay", "wrong_goal": "south_corridor",
-                    "extra_profiles": ["reckless"]},
+    "povo2Atrium": {"start": [-1.5, 1.0, 0.0], "goal": "east_bay", "wrong_goal": "south_corridor"},
 }
+# per map, the demo's profiles besides the bundled five: on the atrium ``reckless`` walks past the
+# bay up the stairs (a danger zone) to the north passage
+DEMO_EXTRA_PROFILES: dict[str, list[str]] = {"povo2Atrium": ["reckless"]}
 
 
 class ScenarioError(ValueError):
@@ -220,7 +221,7 @@ def make_world(profile: str, map_name: str = "cross", *, settings: Any = None, *
     from shared.settings import SimScenario, get_settings
 
     settings = settings or get_settings()
-    base = {k: v for k, v in DEMO_SCENARIOS.get(map_name, {}).items() if k != "extra_profiles"}
+    base = dict(DEMO_SCENARIOS.get(map_name, {}))
     base.update(overrides)
     base.setdefault("map", map_name)
     sc = SimScenario(profile=profile, **base)

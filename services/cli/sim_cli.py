@@ -396,7 +396,7 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
 
 def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
     from shared.people import load_profiles
-    from shared.scenario import DEMO_SCENARIOS
+    from shared.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS
 
     chosen = [p.strip() for p in args.profiles.split(",") if p.strip()] if args.profiles else None
     profiles = chosen or list(DEFAULT_PROFILES)
@@ -416,7 +416,7 @@ def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
     specs = []
     for map_name in [m.strip() for m in args.map.split(",") if m.strip()]:
         base = dict(DEMO_SCENARIOS.get(map_name, {}))
-        extra = [p for p in base.pop("extra_profiles", []) if chosen is None and p not in profiles]
+        extra = [p for p in DEMO_EXTRA_PROFILES.get(map_name, []) if chosen is None and p not in profiles]
         for k, v in (("start", _point(args.start)), ("goal", _point(args.goal)), ("wrong_goal", _point(args.wrong_goal))):
             if v is not None:
                 base[k] = v
