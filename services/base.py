@@ -20,9 +20,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from shared.bus import Bus, Counters, open_bus
-from shared.keys import Keys
-from shared.messages import Heartbeat, ServiceStatus
+from shared.bus.session import Bus, Counters, open_bus
+from shared.bus.keys import Keys
+from shared.bus.messages import Heartbeat, ServiceStatus
 from shared.settings import Settings, get_settings
 
 LOG_FORMAT = "%(asctime)s %(levelname)-7s %(name)s: %(message)s"

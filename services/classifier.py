@@ -16,7 +16,7 @@ import numpy as np
 import zenoh
 
 from services.base import Service
-from shared.messages import ClassifyReply, ClassifyRequest, Confidence, DecodeError, PathWindow, decode, encode
+from shared.bus.messages import ClassifyReply, ClassifyRequest, Confidence, DecodeError, PathWindow, decode, encode
 
 
 def window_confidence(model: Any, features: np.ndarray, **fields: Any) -> Confidence:
@@ -34,7 +34,7 @@ class ClassifierService(Service):
     name = "classifier"
 
     def setup(self) -> None:
-        from shared.classifier import load_model
+        from shared.behaviour.classifier import load_model
 
         s = self.settings.classifier
         self.model = load_model(s.model, threads=s.torch_threads)

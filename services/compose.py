@@ -13,7 +13,7 @@ that the committed files equal what this module generates:
   by certificate common name).
 
 Access control (:func:`acl_section`) is derived from :data:`PUBLISHES` (who may put which
-topic of :class:`shared.keys.Keys`), :data:`QUERYABLES` and the registry: every service may
+topic of :class:`shared.bus.keys.Keys`), :data:`QUERYABLES` and the registry: every service may
 subscribe/query everything under ``humanav/<robot>/``, put only its own topics plus its own
 ``heartbeat/<name>`` and ``status/<name>``, and declare only its own liveliness token
 ``alive/<name>``; anything else is denied (``default_permission: "deny"``).
@@ -37,7 +37,7 @@ from typing import Any
 import yaml
 
 from services.registry import SERVICES, ServiceSpec
-from shared.keys import PREFIX, Keys
+from shared.bus.keys import PREFIX, Keys
 from shared.settings import REPO_ROOT
 
 # ---------------------------------------------------------------------- who may do what

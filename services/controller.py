@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.base import Service
-from shared.control_law import BaselineGains, ErrorDifferentiator, Gains, baseline_torque, behavioural_torque
-from shared.messages import (
+from shared.guidance.control_law import BaselineGains, ErrorDifferentiator, Gains, baseline_torque, behavioural_torque
+from shared.bus.messages import (
     Confidence,
     ControllerDiagnostics,
     DynamicObstacle,
@@ -33,8 +33,8 @@ from shared.messages import (
     SteeringCommand,
     WheelState,
 )
-from shared.mission_geometry import MissionGeometry
-from shared.walker_model import wrap
+from shared.guidance.mission_geometry import MissionGeometry
+from shared.sim.walker_model import wrap
 
 
 @dataclass

@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 from services.launcher import Child, Stack
-from shared.bus import Bus, TypedPublisher, open_bus
-from shared.keys import Keys
-from shared.messages import Message
+from shared.bus.session import Bus, TypedPublisher, open_bus
+from shared.bus.keys import Keys
+from shared.bus.messages import Message
 from shared.settings import BusSettings
 
 M = TypeVar("M", bound=Message)
@@ -174,7 +174,7 @@ class Harness:
         return self.collect(key, model).wait_for(pred, timeout)
 
     def status(self, service: str, timeout: float = 5.0, pred: Callable[[Any], bool] | None = None) -> Any:
-        from shared.messages import ServiceStatus
+        from shared.bus.messages import ServiceStatus
 
         return self.expect(self.keys.status(service), ServiceStatus, pred, timeout)
 

@@ -1,10 +1,10 @@
 """``humanav demo --in-process``: the demo's runs in one process, in lock-step, without the bus.
 
 For parameter studies and ablations (a whole table in seconds instead of minutes): per run
-the same :class:`shared.scenario.SimWorld` as the motor bridge's sim driver, the same
-:class:`shared.reconstruction.PathReconstructor`, classifier model and
+the same :class:`shared.sim.scenario.SimWorld` as the motor bridge's sim driver, the same
+:class:`shared.behaviour.reconstruction.PathReconstructor`, classifier model and
 :class:`services.controller.Controller` law (``_compute``, fed directly), the mission from
-:func:`shared.route_reference.route_reference` as the API builds it. Every simulator step
+:func:`shared.bmap.route_reference.route_reference` as the API builds it. Every simulator step
 (``sim.rate_hz``) the controller sees that step's pose and wheel state, and the torque it
 returns is applied on the next step (the motor bridge's one-tick delay).
 
@@ -24,9 +24,9 @@ import numpy as np
 
 from services.base import ServiceContext
 from services.classifier import window_confidence
-from shared.bus import Counters
-from shared.keys import Keys
-from shared.messages import Pose, WheelState
+from shared.bus.session import Counters
+from shared.bus.keys import Keys
+from shared.bus.messages import Pose, WheelState
 
 ROBOT = "walker1"
 
@@ -38,12 +38,12 @@ def _clip(v: float, lim: float) -> float:
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run (a ``sim_cli.RunSpec``): returns the same metrics as a real-stack run."""
     from services.controller import Controller
-    from shared.behavioural_map import BehaviouralMap, default_bmap_path
-    from shared.classifier import load_model
-    from shared.metrics import RunRecord, mode_code, run_metrics
-    from shared.reconstruction import PathReconstructor
-    from shared.route_reference import route_reference
-    from shared.scenario import GOAL_TOLERANCE_M, ScenarioError, SimWorld
+    from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+    from shared.behaviour.classifier import load_model
+    from shared.sim.metrics import RunRecord, mode_code, run_metrics
+    from shared.behaviour.reconstruction import PathReconstructor
+    from shared.bmap.route_reference import route_reference
+    from shared.sim.scenario import GOAL_TOLERANCE_M, ScenarioError, SimWorld
     from shared.settings import SimScenario
 
     from services.cli.sim_cli import controller_overrides

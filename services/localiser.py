@@ -16,15 +16,15 @@ from collections import deque
 import zenoh
 
 from services.base import Service
-from shared.localisation import EKFParams, MarkerEKF
-from shared.messages import MarkerObservation, Odometry, Pose, PoseHistory, encode
+from shared.guidance.localisation import EKFParams, MarkerEKF
+from shared.bus.messages import MarkerObservation, Odometry, Pose, PoseHistory, encode
 
 
 class Localiser(Service):
     name = "localiser"
 
     def setup(self) -> None:
-        from shared.maps import load_map
+        from shared.maps.model import load_map
 
         s = self.settings
         fmap = load_map(s.maps.active)

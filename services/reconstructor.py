@@ -1,6 +1,6 @@
 """reconstructor: pose stream → the live path's latest window (5×n) and its arc length.
 
-Wraps shared.reconstruction.PathReconstructor (drop points < 5 cm apart, smoothing that
+Wraps shared.behaviour.reconstruction.PathReconstructor (drop points < 5 cm apart, smoothing that
 keeps turns, arc-length resampling at δs, θ and κ). The path restarts on a new mission,
 a cancelled one, or a pose jump larger than ``localiser.jump_threshold_m``. Each window
 carries the odometry sequence number and stamp of the pose that completed it.
@@ -12,14 +12,14 @@ import math
 import threading
 
 from services.base import Service
-from shared.messages import DecodeError, Mission, MissionCancel, PathWindow, Pose, PoseHistory, decode
+from shared.bus.messages import DecodeError, Mission, MissionCancel, PathWindow, Pose, PoseHistory, decode
 
 
 class Reconstructor(Service):
     name = "reconstructor"
 
     def setup(self) -> None:
-        from shared.reconstruction import PathReconstructor
+        from shared.behaviour.reconstruction import PathReconstructor
 
         w = self.settings.windows
         self._lock = threading.Lock()

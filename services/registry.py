@@ -19,7 +19,7 @@ class ServiceSpec:
     ready_timeout_s: float = 30.0
     ports: tuple[str, ...] = ()
     env: dict[str, str] = field(default_factory=dict)
-    # what the service reads from the bus: (attribute of shared.keys.Keys, shared.messages model name);
+    # what the service reads from the bus: (attribute of shared.bus.keys.Keys, shared.bus.messages model name);
     # "heartbeat:controller" = Keys.heartbeat("controller"), "status:*" = any Keys.status(<name>);
     # the "classify" key is a queryable. Used by the fuzzer (services/reliability.py).
     subscribes: tuple[tuple[str, str], ...] = ()

@@ -11,7 +11,7 @@ Everything runs real processes on a loopback router (:class:`services.harness.Ha
   for ``hold_s`` then SIGCONT, ``restart`` = SIGTERM + start) to one service and measures the
   time from the fault to zero applied torque and from the restart / SIGCONT to guiding
   again; :meth:`MissionRun.router_restart` kills the router and restarts it on the same port.
-- :func:`fuzz_targets` / :class:`Fuzzer`: malformed payloads (shared.fuzzing) on every key a
+- :func:`fuzz_targets` / :class:`Fuzzer`: malformed payloads (shared.bus.fuzzing) on every key a
   running service subscribes to (``services.registry.ServiceSpec.subscribes``), published
   reliably with BLOCK congestion control and paced, plus the expected rejection count per
   (service, counter) = payloads on the key × its subscribers.
@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shared.keys import Keys
+from shared.bus.keys import Keys
 
 FIVE = ("motor-bridge", "localiser", "reconstructor", "classifier", "controller")
 PER_RUN = ("motor-bridge", "localiser", "reconstructor", "controller")  # restarted for each mission segment
@@ -164,7 +164,7 @@ class MissionRun:
         env: Mapping[str, str] | None = None,
         log: Callable[[str], None] | None = None,
     ) -> None:
-        from shared.messages import ControllerDiagnostics, Mission, MotorState, PersonState, Pose, SimEvent
+        from shared.bus.messages import ControllerDiagnostics, Mission, MotorState, PersonState, Pose, SimEvent
         from shared.settings import get_settings
 
         self.h = h
@@ -426,7 +426,7 @@ class MissionRun:
         return out
 
     def _status(self, service: str, newer_than: float | None = None, timeout: float = 5.0) -> Any:
-        from shared.messages import ServiceStatus
+        from shared.bus.messages import ServiceStatus
 
         c = self.h.collect(self.keys.status(service), ServiceStatus)
         try:
@@ -489,7 +489,7 @@ class FuzzTarget:
 
     @property
     def model(self) -> Any:
-        from shared import messages
+        from shared.bus import messages
 
         return getattr(messages, self.model_name)
 
@@ -505,10 +505,10 @@ def resolve_key(keys: Keys, attr: str) -> str:
 def rejected_counter(service: str, key: str) -> str:
     """The status counter a service increments for a bad payload on ``key``.
 
-    Every process counts ``rejected.<topic>`` (shared.bus: ``motor/state`` →
+    Every process counts ``rejected.<topic>`` (shared.bus.session: ``motor/state`` →
     ``rejected.motor/state``); the API watches every service's status on one wildcard
     subscriber and counts those as ``rejected.status``."""
-    from shared.bus import topic_of
+    from shared.bus.session import topic_of
 
     topic = topic_of(key)
     if service == "api" and topic.startswith("status/"):
@@ -529,10 +529,10 @@ def fuzz_targets(keys: Keys, services: Iterable[str]) -> list[FuzzTarget]:
 
 def weighted_payloads(model: Any, valid: Any, count: int, seed: int = 0,
                       weights: Mapping[str, float] = FAMILY_WEIGHTS) -> Iterator[tuple[str, bytes]]:  # fmt: skip
-    """``count`` payloads of ``shared.fuzzing``'s families drawn with ``weights``, each one rejected."""
+    """``count`` payloads of ``shared.bus.fuzzing``'s families drawn with ``weights``, each one rejected."""
     import numpy as np
 
-    from shared.fuzzing import FAMILIES, is_rejected, malformed
+    from shared.bus.fuzzing import FAMILIES, is_rejected, malformed
 
     fams = [f for f in FAMILIES if weights.get(f, 0) > 0]
     p = np.array([weights[f] for f in fams], float)
@@ -579,7 +579,7 @@ class FuzzPlan:
 def make_plan(keys: Keys, services: Iterable[str], total: int, seed: int = 0,
               weights: Mapping[str, float] = FAMILY_WEIGHTS) -> FuzzPlan:  # fmt: skip
     """Split ``total`` payloads evenly over every subscribed key of ``services``."""
-    from shared.fuzzing import example
+    from shared.bus.fuzzing import example
 
     targets = fuzz_targets(keys, services)
     if not targets:
@@ -651,7 +651,7 @@ class Fuzzer:
                 p.undeclare()
 
     def _queries(self, keys: list[str], rate: float) -> None:
-        from shared.messages import ClassifyReply, DecodeError, decode
+        from shared.bus.messages import ClassifyReply, DecodeError, decode
 
         t0 = time.monotonic()
         n = 0
@@ -680,7 +680,7 @@ class StatusBoard:
     """The latest ServiceStatus of every service (``status/*``)."""
 
     def __init__(self, bus: Any) -> None:
-        from shared.messages import ServiceStatus
+        from shared.bus.messages import ServiceStatus
 
         self.latest: dict[str, Any] = {}
         self._lock = threading.Lock()
@@ -915,8 +915,8 @@ def verify_store(data_dir: Path, before: StoreSnapshot, *, mutable_maps: Iterabl
 
 def geojson_variant(i: int, vertices: int = 2000) -> bytes:
     """A valid GeoJSON map (the cross map, boundary subdivided to ``vertices`` points, a name of its own)."""
-    from shared import map_io
-    from shared.maps import load_map
+    from shared.maps import io as map_io
+    from shared.maps.model import load_map
 
     gj = map_io.to_geojson(load_map("cross"))
     wall = next(f for f in gj["features"] if f["properties"].get("kind") == "wall")
@@ -965,7 +965,7 @@ def api_kill_trials(trials: int, *, seed: int = 0, max_delay_s: float = 1.5, tmp
     import httpx
 
     from services.harness import Harness
-    from shared.messages import Pose
+    from shared.bus.messages import Pose
 
     log = log or (lambda s: None)
     rng = random.Random(seed)
@@ -1181,7 +1181,7 @@ def build_kill_trials(trials: int, *, seed: int = 0, tmp: Path, log: Callable[[s
                 problems.append(f"job {jid} ended {j['state']}")
             if j["state"] == "done":
                 with contextlib.suppress(Exception):
-                    from shared.behavioural_map import BehaviouralMap
+                    from shared.bmap.behavioural_map import BehaviouralMap
 
                     s = Store(data_dir, recover=False)
                     try:

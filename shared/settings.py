@@ -34,7 +34,7 @@ class _Section(BaseModel):
 
 
 class BusSettings(_Section):
-    """Zenoh session parameters (see shared/bus.py)."""
+    """Zenoh session parameters (see shared/bus/session.py)."""
 
     robot_id: str = Field("walker1", pattern=r"^[A-Za-z0-9_\-]+$", description="robot id in every key-expression")
     mode: Literal["client", "peer", "router"] = Field("client", description="zenoh session mode")
@@ -252,7 +252,7 @@ class SimSettings(_Section):
     seed: int = Field(0)
     scenario: SimScenario | None = Field(None, description="the run: start, goal, profile, map (JSON in HUMANAV_SIM__SCENARIO)")
     profiles: dict[str, dict[str, Any]] = Field(
-        default_factory=dict, description="extra or overriding person profiles: name → parameters (see shared/people.py)"
+        default_factory=dict, description="extra or overriding person profiles: name → parameters (see shared/sim/people.py)"
     )
     profiles_file: str | None = Field(None, description="JSON/TOML/YAML file of person profiles merged over shared/data/people.json")
     perception_threshold_nm: float = Field(

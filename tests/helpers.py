@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from services.base import Service
-from shared.messages import Heartbeat, SimEvent
+from shared.bus.messages import Heartbeat, SimEvent
 
 
 class Echo(Service):

@@ -21,7 +21,7 @@ from services.api.context import ApiContext, ApiError
 from services.api.deps import UploadLimit
 from services.api.jobs import DEFAULT_TARGET, JobManager
 from services.api.store import Store, StoreError
-from shared.maps import MapError
+from shared.maps.model import MapError
 from shared.settings import Settings, get_settings
 
 log = logging.getLogger("humanav.api")

@@ -1,4 +1,4 @@
-"""The API's view of behavioural maps (shared.behavioural_map): load with a cache, summarise,
+"""The API's view of behavioural maps (shared.bmap.behavioural_map): load with a cache, summarise,
 export cells for the web page, plot. Also the bundled-artefact registration at first start.
 
 A behavioural map is tied to its map's content hash. Editing only the named places or danger
@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.maps import FloorMap
-from shared.windows import CLASSES
+from shared.maps.model import FloorMap
+from shared.behaviour.windows import CLASSES
 
 
 def geometry_key(fmap: FloorMap) -> str:
@@ -72,7 +72,7 @@ class BmapCache:
     def load(self, path: Path) -> Any:
         """Load (once) the artefact at ``path``; compatibility with a map is the caller's check
         (artefact map hash == map content hash, or same :func:`geometry_key`)."""
-        from shared.behavioural_map import BehaviouralMap
+        from shared.bmap.behavioural_map import BehaviouralMap
 
         key = str(path)
         with self._lock:
@@ -90,7 +90,7 @@ class BmapCache:
 
 def shipped_bmap(map_name: str) -> Path | None:
     try:
-        from shared.behavioural_map import default_bmap_path
+        from shared.bmap.behavioural_map import default_bmap_path
     except ImportError:
         return None
     p = default_bmap_path(map_name)
@@ -100,8 +100,8 @@ def shipped_bmap(map_name: str) -> Path | None:
 def register_bundled(store: Any, *, log: Any = None) -> list[str]:
     """Register the bundled maps once (store meta ``bundled:<name>``) and, once it exists, their
     shipped behavioural map as the active one (meta ``bundled-bmap:<name>``). Returns what was done."""
-    from shared import map_io
-    from shared.maps import BUNDLED
+    from shared.maps import io as map_io
+    from shared.maps.model import BUNDLED
 
     done: list[str] = []
     for name in BUNDLED:
@@ -116,7 +116,7 @@ def register_bundled(store: Any, *, log: Any = None) -> list[str]:
         if src is None:
             continue
         rec = store.get_map(name)
-        from shared.behavioural_map import BehaviouralMap, BehaviouralMapError
+        from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError
 
         try:
             bm = BehaviouralMap.load(src, fmap=store.load_map(name))

@@ -19,8 +19,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from shared.keys import PREFIX, Keys
-from shared.messages import (
+from shared.bus.keys import PREFIX, Keys
+from shared.bus.messages import (
     Confidence,
     ControllerDiagnostics,
     DecodeError,
@@ -154,7 +154,7 @@ _TOPICS: tuple[tuple[str, type[Message]], ...] = (
 
 
 class BusBridge:
-    """The real bridge over an open :class:`shared.bus.Bus` (the api service's session)."""
+    """The real bridge over an open :class:`shared.bus.session.Bus` (the api service's session)."""
 
     def __init__(self, bus: Any, robots: list[str] | tuple[str, ...] = ("walker1",)) -> None:
         self.bus = bus

@@ -17,8 +17,8 @@ from services.api.bmap_access import BmapCache, geometry_key
 from services.api.bus_bridge import Bridge
 from services.api.jobs import JobManager
 from services.api.store import ArtefactRecord, Conflict, NotFound, Store, StoreError
-from shared.maps import FloorMap, MapError
-from shared.messages import MissionCancel
+from shared.maps.model import FloorMap, MapError
+from shared.bus.messages import MissionCancel
 from shared.settings import Settings
 
 log = logging.getLogger("humanav.api")
@@ -83,7 +83,7 @@ class ApiContext:
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
-            from shared.map_io import plot_map
+            from shared.maps.io import plot_map
 
             fig, ax = plt.subplots(figsize=(7, 7))
             try:
@@ -107,7 +107,7 @@ class ApiContext:
         return art.map_hash == fmap.content_hash() or art.summary.get("geometry_key") == geometry_key(fmap)
 
     def load_bmap(self, art: ArtefactRecord) -> Any:
-        from shared.behavioural_map import BehaviouralMapError
+        from shared.bmap.behavioural_map import BehaviouralMapError
 
         try:
             return self.bmaps.load(self.store.root / art.path)
@@ -141,7 +141,7 @@ class ApiContext:
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
-            from shared.behavioural_map import plot_behavioural_map
+            from shared.bmap.behavioural_map import plot_behavioural_map
 
             fig, ax = plt.subplots(figsize=(8, 8))
             try:
@@ -192,8 +192,8 @@ class ApiContext:
                 "is the localiser running?", "stale_pose",
             )  # fmt: skip
         art, bmap = self.active_bmap(map_id, fmap)
-        from shared.behavioural_map import BehaviouralMapError
-        from shared.route_reference import RouteError, route_reference
+        from shared.bmap.behavioural_map import BehaviouralMapError
+        from shared.bmap.route_reference import RouteError, route_reference
 
         start = (float(st.pose.x_m), float(st.pose.y_m))
         goal: Any = body.place if body.place is not None else (float(body.x), float(body.y))

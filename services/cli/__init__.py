@@ -35,7 +35,7 @@ class CLIError(Exception):
 
 def load_map_arg(name: str) -> Any:
     """A map file or bundled map name given on the command line; a MapError becomes a CLIError."""
-    from shared.maps import MapError, load_map
+    from shared.maps.model import MapError, load_map
 
     try:
         return load_map(name)

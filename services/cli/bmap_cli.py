@@ -78,7 +78,7 @@ def register_bench(bench_sub: argparse._SubParsersAction) -> None:
 
 # ---------------------------------------------------------------------- helpers
 def _load_model(name: str | None) -> Any:
-    from shared.classifier import ClassifierError, load_model
+    from shared.behaviour.classifier import ClassifierError, load_model
 
     try:
         return load_model(name)
@@ -101,7 +101,7 @@ def _goal(text: str) -> tuple[float, float] | str:
 
 
 def _load_bmap(path: str | Path, fmap: Any = None) -> Any:
-    from shared.behavioural_map import BehaviouralMap, BehaviouralMapError
+    from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError
 
     try:
         return BehaviouralMap.load(path, fmap=fmap)
@@ -128,8 +128,8 @@ def _check_map(bm: Any, fmap: Any) -> None:
 
 
 def _route(bm: Any, fmap: Any, start: tuple[float, float], goal: Any, model: Any = None, theta0: float | None = None) -> Any:
-    from shared.behavioural_map import BehaviouralMapError
-    from shared.route_reference import RouteError, route_reference
+    from shared.bmap.behavioural_map import BehaviouralMapError
+    from shared.bmap.route_reference import RouteError, route_reference
 
     try:
         return route_reference(bm, fmap, start, goal, model=model, theta0=theta0)
@@ -151,7 +151,7 @@ def _summary_line(bm: Any) -> str:
 
 # ---------------------------------------------------------------------- commands
 def cmd_build(args: argparse.Namespace) -> int:
-    from shared.behavioural_map import BehaviouralMapError, build_behavioural_map
+    from shared.bmap.behavioural_map import BehaviouralMapError, build_behavioural_map
 
     fmap = load_map_arg(args.map)
     model = _load_model(args.model)
@@ -182,7 +182,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from shared.behavioural_map import plot_behavioural_map
+    from shared.bmap.behavioural_map import plot_behavioural_map
 
     bm = _load_bmap(args.file)
     fmap = _map_for(bm, args.map)
@@ -209,7 +209,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_route(args: argparse.Namespace) -> int:
-    from shared.behavioural_map import default_bmap_path
+    from shared.bmap.behavioural_map import default_bmap_path
 
     if args.bmap is None:
         if args.map is None:
@@ -243,9 +243,9 @@ def cmd_route(args: argparse.Namespace) -> int:
 def bench_bmap(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from shared.behavioural_map import build_behavioural_map
-    from shared.paths import get_prm
-    from shared.route_reference import RouteError, route_reference
+    from shared.bmap.behavioural_map import build_behavioural_map
+    from shared.planning.paths import get_prm
+    from shared.bmap.route_reference import RouteError, route_reference
 
     fmap = load_map_arg(args.map)
     model = _load_model(args.model)
@@ -256,7 +256,7 @@ def bench_bmap(args: argparse.Namespace) -> int:
     if args.out:
         bm.save(args.out)
     # route queries between random free points (roadmap and model cached, as in the API)
-    from shared.classifier import load_model
+    from shared.behaviour.classifier import load_model
     from shared.settings import get_settings
 
     qmodel = load_model(args.model, threads=get_settings().classifier.torch_threads)

@@ -29,7 +29,7 @@ def _progress_enabled(args: argparse.Namespace) -> bool:
 
 
 def _load_classifier(name: str | None, threads: int | None = None) -> Any:
-    from shared.classifier import ClassifierError, load_model
+    from shared.behaviour.classifier import ClassifierError, load_model
 
     try:
         return load_model(name, threads=threads if threads is not None else _settings().classifier.torch_threads)
@@ -48,7 +48,7 @@ def _generator_fingerprint() -> str:
     from shared.settings import REPO_ROOT
 
     h = hashlib.sha256()
-    for rel in ("shared/paths.py", "shared/prm.py", "shared/clothoid_spline.py"):
+    for rel in ("shared/planning/paths.py", "shared/planning/prm.py", "shared/planning/clothoid_spline.py"):
         p = REPO_ROOT / rel
         if p.is_file():
             h.update(p.read_bytes())
@@ -59,8 +59,8 @@ def _generator_fingerprint() -> str:
 
 def cross_paths(fmap: Any, count: int, seed: int, workers: int | None, progress: bool, use_cache: bool = True) -> Any:
     """Cross-protocol paths, cached under data/cache/ (keyed by map hash, count, seed, generator)."""
-    from shared.paths import generate_cross_paths
-    from shared.sampling import PathSet, PathSetError
+    from shared.planning.paths import generate_cross_paths
+    from shared.planning.sampling import PathSet, PathSetError
 
     key = hashlib.sha256(f"{fmap.content_hash()}|{count}|{seed}|{_generator_fingerprint()}".encode()).hexdigest()[:20]
     path = _cache_dir() / f"paths-{key}.npz"
@@ -102,10 +102,10 @@ def train_model(
     import numpy as np
     import torch
 
-    from shared.classifier import Classifier, derive_seed, evaluate, save_model
-    from shared.dataset import TEST, DatasetConfig, build_dataset
-    from shared.nets import NetConfig, parameter_count
-    from shared.training import TrainConfig, train
+    from shared.behaviour.classifier import Classifier, derive_seed, evaluate, save_model
+    from shared.behaviour.dataset import TEST, DatasetConfig, build_dataset
+    from shared.behaviour.nets import NetConfig, parameter_count
+    from shared.behaviour.training import TrainConfig, train
 
     def say(msg: str) -> None:
         if log is not None:
@@ -242,8 +242,8 @@ def eval_model(
 ) -> dict[str, Any]:
     import numpy as np
 
-    from shared.classifier import derive_seed, evaluate
-    from shared.dataset import DatasetConfig, build_dataset
+    from shared.behaviour.classifier import derive_seed, evaluate
+    from shared.behaviour.dataset import DatasetConfig, build_dataset
 
     clf = _load_classifier(model)
     meta = clf.meta
@@ -345,7 +345,7 @@ def read_track_csv(path: str | Path) -> tuple[list[float], list[float], list[flo
 
 def classify_track(clf: Any, t: list[float], x: list[float], y: list[float]) -> list[dict[str, float]]:
     """Live reconstruction + classifier on one track: one entry per window (x, y = its last sample)."""
-    from shared.reconstruction import PathReconstructor
+    from shared.behaviour.reconstruction import PathReconstructor
 
     rec = PathReconstructor(n=clf.n, ds=clf.ds)
     out: list[dict[str, float]] = []
@@ -366,7 +366,7 @@ def _cmd_classify_track(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(results[args.files[0]] if len(args.files) == 1 else results)
         return 0
-    from shared.windows import CLASSES
+    from shared.behaviour.windows import CLASSES
 
     for f, entries in results.items():
         print(f"{f}: {len(entries)} windows")
@@ -384,8 +384,8 @@ def bench_infer(model: str | None, singles: int = 5000, batch: int = 200_000, th
     import numpy as np
     import torch
 
-    from shared.dataset import synthetic_turn_paths
-    from shared.windows import sliding_windows
+    from shared.behaviour.dataset import synthetic_turn_paths
+    from shared.behaviour.windows import sliding_windows
 
     clf = _load_classifier(model, threads=threads)
     ps = synthetic_turn_paths(60, seed=123)
@@ -442,7 +442,7 @@ def _cmd_bench_infer(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench_pedestrians(args: argparse.Namespace) -> int:
-    from shared.pedestrians import PedestrianDataError, evaluate_all
+    from shared.behaviour.pedestrians import PedestrianDataError, evaluate_all
 
     clf = _load_classifier(args.model)
     t0 = time.perf_counter()

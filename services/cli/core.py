@@ -78,8 +78,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------- router
 def cmd_router(args: argparse.Namespace) -> int:
     from services.base import setup_logging
-    from shared.bus import BusError, make_config, open_session
-    from shared.keys import Keys
+    from shared.bus.session import BusError, make_config, open_session
+    from shared.bus.keys import Keys
     from shared.settings import REPO_ROOT, get_settings
 
     setup_logging()
@@ -162,14 +162,14 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------- ps / health
 def _client_bus(timeout: float) -> Any:
-    from shared.bus import open_bus
+    from shared.bus.session import open_bus
 
     return open_bus(wait_s=timeout)
 
 
 def live_services(timeout: float = 1.0) -> dict[str, dict[str, Any]]:
     """name → {"alive": True, "heartbeat_age_s": float|None, "pid": int|None}."""
-    from shared.messages import Heartbeat
+    from shared.bus.messages import Heartbeat
 
     with _client_bus(timeout) as bus:
         hb: dict[str, Heartbeat] = {}
@@ -194,7 +194,7 @@ def live_services(timeout: float = 1.0) -> dict[str, dict[str, Any]]:
 
 
 def cmd_ps(args: argparse.Namespace) -> int:
-    from shared.bus import BusError
+    from shared.bus.session import BusError
 
     try:
         live = live_services(args.timeout)
@@ -214,8 +214,8 @@ def cmd_ps(args: argparse.Namespace) -> int:
 
 
 def cmd_health(args: argparse.Namespace) -> int:
-    from shared.bus import BusError, open_bus
-    from shared.messages import Heartbeat
+    from shared.bus.session import BusError, open_bus
+    from shared.bus.messages import Heartbeat
     from shared.settings import get_settings
 
     fresh = get_settings().bus.heartbeat_timeout_s

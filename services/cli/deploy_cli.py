@@ -71,7 +71,7 @@ def cmd_acl(args: argparse.Namespace) -> int:
     from services import compose
 
     if args.robot_id != "*":
-        from shared.keys import KeyError_, Keys
+        from shared.bus.keys import KeyError_, Keys
 
         try:
             Keys(args.robot_id)

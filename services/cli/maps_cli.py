@@ -65,7 +65,7 @@ def _rotations(text: str) -> tuple[int, ...]:
 
 
 def _protocol(fmap: Any, protocol: str) -> str:
-    from shared.paths import PathError, cross_layout
+    from shared.planning.paths import PathError, cross_layout
 
     if protocol != "auto":
         return protocol
@@ -78,8 +78,8 @@ def _protocol(fmap: Any, protocol: str) -> str:
 
 def _generate(fmap: Any, protocol: str, count: int, seed: int, rotations: tuple[int, ...],
               workers: int | None, progress: bool) -> Any:
-    from shared.paths import PathError, generate_cross_paths, generate_random_paths
-    from shared.prm import PRMError
+    from shared.planning.paths import PathError, generate_cross_paths, generate_random_paths
+    from shared.planning.prm import PRMError
 
     if count <= 0:
         raise CLIError(f"--count must be positive, got {count}")
@@ -105,7 +105,7 @@ def plot_paths(fmap: Any, pathset: Any, out: str | Path, *, prm: Any = None, max
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
 
-    from shared.windows import CLASSES
+    from shared.behaviour.windows import CLASSES
 
     x0, y0, x1, y1 = fmap.bounds
     pad = 0.5
@@ -168,7 +168,7 @@ def cmd_paths(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     if args.plot:
-        from shared.paths import get_prm
+        from shared.planning.paths import get_prm
 
         prm = get_prm(fmap, args.seed)
         plot_paths(fmap, ps, args.plot, prm=prm, title=f"{fmap.name}: {len(ps)} {protocol} paths (seed {args.seed})")
@@ -177,7 +177,7 @@ def cmd_paths(args: argparse.Namespace) -> int:
 
 
 def bench_paths(args: argparse.Namespace) -> int:
-    from shared.clothoid_spline import G2Spline  # noqa: F401 - import cost outside the timing
+    from shared.planning.clothoid_spline import G2Spline  # noqa: F401 - import cost outside the timing
 
     fmap = load_map_arg(args.map)
     fmap.free_space  # noqa: B018 - geometry outside the timing (it is part of loading the map)
@@ -214,7 +214,7 @@ def bench_paths(args: argparse.Namespace) -> int:
 
 
 def bench_prm(args: argparse.Namespace) -> int:
-    from shared.prm import PRM, PRMError
+    from shared.planning.prm import PRM, PRMError
 
     fmap = load_map_arg(args.map)
     t_geom = time.perf_counter()
@@ -222,7 +222,7 @@ def bench_prm(args: argparse.Namespace) -> int:
     t_geom = time.perf_counter() - t_geom
     best = float("inf")
     prm = None
-    from shared import prm as prm_mod
+    from shared.planning import prm as prm_mod
 
     for _ in range(max(1, args.repeat)):
         prm_mod._CHECKERS.clear()  # time the inflation too

@@ -42,7 +42,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
 
 def straight_mission(x0: float, y0: float, x1: float, y1: float, mission_id: str = "bench") -> Any:
     """A straight route with Straight references along it (used when no behavioural map is available)."""
-    from shared.messages import CellReference, Mission
+    from shared.bus.messages import CellReference, Mission
 
     n = max(2, int(math.hypot(x1 - x0, y1 - y0) / 0.2))
     xs = [x0 + (x1 - x0) * i / (n - 1) for i in range(n)]
@@ -60,9 +60,9 @@ def straight_mission(x0: float, y0: float, x1: float, y1: float, mission_id: str
 def _mission_for(start: tuple[float, float, float], goal: tuple[float, float], map_name: str) -> Any:
     """The real route reference when the behavioural map is available, else a straight mission."""
     try:
-        from shared.behavioural_map import BehaviouralMap, default_bmap_path
-        from shared.maps import load_map
-        from shared.route_reference import route_reference
+        from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+        from shared.maps.model import load_map
+        from shared.bmap.route_reference import route_reference
 
         fmap = load_map(map_name)
         bmap = BehaviouralMap.load(default_bmap_path(map_name), fmap=fmap)
@@ -77,7 +77,7 @@ def bench_loop(args: argparse.Namespace) -> int:
 
     from services import registry
     from services.harness import Harness
-    from shared.messages import MotorState
+    from shared.bus.messages import MotorState
 
     five = ["motor-bridge", "localiser", "reconstructor", "classifier", "controller"]
     missing = [n for n in five if not registry.get(n).exists()]

@@ -190,7 +190,7 @@ def run_soak(*, seconds: float, log_dir: Path | None = None, say: Any = None, sa
     from services import registry
     from services.harness import Harness
     from services.reliability import FIVE, Fuzzer, RssSampler, StatusBoard, make_plan, straight_mission
-    from shared.messages import ClassifyRequest, MotorState, encode
+    from shared.bus.messages import ClassifyRequest, MotorState, encode
 
     say = say or (lambda m: None)
     with_api = registry.get("api").exists()
@@ -317,7 +317,7 @@ def run_load(*, clients: int, seconds: float, destination_every: int, log_dir: P
 
     from services.harness import Harness
     from services.reliability import api_load
-    from shared.messages import Pose
+    from shared.bus.messages import Pose
 
     say = say or (lambda m: None)
     with tempfile.TemporaryDirectory(prefix="humanav-load-") as tmp_s:

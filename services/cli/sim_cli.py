@@ -5,7 +5,7 @@ For each run the real processes run on one loopback router: the motor bridge wit
 the scenario's start), the reconstructor, the classifier and the controller
 (``HUMANAV_CONTROLLER__LAW``). The destination is sent as a user would: ``POST
 /robots/<id>/destination`` to the API when services/api exists, else the Mission built by
-``shared.route_reference`` is published on the bus (and, when neither a route reference
+``shared.bmap.route_reference`` is published on the bus (and, when neither a route reference
 nor a behavioural map is available, a route-only mission: the controller then uses the
 route's own geometry, noted in the run).
 
@@ -124,7 +124,7 @@ class Recorder:
         """Subscribe; the 100 Hz streams are read as plain msgpack (cheap: the recorder must not load the CPU)."""
         import msgpack
 
-        from shared.messages import Mission, SimEvent
+        from shared.bus.messages import Mission, SimEvent
 
         k = bus.keys
 
@@ -162,7 +162,7 @@ class Recorder:
                   notes: list[str]) -> Any:
         import numpy as np
 
-        from shared.metrics import RunRecord, mode_code
+        from shared.sim.metrics import RunRecord, mode_code
 
         with self.lock:
             torque = np.array([(t - t0, a, b) for t, a, b in self.torque if t >= t0], float).reshape(-1, 3)
@@ -185,8 +185,8 @@ def _bus_mission(fmap: Any, map_name: str, start: tuple[float, float], goal: Any
                  notes: list[str]) -> Any:
     """The Mission a user's destination would produce, built here (no API)."""
     try:
-        from shared.behavioural_map import BehaviouralMap, default_bmap_path
-        from shared.route_reference import route_reference
+        from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+        from shared.bmap.route_reference import route_reference
 
         bmap = BehaviouralMap.load(default_bmap_path(map_name))
         rr = route_reference(bmap, fmap, start, goal)
@@ -196,9 +196,9 @@ def _bus_mission(fmap: Any, map_name: str, start: tuple[float, float], goal: Any
             return rr.to_mission(mission_id).model_copy(update={"robot_id": robot_id})
     except Exception as exc:  # noqa: BLE001 - fall back to a route-only mission, noted
         notes.append(f"route-only mission (no behavioural-map route reference: {type(exc).__name__}: {str(exc)[:120]})")
-    from shared.messages import Mission
-    from shared.paths import plan_path
-    from shared.scenario import resolve_point
+    from shared.bus.messages import Mission
+    from shared.planning.paths import plan_path
+    from shared.sim.scenario import resolve_point
 
     g = resolve_point(fmap, goal)
     p = plan_path(fmap, start, g)
@@ -244,8 +244,8 @@ class Slot:
         self.bus: Any = None
 
     def open(self) -> None:
-        from shared.bus import open_bus
-        from shared.keys import Keys
+        from shared.bus.session import open_bus
+        from shared.bus.keys import Keys
         from shared.settings import BusSettings
 
         self._bus_cm = open_bus(BusSettings(robot_id=self.robot_id, connect=[self.stack.endpoint]),
@@ -289,8 +289,8 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run in one slot: (re)start the per-run services, send the destination, record until done."""
     from services import registry
     from services.launcher import LaunchError
-    from shared.metrics import run_metrics
-    from shared.scenario import resolve_point
+    from shared.sim.metrics import run_metrics
+    from shared.sim.scenario import resolve_point
 
     settings, fmap = ctx["settings"], ctx["maps"][spec.map]
     notes: list[str] = []
@@ -395,8 +395,8 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
 
 
 def _plan_specs(args: argparse.Namespace, settings: Any) -> list[RunSpec]:
-    from shared.people import load_profiles
-    from shared.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS
+    from shared.sim.people import load_profiles
+    from shared.sim.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS
 
     chosen = [p.strip() for p in args.profiles.split(",") if p.strip()] if args.profiles else None
     profiles = chosen or list(DEFAULT_PROFILES)
@@ -552,8 +552,8 @@ def _run_stack(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[str, An
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from services.cli import CLIError
-    from shared.maps import load_map
-    from shared.metrics import summary, table
+    from shared.maps.model import load_map
+    from shared.sim.metrics import summary, table
     from shared.settings import get_settings
 
     settings = get_settings()
@@ -621,8 +621,8 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from shared.map_io import plot_map
-    from shared.metrics import mode_code
+    from shared.maps.io import plot_map
+    from shared.sim.metrics import mode_code
 
     disengaged = mode_code("disengaged")
 
@@ -645,7 +645,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
         run = {(r.controller, r.profile): r for r in recs}
         bmap = None
         try:
-            from shared.behavioural_map import BehaviouralMap, default_bmap_path
+            from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
 
             bmap = BehaviouralMap.load(default_bmap_path(map_name))
         except Exception:  # noqa: BLE001 - no shipped behavioural map: the floor map alone
@@ -659,7 +659,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
                 drawn = False
                 if bmap is not None:
                     try:
-                        from shared.behavioural_map import plot_behavioural_map
+                        from shared.bmap.behavioural_map import plot_behavioural_map
 
                         plot_behavioural_map(bmap, fmap, ax)
                         drawn = True

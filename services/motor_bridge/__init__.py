@@ -22,7 +22,7 @@ from collections import deque
 
 from services.base import Service
 from services.motor_bridge.drivers import Driver, make_driver
-from shared.messages import (
+from shared.bus.messages import (
     MarkerObservation,
     MotorState,
     Odometry,
@@ -72,7 +72,7 @@ class MotorBridge(Service):
         self.pub_markers = self.bus.publisher(k.markers, MarkerObservation)
         self.pub_person = self.bus.publisher(k.sim_person, PersonState)
         self.pub_event = self.bus.publisher(k.sim_event, SimEvent, drop=False)
-        from shared.messages import Heartbeat
+        from shared.bus.messages import Heartbeat
 
         self._wd_stop = threading.Event()
         self._wd_kick = threading.Event()

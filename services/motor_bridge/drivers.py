@@ -4,7 +4,7 @@ A :class:`Driver` is stepped at the bridge rate with the torque to apply to each
 wheel (already validated and saturated by the bridge) and returns a :class:`Reading`.
 
 - ``null``: moves nothing, reports a walker standing still (logs what it would apply).
-- ``sim``: the walker simulator (shared.walker_model; the Simulation issue adds people,
+- ``sim``: the walker simulator (shared.sim.walker_model; the Simulation issue adds people,
   walls and the marker camera through :func:`register_sim_factory`).
 - ``hardware``: the place for the real walker's driver. Implement :class:`Driver` for the
   FriWalk's motor controller (serial device ``motor.hardware_device``) in a module and
@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from shared.settings import Settings
-from shared.walker_model import Walker, WalkerParams, WalkerState
+from shared.sim.walker_model import Walker, WalkerParams, WalkerState
 
 log = logging.getLogger("humanav.motor-bridge.driver")
 

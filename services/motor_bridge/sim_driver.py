@@ -11,7 +11,7 @@ Each bridge tick (``dt`` of wall time, typically 10 ms) is integrated in sub-ste
 most ``1 / sim.rate_hz``; the applied torque is held over the tick. The reading carries the
 rear-wheel odometry of the tick, the front wheels, the person's steering effort (what the
 handle sensors would measure), the camera's marker sightings, the ground truth (published
-on ``sim/person``) and the events of :class:`shared.scenario.SimWorld` (``start``,
+on ``sim/person``) and the events of :class:`shared.sim.scenario.SimWorld` (``start``,
 ``collision``, ``goal``, ``stop`` on ``sim/event``).
 """
 
@@ -21,9 +21,9 @@ import logging
 import math
 
 from services.motor_bridge.drivers import Driver, KinematicSimDriver, MarkerSighting, Reading, register_driver
-from shared.scenario import SimWorld
+from shared.sim.scenario import SimWorld
 from shared.settings import Settings
-from shared.walker_model import WalkerState
+from shared.sim.walker_model import WalkerState
 
 log = logging.getLogger("humanav.motor-bridge.sim")
 

@@ -41,11 +41,11 @@ def client(api_settings: Settings, bridge: FakeBridge) -> Iterator[TestClient]:
 @pytest.fixture(scope="session")
 def cross_bmap_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A behavioural map of the bundled cross map: the shipped one if it fits, else built once (~5 s)."""
-    from shared.behavioural_map import BehaviouralMap, BehaviouralMapError, build_behavioural_map, default_bmap_path
-    from shared.classifier import load_model
-    from shared.maps import load_map
+    from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError, build_behavioural_map, default_bmap_path
+    from shared.behaviour.classifier import load_model
+    from shared.maps.model import load_map
 
-    from shared.behavioural_map import model_identity
+    from shared.bmap.behavioural_map import model_identity
 
     fmap = load_map("cross")
     model = load_model("default")
@@ -65,7 +65,7 @@ def install_bmap(store, map_id: str, npz: Path, artefact_id: str = "bmap-test") 
     import shutil
 
     from services.api.bmap_access import geometry_key, summarise
-    from shared.behavioural_map import BehaviouralMap
+    from shared.bmap.behavioural_map import BehaviouralMap
 
     d = store.artefact_dir(artefact_id)
     d.mkdir(parents=True, exist_ok=True)
@@ -88,9 +88,9 @@ def planning_client(client: TestClient, cross_bmap_path: Path) -> TestClient:
 def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
     """A 12 x 6 m box: a 1 m block at (4, 3), a full-height divider at x 8…8.5 (the right room is
     cut off), and its behavioural map (built once)."""
-    from shared import map_io
-    from shared.behavioural_map import build_behavioural_map
-    from shared.classifier import load_model
+    from shared.maps import io as map_io
+    from shared.bmap.behavioural_map import build_behavioural_map
+    from shared.behaviour.classifier import load_model
 
     def poly(x0: float, y0: float, x1: float, y1: float, kind: str) -> dict[str, Any]:
         ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]

@@ -8,7 +8,7 @@ from typing import Any
 
 from services.api.bus_bridge import RobotStates
 from services.api.jobs import BuildResult
-from shared.messages import Message, Mission, MissionCancel
+from shared.bus.messages import Message, Mission, MissionCancel
 
 
 class FakeBridge:

@@ -85,7 +85,7 @@ def test_bad_build_requests(client):
 
 
 def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, bridge):
-    """The default target: shared.behavioural_map.build_behavioural_map in a worker process (~10 s)."""
+    """The default target: shared.bmap.behavioural_map.build_behavioural_map in a worker process (~10 s)."""
     from fastapi.testclient import TestClient
 
     from services.api.app import create_app
@@ -111,7 +111,7 @@ def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, br
 
 
 def test_bundled_maps_come_with_their_shipped_bmaps_active(client):
-    from shared.behavioural_map import default_bmap_path
+    from shared.bmap.behavioural_map import default_bmap_path
 
     if not default_bmap_path("cross").is_file():
         pytest.skip("models/bmaps/cross.npz is not shipped in this checkout")
@@ -131,9 +131,9 @@ def test_new_walls_make_the_bmap_stale(client):
     """PUT with other walls: the old behavioural map no longer matches and planning says so (409)."""
     import json
 
-    from shared import map_io
-    from shared.maps import load_map
-    from shared.messages import Pose
+    from shared.maps import io as map_io
+    from shared.maps.model import load_map
+    from shared.bus.messages import Pose
 
     gj = map_io.to_geojson(load_map("cross"))
     wall = next(f for f in gj["features"] if f["properties"]["kind"] == "obstacle")

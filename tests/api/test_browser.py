@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from services.launcher import free_port
-from shared.messages import Mission, Pose
+from shared.bus.messages import Mission, Pose
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, settings
 from services.api.app import create_app
 from shared.settings import load_settings
 from tests.api.conftest import TOKEN
-from shared.messages import Pose
+from shared.bus.messages import Pose
 from tests.api.fakes import FakeBridge
 
 pytestmark = pytest.mark.slow

@@ -14,8 +14,8 @@ import pytest
 
 from services import compose
 from services.launcher import Stack
-from shared.bus import Bus, open_bus
-from shared.keys import Keys
+from shared.bus.session import Bus, open_bus
+from shared.bus.keys import Keys
 from shared.settings import REPO_ROOT, BusSettings
 
 ROBOT = "walker1"

@@ -1,4 +1,4 @@
-"""Bus security: user/password authentication and the ACL generated from shared.keys.
+"""Bus security: user/password authentication and the ACL generated from shared.bus.keys.
 
 Unit part: the generated ``access_control`` section. Integration part: a router started
 from the committed deploy/zenoh/router-secure.json5 (dictionary file pointed at passwords
@@ -20,9 +20,9 @@ import zenoh
 
 from services import compose
 from services.registry import SERVICES
-from shared.bus import BusError
-from shared.keys import Keys
-from shared.messages import MotorState, ServiceStatus, SteeringCommand, encode
+from shared.bus.session import BusError
+from shared.bus.keys import Keys
+from shared.bus.messages import MotorState, ServiceStatus, SteeringCommand, encode
 from shared.settings import REPO_ROOT
 
 from .conftest import ROBOT, SecureRouter, router_config_copy
@@ -81,7 +81,7 @@ def test_pinned_robot_id_and_mtls_subjects():
 def test_tables_cover_every_topic_and_agree_with_keys_docstring():
     compose.check_tables()
     keys = Keys("ROBOT")
-    import shared.keys as keys_mod
+    import shared.bus.session.keys as keys_mod
 
     names = {s.name for s in SERVICES}
     for topic, _model, publisher in re.findall(r"^\| ``([^`]+)``[^|]*\| (\S+) \| ([^|]+) \|$", keys_mod.__doc__ or "", re.M):

@@ -69,7 +69,7 @@ def _stages() -> list[list[tuple[str, str]]]:
 
 def test_ignore_matcher_semantics():
     pats = ["*", "!shared/", "**/__pycache__"]
-    assert ignored("tests/x.py", pats) and not ignored("shared/maps.py", pats)
+    assert ignored("tests/x.py", pats) and not ignored("shared/maps/model.py", pats)
     assert ignored("shared/__pycache__/a.pyc", pats)
 
 

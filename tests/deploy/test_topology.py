@@ -22,9 +22,9 @@ import yaml
 from services import registry
 from services.launcher import LaunchError, free_port
 from services.compose import PUBLISHES
-from shared.bus import topic_of
-from shared.keys import Keys
-from shared.messages import MotorState, ServiceStatus
+from shared.bus.session import topic_of
+from shared.bus.keys import Keys
+from shared.bus.messages import MotorState, ServiceStatus
 from shared.settings import REPO_ROOT
 
 from .conftest import SecureRouter, router_config_copy, start_secure_router

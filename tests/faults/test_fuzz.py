@@ -17,15 +17,15 @@ from services.reliability import (
     resolve_key,
     weighted_payloads,
 )
-from shared.fuzzing import example, is_rejected
-from shared.keys import Keys
-from shared.messages import Mission, Pose
+from shared.bus.fuzzing import example, is_rejected
+from shared.bus.keys import Keys
+from shared.bus.messages import Mission, Pose
 
 KEYS = Keys("walker1")
 
 
 def test_every_registry_subscription_resolves_to_a_key_and_a_model() -> None:
-    from shared import messages
+    from shared.bus import messages
 
     for spec in registry.SERVICES:
         for attr, model in spec.subscribes:
@@ -37,7 +37,7 @@ class _RecordingBus:
     """Records what a service's setup() subscribes to."""
 
     def __init__(self) -> None:
-        from shared.bus import Counters
+        from shared.bus.session import Counters
 
         self.keys = KEYS
         self.counters = Counters()

@@ -10,8 +10,8 @@ import time
 import psutil
 import pytest
 
-from shared.bus import config_endpoints, is_loopback_endpoint, make_config
-from shared.messages import SimEvent
+from shared.bus.session import config_endpoints, is_loopback_endpoint, make_config
+from shared.bus.messages import SimEvent
 
 pytestmark = pytest.mark.integration
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from services.cli import main
-from shared.dataset import clothoid_path
+from shared.behaviour.dataset import clothoid_path
 
 
 def _csv(path: Path, p, hz: float = 10.0, speed: float = 1.0) -> Path:
@@ -106,6 +106,6 @@ def test_tiny_train_writes_a_loadable_model(tmp_path: Path, capsys) -> None:
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["train_seeds"]["path_seeds"] and meta["map"] == "cross" and meta["label_protocol"] == "geometric"
     assert meta["training_set_hash"] == res["training_set_hash"]
-    from shared.classifier import load_model
+    from shared.behaviour.classifier import load_model
 
     assert load_model(out).classify(np.zeros((2, 5, 12), np.float32))[0].shape == (2, 3)

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from shared.messages import (
+from shared.bus.messages import (
     AcceptedMode,
     CellReference,
     Confidence,
@@ -18,49 +18,10 @@ from shared.messages import (
     WheelState,
 )
 
+from tests.factories import Feeder
+from tests.factories import corridor_mission as straight_mission
+
 pytestmark = pytest.mark.integration
-
-
-def straight_mission(mid="m1", danger=None, accepted=()):
-    modes = [AcceptedMode(cls=k, theta_rad=t) for k, t in accepted]
-    cells = [CellReference(ix=i, iy=2, cls="straight", theta_rad=0.0, kappa_1pm=0.0, z=[0.0] * 5, support=1.0,
-                           accepted=modes)
-             for i in range(0, 20)]  # fmt: skip
-    xs = [i * 0.5 for i in range(41)]
-    return Mission(mission_id=mid, map_hash="test", goal_x_m=20.0, goal_y_m=2.5, cell_m=1.0, origin_x_m=0.0,
-                   origin_y_m=0.0, route_x_m=xs, route_y_m=[2.5] * len(xs), route_theta_rad=[0.0] * len(xs),
-                   route_kappa_1pm=[0.0] * len(xs), cells=cells, danger_zones=danger or [])  # fmt: skip
-
-
-class Feeder:
-    """Publishes pose + wheel state (+ confidence) at 50 Hz until stopped; fields mutable."""
-
-    def __init__(self, h, theta=0.0, p_straight=0.95, effort=0.0, conf=True, x=3.0):
-        self.h, self.theta, self.p_straight, self.effort, self.conf, self.x = h, theta, p_straight, effort, conf, x
-        self.stop = threading.Event()
-        self.t = threading.Thread(target=self.run, daemon=True)
-
-    def run(self):
-        seq = 0
-        while not self.stop.is_set():
-            h = self.h
-            h.publish(h.keys.wheels, WheelState(seq=seq, alpha_left_rad=0.0, alpha_right_rad=0.0,
-                                                effort_left_nm=self.effort, effort_right_nm=self.effort))  # fmt: skip
-            if self.conf:
-                rest = (1 - self.p_straight) / 2
-                h.publish(h.keys.confidence, Confidence(seq=seq, p_left=rest, p_right=1 - self.p_straight - rest,
-                                                        p_straight=self.p_straight, latent=[0.0] * 5))  # fmt: skip
-            h.publish(h.keys.pose, Pose(seq=seq, x_m=self.x, y_m=2.5, theta_rad=self.theta, v_mps=0.6, odom_seq=seq))
-            seq += 1
-            time.sleep(0.02)
-
-    def __enter__(self):
-        self.t.start()
-        return self
-
-    def __exit__(self, *a):
-        self.stop.set()
-        self.t.join()
 
 
 def start(h, **env):

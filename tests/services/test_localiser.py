@@ -10,9 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from shared.localisation import EKFParams, MarkerEKF
-from shared.messages import PersonState, Pose
-from shared.scenario import make_world
+from shared.guidance.localisation import EKFParams, MarkerEKF
+from shared.bus.messages import PersonState, Pose
+from shared.sim.scenario import make_world
 from shared.settings import load_settings
 
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from services.cli import main
-from shared.sampling import PathSet
+from shared.planning.sampling import PathSet
 
-pytest.importorskip("shared.map_io")
+pytest.importorskip("shared.maps.io")
 
 
 def test_paths_writes_loadable_npz_and_png(tmp_path, capsys) -> None:

@@ -7,8 +7,9 @@ import time
 import msgpack
 import pytest
 
-from shared.messages import MotorState, SteeringCommand, encode
-from tests.services.test_controller import Feeder, straight_mission
+from shared.bus.messages import MotorState, SteeringCommand, encode
+from tests.factories import Feeder
+from tests.factories import corridor_mission as straight_mission
 
 pytestmark = pytest.mark.integration
 

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from shared.messages import (
+from shared.bus.messages import (
     ClassifyReply,
     ClassifyRequest,
     Confidence,
@@ -15,7 +15,7 @@ from shared.messages import (
     decode,
     encode,
 )
-from tests.services.test_controller import straight_mission
+from tests.factories import corridor_mission as straight_mission
 
 pytestmark = pytest.mark.integration
 

@@ -1,0 +1,1 @@
+"""The floor-map block: the map model and one module per file format."""

@@ -1,0 +1,1 @@
+"""The simulation block: walker model, simulated people, floor camera, scenario world, metrics."""

@@ -1,0 +1,368 @@
+"""Simulated people pushing the walker: profiles (data) and the person model.
+
+A person walks towards their *own* goal along their *own* intended path and steers the
+walker by the effort they put on the front wheels through the handles; they also set the
+forward speed. Per control step (:meth:`Person.act`):
+
+1. **Intent** — pure pursuit on the intended path: the look-ahead point ``lookahead_m``
+   ahead of the nearest path point gives the curvature κ = 2 sin η / ℓ (η = bearing of the
+   point from the walker's heading), the central steering angle α_c = atan(L κ) (+ the
+   profile's heading noise, an Ornstein–Uhlenbeck process, and constant drift), and the
+   Ackermann wheel angles α*_l, α*_r.
+2. **Effort** — a PD "hand" on each wheel: τ_p = k_p (α* − α) − k_d α̇, saturated to
+   ``max_effort_nm``.
+3. **Yielding** — the person feels the motor torque τ_m at the handles. Where it opposes
+   their effort, with s = min(1, |τ_m| / feel_nm): a yielding person relaxes,
+   τ_p ← (1 − yielding · s) τ_p (yielding = 1 lets the wheels be steered entirely); a forcing
+   person pushes harder, τ_p ← (1 + forcing · s) τ_p. Nobody yields into a wall: while
+   keeping the walker off one (see 4.) the person pushes against the torque, τ_p ← (1 + max(forcing, 1) · s) τ_p. A yielding person whose intent is a
+   wrong exit is also *persuaded*: the felt opposition accumulates
+   (c += yielding · s · dt / convince_s) and at c ≥ 1 they give up their wrong goal and walk
+   to the mission goal (their own new path, planned from where they are).
+4. **Walls** — people keep the walker off the walls: when the walker's footprint would come
+   closer than ``wall_margin_m`` to a wall within ``wall_look_m`` along the intended arc, the
+   person picks the nearest steering angle (in steps up to ±0.6 rad) whose arc stays clear,
+   or the clearest one.
+5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
+   ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
+   follows the straight distance to the path's end, so a walker beside it still gets there).
+
+Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_file``, then
+``settings.sim.profiles`` (name → parameters, merged over a same-named profile). The five
+bundled ones: ``diligent`` (the planned route), ``alternative`` (another human-like path to
+the same goal: a different roadmap seed and clearance), ``rough`` (the route with heading
+noise and drift), ``deviating`` (a wrong exit at the intersection, yielding), ``forcing``
+(a wrong exit, opposing every correction); ``reckless`` (forcing, towards a place of its own
+beyond a danger zone: the Povo 2 atrium's north passage up the stairs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from shared.sim.walker_model import WalkerState, ackermann_angles, wrap
+
+Intent = Literal["route", "alternative", "wrong_exit"]
+INTENTS = ("route", "alternative", "wrong_exit")
+
+
+class ProfileError(ValueError):
+    """A person profile is unknown or has invalid parameters."""
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    description: str = ""
+    intent: Intent = "route"
+    speed_mps: float = 0.6
+    accel_mps2: float = 0.5
+    lookahead_m: float = 1.2
+    kp_nm_per_rad: float = 8.0
+    kd_nms_per_rad: float = 1.0
+    max_effort_nm: float = 5.0
+    yielding: float = 0.8
+    forcing: float = 0.0
+    feel_nm: float = 2.0
+    convince_s: float = 1.5
+    heading_noise_rad: float = 0.0
+    noise_tau_s: float = 1.0
+    drift_rad: float = 0.0
+    alt_seed: int = 11
+    alt_clearance_m: float = 0.6
+    wrong_goal: str | None = None  # a place name: this person's wrong exit (over the scenario's)
+    stop_m: float = 0.8
+    wall_margin_m: float = 0.12
+    wall_look_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.intent not in INTENTS:
+            raise ProfileError(f"profile {self.name!r}: intent {self.intent!r} is not one of {', '.join(INTENTS)}")
+        if not 0.0 <= self.yielding <= 1.0:
+            raise ProfileError(f"profile {self.name!r}: yielding must be in [0, 1], got {self.yielding}")
+        for f in ("speed_mps", "lookahead_m", "max_effort_nm", "feel_nm", "convince_s", "noise_tau_s", "accel_mps2"):
+            if not getattr(self, f) > 0:
+                raise ProfileError(f"profile {self.name!r}: {f} must be > 0, got {getattr(self, f)}")
+        if self.forcing < 0 or self.kp_nm_per_rad < 0 or self.kd_nms_per_rad < 0 or self.heading_noise_rad < 0:
+            raise ProfileError(f"profile {self.name!r}: forcing, gains and noise must be >= 0")
+
+    @classmethod
+    def from_dict(cls, name: str, d: Mapping[str, Any]) -> Profile:
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - known)
+        if bad:
+            raise ProfileError(f"profile {name!r}: unknown parameter(s) {', '.join(bad)}; known: {', '.join(sorted(known - {'name'}))}")
+        try:
+            return cls(name=name, **{k: v for k, v in d.items() if k != "name"})
+        except TypeError as exc:
+            raise ProfileError(f"profile {name!r}: {exc}") from None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def bundled_profiles_path() -> Path:
+    return Path(str(resources.files("shared") / "data" / "people.json"))
+
+
+def _read_profiles_file(path: str | Path) -> dict[str, dict[str, Any]]:
+    from shared.settings import read_config_file
+
+    data = read_config_file(path)
+    prof = data.get("profiles", data)
+    if not isinstance(prof, dict) or not all(isinstance(v, dict) for v in prof.values()):
+        raise ProfileError(f"{path}: expected a mapping 'profiles' of name -> parameters")
+    return prof
+
+
+def load_profiles(settings: Any = None) -> dict[str, Profile]:
+    """All profiles: the bundled file, then ``sim.profiles_file``, then ``sim.profiles``."""
+    if settings is None:
+        from shared.settings import get_settings
+
+        settings = get_settings()
+    raw: dict[str, dict[str, Any]] = {}
+    with open(bundled_profiles_path(), encoding="utf-8") as fh:
+        raw.update(json.load(fh)["profiles"])
+    layers = []
+    if settings.sim.profiles_file:
+        layers.append(_read_profiles_file(settings.sim.profiles_file))
+    layers.append(settings.sim.profiles)
+    for layer in layers:
+        for name, params in layer.items():
+            raw[name] = {**raw.get(name, {}), **params}
+    return {n: Profile.from_dict(n, p) for n, p in raw.items()}
+
+
+def get_profile(name: str, settings: Any = None) -> Profile:
+    profs = load_profiles(settings)
+    if name not in profs:
+        raise ProfileError(f"unknown person profile {name!r}; known: {', '.join(sorted(profs))} (add one in settings.sim.profiles)")
+    return profs[name]
+
+
+# ---------------------------------------------------------------------- intended paths
+@dataclass
+class IntentPath:
+    x: np.ndarray
+    y: np.ndarray
+    s: np.ndarray
+
+    @classmethod
+    def of(cls, path: Any) -> IntentPath:
+        x = np.asarray(path.x, float)
+        y = np.asarray(path.y, float)
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+        return cls(x, y, s)
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+
+def _xy(fmap: Any, p: Any) -> tuple[float, float]:
+    if isinstance(p, str):
+        pl = fmap.place(p)
+        return float(pl.x), float(pl.y)
+    return float(p[0]), float(p[1])
+
+
+def choose_wrong_goal(fmap: Any, start: Any, goal: Any, min_dist_m: float = 3.0) -> tuple[float, float]:
+    """A wrong exit: the named place farthest from the goal among those ≥ min_dist_m from start and goal."""
+    sx, sy = _xy(fmap, start)
+    gx, gy = _xy(fmap, goal)
+    cands = [(math.hypot(p.x - gx, p.y - gy), p) for p in fmap.places
+             if math.hypot(p.x - sx, p.y - sy) >= min_dist_m and math.hypot(p.x - gx, p.y - gy) >= min_dist_m]  # fmt: skip
+    if not cands:
+        raise ProfileError(f"map {fmap.name!r} has no place that can be a wrong exit; give scenario.wrong_goal")
+    p = max(cands, key=lambda c: c[0])[1]
+    return float(p.x), float(p.y)
+
+
+def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_goal: Any = None,
+                  theta0: float | None = None, person: int = 0) -> tuple[Any, tuple[float, float]]:
+    """The person's own path and the goal they walk to (the wrong one for ``wrong_exit``).
+    ``person`` (the scenario seed) picks one person of the profile: an ``alternative`` person
+    walks on their own roadmap, seed ``alt_seed + person``."""
+    from shared.planning.paths import get_prm, plan_path
+
+    s = _xy(fmap, start)
+    g = _xy(fmap, goal)
+    if profile.intent == "route":  # exactly the planned route (route_reference plans without a start heading)
+        return plan_path(fmap, s, g), g
+    if profile.intent == "alternative":
+        prm = get_prm(fmap, seed=profile.alt_seed + int(person), clearance=profile.alt_clearance_m)
+        return plan_path(prm, s, g, theta0=theta0), g
+    if profile.wrong_goal is not None:
+        wrong_goal = profile.wrong_goal
+    wg = _xy(fmap, wrong_goal) if wrong_goal is not None else choose_wrong_goal(fmap, s, g)
+    return plan_path(fmap, s, wg, theta0=theta0), wg
+
+
+# ---------------------------------------------------------------------- the person model
+@dataclass
+class PersonAct:
+    v: float
+    effort_l: float
+    effort_r: float
+    alpha_ref_l: float
+    alpha_ref_r: float
+    felt: float  # s ∈ [0, 1]
+    opposing: bool
+
+
+class Person:
+    def __init__(
+        self,
+        profile: Profile,
+        path: Any,
+        goal: tuple[float, float],
+        *,
+        wheelbase: float = 0.6,
+        track: float = 0.5,
+        alpha_limit: float = 1.2,
+        seed: int = 0,
+        replan: Callable[[float, float, float], Any] | None = None,
+        true_goal: tuple[float, float] | None = None,
+        clearance: Callable[[float, float], float] | None = None,
+        body_offset: float = 0.3,
+    ) -> None:
+        self.profile = profile
+        self.path = IntentPath.of(path)
+        self.goal = goal
+        self.true_goal = true_goal if true_goal is not None else goal
+        self.L, self.T, self.alpha_limit = wheelbase, track, alpha_limit
+        self.rng = np.random.default_rng(seed)
+        self.replan = replan
+        self.clearance = clearance
+        self.body_offset = body_offset
+        self.avoiding = False
+        self.i = 0
+        self.v = 0.0
+        self.noise = 0.0
+        self.conviction = 0.0
+        self.convinced = False
+        self.arrived = False
+
+    @property
+    def remaining_m(self) -> float:
+        return float(self.path.length - self.path.s[self.i])
+
+    def _nearest(self, x: float, y: float) -> int:
+        p = self.path
+        lo, hi = max(0, self.i - 5), min(len(p.x), self.i + 40)
+        d = np.hypot(p.x[lo:hi] - x, p.y[lo:hi] - y)
+        j = lo + int(np.argmin(d))
+        if d[j - lo] > 2.0:  # pushed far off: search the rest of the path ahead
+            dd = np.hypot(p.x[self.i:] - x, p.y[self.i:] - y)
+            j = self.i + int(np.argmin(dd))
+        return max(self.i, j)
+
+    def _arc_clearance(self, st: WalkerState, alpha_c: float) -> float:
+        assert self.clearance is not None
+        k = math.tan(alpha_c) / self.L
+        worst = math.inf
+        n = 4
+        for i in range(1, n + 1):
+            d = self.profile.wall_look_m * i / n
+            th = st.theta + k * d
+            if abs(k) > 1e-6:
+                x = st.x + (math.sin(th) - math.sin(st.theta)) / k
+                y = st.y - (math.cos(th) - math.cos(st.theta)) / k
+            else:
+                x, y = st.x + d * math.cos(st.theta), st.y + d * math.sin(st.theta)
+            worst = min(worst, self.clearance(x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)))
+        return worst
+
+    def _avoid_walls(self, st: WalkerState, alpha_c: float) -> float:
+        margin = self.profile.wall_margin_m
+        if self._arc_clearance(st, alpha_c) >= margin:
+            self.avoiding = False
+            return alpha_c
+        self.avoiding = True
+        best, best_c = alpha_c, -math.inf
+        for step in (0.1, 0.2, 0.3, 0.45, 0.6):
+            for sgn in (1.0, -1.0):
+                a = max(-self.alpha_limit, min(self.alpha_limit, alpha_c + sgn * step))
+                c = self._arc_clearance(st, a)
+                if c >= margin:
+                    return a
+                if c > best_c:
+                    best, best_c = a, c
+        return best
+
+    def _switch_to_true_goal(self, st: WalkerState) -> None:
+        self.convinced = True
+        if self.replan is None:
+            return
+        try:
+            path = self.replan(st.x, st.y, st.theta)
+        except Exception:  # noqa: BLE001 - no path from here: keep walking the old one
+            return
+        self.path, self.goal, self.i = IntentPath.of(path), self.true_goal, 0
+
+    def act(self, dt: float, st: WalkerState, torque_l: float = 0.0, torque_r: float = 0.0) -> PersonAct:
+        pr = self.profile
+        p = self.path
+        self.i = self._nearest(st.x, st.y)
+        # ---- pure pursuit
+        s_t = p.s[self.i] + pr.lookahead_m
+        j = min(int(np.searchsorted(p.s, s_t)), len(p.s) - 1)
+        tx, ty = p.x[j], p.y[j]
+        ld = max(math.hypot(tx - st.x, ty - st.y), 0.3)
+        eta = wrap(math.atan2(ty - st.y, tx - st.x) - st.theta)
+        kappa = 2.0 * math.sin(eta) / ld
+        if pr.heading_noise_rad > 0:  # Ornstein–Uhlenbeck heading noise
+            a = dt / pr.noise_tau_s
+            self.noise += -a * self.noise + pr.heading_noise_rad * math.sqrt(2 * a) * float(self.rng.normal())
+        alpha_c = math.atan(self.L * kappa) + self.noise + pr.drift_rad
+        alpha_c = max(-self.alpha_limit, min(self.alpha_limit, alpha_c))
+        if self.clearance is not None:
+            alpha_c = self._avoid_walls(st, alpha_c)
+        k_c = math.tan(alpha_c) / self.L
+        vref = max(self.v, 0.1)
+        a_l, a_r = ackermann_angles(vref * k_c, vref, self.L, self.T)
+        # ---- effort (PD hand) and the reaction to the felt torque
+        el = pr.kp_nm_per_rad * (a_l - st.alpha_l) - pr.kd_nms_per_rad * st.rate_l
+        er = pr.kp_nm_per_rad * (a_r - st.alpha_r) - pr.kd_nms_per_rad * st.rate_r
+        felt = min(1.0, max(abs(torque_l), abs(torque_r)) / pr.feel_nm)
+        opposing = False
+        out = []
+        for e, t in ((el, torque_l), (er, torque_r)):
+            if e * t < 0:
+                opposing = True
+                if self.avoiding:  # keeping off a wall: nobody yields into it
+                    e *= 1.0 + max(pr.forcing, 1.0) * felt
+                else:
+                    e *= (1.0 - pr.yielding * felt) * (1.0 + pr.forcing * felt)
+            out.append(max(-pr.max_effort_nm, min(pr.max_effort_nm, e)))
+        if opposing and pr.intent == "wrong_exit" and not self.convinced and pr.yielding > 0:
+            self.conviction += pr.yielding * felt * dt / pr.convince_s
+            if self.conviction >= 1.0:
+                self._switch_to_true_goal(st)
+        # ---- speed
+        rem = self.remaining_m
+        end_d = math.hypot(p.x[-1] - st.x, p.y[-1] - st.y)
+        v_des = pr.speed_mps / (1.0 + 0.5 * abs(k_c))
+        if rem < pr.stop_m or (j == len(p.s) - 1 and end_d < pr.stop_m):
+            # the straight-line distance: a walker that ended up beside the end of its path still walks there
+            v_des *= max(0.0, min(end_d, pr.stop_m) - 0.15) / pr.stop_m
+        if end_d < 0.25 or (rem < 0.2 and end_d < 0.3):
+            self.arrived = True
+        if self.arrived:
+            v_des = 0.0
+        dv = max(-pr.accel_mps2 * 2 * dt, min(pr.accel_mps2 * dt, v_des - self.v))
+        self.v = max(0.0, self.v + dv)
+        return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
+
+
+def with_yielding(profile: Profile, yielding: float | None) -> Profile:
+    return profile if yielding is None else replace(profile, yielding=yielding)

@@ -1,0 +1,114 @@
+"""Shared test builders: one home for the small fakes and fixtures-as-functions several test
+modules need (tests never import other test modules)."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.bus.messages import AcceptedMode, CellReference, Confidence, Mission, Pose, WheelState
+from shared.planning.sampling import SampledPath
+from shared.settings import REPO_ROOT
+
+REPO = REPO_ROOT
+KIT = REPO_ROOT.parent / "shared"  # the read-only reference kit beside the checkout
+KIT_MAPS = KIT / "data" / "maps"
+KIT_PEDESTRIANS = KIT / "data" / "pedestrians"
+
+
+def sq(x0: float, y0: float, x1: float, y1: float) -> tuple[tuple[float, float], ...]:
+    """A closed axis-aligned rectangle ring."""
+    return ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0))
+
+
+class FakeModel:
+    """Geometric stand-in for the classifier: heading change over the window → class."""
+
+    n = 12
+    latent = 5
+
+    def __init__(self, model_id: str = "fake-geometric-v1") -> None:
+        self.model_id = model_id
+        self.meta = {"name": "fake"}
+
+    def classify(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        w = np.asarray(w, np.float32).reshape(-1, 5, self.n)
+        d = np.angle(np.exp(1j * (np.arctan2(w[:, 3, -1], w[:, 2, -1]) - np.arctan2(w[:, 3, 0], w[:, 2, 0]))))
+        logits = np.stack([d / 0.05, -d / 0.05, np.full_like(d, 1.5)], 1)
+        p = np.exp(logits - logits.max(1, keepdims=True))
+        p /= p.sum(1, keepdims=True)
+        z = np.stack([w[:, 0, -1], w[:, 1, -1], w[:, 2].mean(1), w[:, 3].mean(1), w[:, 4].mean(1)], 1)
+        return p.astype(np.float32), z.astype(np.float32)
+
+    def classify_one(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p, z = self.classify(np.asarray(w)[None])
+        return p[0], z[0]
+
+
+def straight_path(x0: float, y0: float, theta: float, length: float, ds: float = 0.1) -> SampledPath:
+    s = np.arange(0, length + 1e-9, ds)
+    return SampledPath(s, x0 + s * math.cos(theta), y0 + s * math.sin(theta), np.full_like(s, theta), np.zeros_like(s))
+
+
+def corridor_mission(mid: str = "m1", danger: Any = None, accepted: Any = ()) -> Mission:
+    """A 20 m route along y = 2.5 (x 0 → 20), straight references in cells (0..19, 2)."""
+    modes = [AcceptedMode(cls=k, theta_rad=t) for k, t in accepted]
+    cells = [CellReference(ix=i, iy=2, cls="straight", theta_rad=0.0, kappa_1pm=0.0, z=[0.0] * 5, support=1.0,
+                           accepted=modes)
+             for i in range(0, 20)]  # fmt: skip
+    xs = [i * 0.5 for i in range(41)]
+    return Mission(mission_id=mid, map_hash="test", goal_x_m=20.0, goal_y_m=2.5, cell_m=1.0, origin_x_m=0.0,
+                   origin_y_m=0.0, route_x_m=xs, route_y_m=[2.5] * len(xs), route_theta_rad=[0.0] * len(xs),
+                   route_kappa_1pm=[0.0] * len(xs), cells=cells, danger_zones=danger or [])  # fmt: skip
+
+
+class Feeder:
+    """Publishes pose + wheel state (+ confidence) at 50 Hz through a harness until stopped; fields mutable."""
+
+    def __init__(self, h: Any, theta: float = 0.0, p_straight: float = 0.95, effort: float = 0.0, conf: bool = True,
+                 x: float = 3.0) -> None:  # fmt: skip
+        self.h, self.theta, self.p_straight, self.effort, self.conf, self.x = h, theta, p_straight, effort, conf, x
+        self.stop = threading.Event()
+        self.t = threading.Thread(target=self.run, daemon=True)
+
+    def run(self) -> None:
+        seq = 0
+        while not self.stop.is_set():
+            h = self.h
+            h.publish(h.keys.wheels, WheelState(seq=seq, alpha_left_rad=0.0, alpha_right_rad=0.0,
+                                                effort_left_nm=self.effort, effort_right_nm=self.effort))  # fmt: skip
+            if self.conf:
+                rest = (1 - self.p_straight) / 2
+                h.publish(h.keys.confidence, Confidence(seq=seq, p_left=rest, p_right=1 - self.p_straight - rest,
+                                                        p_straight=self.p_straight, latent=[0.0] * 5))  # fmt: skip
+            h.publish(h.keys.pose, Pose(seq=seq, x_m=self.x, y_m=2.5, theta_rad=self.theta, v_mps=0.6, odom_seq=seq))
+            seq += 1
+            self.stop.wait(0.02)
+
+    def __enter__(self) -> Feeder:
+        self.t.start()
+        return self
+
+    def __exit__(self, *a: Any) -> None:
+        self.stop.set()
+        self.t.join()
+
+
+def wait_until(pred: Any, timeout: float = 5.0, period: float = 0.01) -> bool:
+    """Poll ``pred`` until it is truthy or ``timeout`` passes; returns its last truth value."""
+    end = time.monotonic() + timeout
+    while True:
+        if pred():
+            return True
+        if time.monotonic() > end:
+            return bool(pred())
+        time.sleep(period)
+
+
+__all__ = ["KIT", "KIT_MAPS", "KIT_PEDESTRIANS", "REPO", "FakeModel", "Feeder", "Path", "corridor_mission", "sq",
+           "straight_path", "wait_until"]

@@ -1,0 +1,96 @@
+"""Run metrics and the study summary on synthetic records."""
+
+import numpy as np
+import pytest
+
+from shared.sim.metrics import RunRecord, mode_code, run_metrics, summary, table
+
+
+def record(profile="diligent", controller="behavioural", torque_on=(2.0, 4.0), dis=(), danger=(), coll=0, goal=True,
+           person=0):
+    t = np.arange(0.0, 10.0, 0.01)
+    tau = np.where((t >= torque_on[0]) & (t < torque_on[1]), 1.0, 0.1)
+    torque = np.column_stack([t, tau, -tau])
+    x = t * 1.0
+    y = np.where((t > 5) & (t < 6), 0.4, 0.0)
+    truth = np.column_stack([t, x, y, np.zeros_like(t)])
+    modes = np.full(len(t), mode_code("guiding"), float)
+    for a, b in dis:
+        modes[(t >= a) & (t < b)] = mode_code("disengaged")
+    dz = np.zeros(len(t))
+    for a, b in danger:
+        dz[(t >= a) & (t < b)] = 1.0
+    diag = np.column_stack([t, modes, np.full(len(t), 0.2), np.full(len(t), 0.8), dz])
+    loc = np.column_stack([t, np.full(len(t), 0.05)])
+    events = [(8.0, "goal", "")] if goal else []
+    events += [(3.0 + i, "collision", "") for i in range(coll)]
+    return RunRecord(map="cross", profile=profile, controller=controller, person=person, torque=torque, truth=truth, loc_err=loc,
+                     diag=diag, route=np.array([[0.0, 0.0], [20.0, 0.0]]), goal=(8.0, 0.0), events=events,
+                     duration_s=10.0)  # fmt: skip
+
+
+def test_run_metrics():
+    m = run_metrics(record(dis=[(1, 2), (6, 7)], danger=[(6.5, 8)], coll=2), perception_threshold_nm=0.5)
+    assert m["goal_reached"] and m["goal_time_s"] == 8.0
+    assert m["intervention_fraction"] == pytest.approx(0.2, abs=0.002)
+    assert m["rms_torque_nm"] == pytest.approx(np.sqrt(0.2 * 1.0 + 0.8 * 0.01), abs=1e-3)
+    assert m["max_route_distance_m"] == pytest.approx(0.4)
+    assert m["disengagements"] == 2 and m["disengaged_s"] == pytest.approx(2.0, abs=0.02)
+    assert m["disengaged_in_danger_s"] == pytest.approx(0.5, abs=0.02)
+    assert m["collisions"] == 2 and m["localisation_rms_m"] == pytest.approx(0.05)
+    # a higher threshold: nothing counts
+    assert run_metrics(record(), perception_threshold_nm=1.5)["intervention_fraction"] == 0.0
+
+
+def test_goal_from_truth_when_no_event():
+    m = run_metrics(record(goal=False))
+    assert m["goal_reached"] and m["goal_time_s"] == pytest.approx(7.5, abs=0.02)  # first within 0.5 m of (8, 0)
+
+
+def test_summary_and_goals():
+    runs = [
+        run_metrics(record("diligent", "behavioural", (0, 0.1))),
+        run_metrics(record("alternative", "behavioural", (0, 0.3))),
+        run_metrics(record("deviating", "behavioural", (0, 3.0))),
+        run_metrics(record("forcing", "behavioural", (0, 5.0), dis=[(5, 8)])),
+        run_metrics(record("diligent", "baseline", (0, 4.0))),
+        run_metrics(record("alternative", "baseline", (0, 6.0))),
+    ]
+    s = summary(runs)
+    assert s["intervention_ratio_ours_vs_baseline_compliant"] == pytest.approx(0.02 / 0.5, rel=0.05)
+    assert s["deviating_vs_diligent_intervention_ours"] == pytest.approx(30.0, rel=0.05)
+    assert s["goal_reached_fraction"] == {"baseline": 1.0, "behavioural": 1.0}
+    assert s["localisation_rms_m"] == pytest.approx(0.05)
+    assert s["goals"] == {"ratio_le_0.2": True, "deviating_vs_diligent_ge_3": True, "yielding_deviating_reaches_goal": True,
+                          "forcing_disengages_outside_danger": True, "guidance_kept_in_danger_zones": None,
+                          "no_collisions": True, "localisation_rms_le_0.10": True}  # fmt: skip
+    bad = summary([run_metrics(record("forcing", "behavioural", dis=[(5, 8)], danger=[(4, 9)]))])
+    assert bad["goals"]["forcing_disengages_outside_danger"] is False and bad["goals"]["ratio_le_0.2"] is None
+    assert bad["goals"]["guidance_kept_in_danger_zones"] is False and bad["disengaged_in_danger_s_ours"] > 0
+    kept = summary([run_metrics(record("reckless", "behavioural", dis=[(1, 3)], danger=[(4, 9)]))])
+    assert kept["goals"]["guidance_kept_in_danger_zones"] is True and kept["danger_zone_s_ours"] > 0
+    assert "diligent" in table(runs) and "interv" in table(runs)
+
+
+def test_a_population_pools_its_people_and_every_person_must_meet_the_run_goals():
+    def person(k, alt_on, forcing_dis=((5, 8),)):
+        return [
+            run_metrics(record("diligent", "behavioural", (0, 0.1), person=k)),
+            run_metrics(record("alternative", "behavioural", (0, alt_on), person=k)),
+            run_metrics(record("diligent", "baseline", (0, 4.0), person=k)),
+            run_metrics(record("alternative", "baseline", (0, 6.0), person=k)),
+            run_metrics(record("forcing", "behavioural", (0, 5.0), dis=forcing_dis, person=k)),
+        ]
+
+    runs = person(0, 0.3) + person(1, 2.9)
+    s = summary(runs)
+    assert s["people"] == 2 and runs[5]["person"] == 1
+    assert s["intervention_ratio_by_person"] == [pytest.approx(0.02 / 0.5, rel=0.05), pytest.approx(0.15 / 0.5, rel=0.05)]
+    assert s["intervention_ratio_ours_vs_baseline_compliant"] == pytest.approx(0.085 / 0.5, rel=0.05)
+    assert s["intervention_by_profile"]["alternative"]["behavioural"] == pytest.approx(0.16, abs=0.002)
+    assert s["goals"]["forcing_disengages_outside_danger"] is True
+    assert "person" in table(runs).splitlines()[0]
+    # one forcing person who never disengaged fails the goal for the population
+    assert summary(person(0, 0.3) + person(1, 0.3, forcing_dis=()))["goals"]["forcing_disengages_outside_danger"] is False
+    one = summary(person(0, 0.3))
+    assert "people" not in one and "person" not in table(person(0, 0.3)).splitlines()[0]

@@ -1,0 +1,179 @@
+"""Simulated people on the cross map: each profile behaves as named (walker + person model, no bus)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from shared.guidance.control_law import BaselineGains, baseline_torque
+from shared.bus.messages import Mission
+from shared.guidance.mission_geometry import MissionGeometry
+from shared.planning.paths import plan_path
+from shared.sim.people import Person, Profile, ProfileError, get_profile, load_profiles
+from shared.sim.scenario import DEMO_SCENARIOS, make_world, resolve_point, run_offline
+from shared.settings import load_settings
+from shared.sim.walker_model import WalkerState
+
+CROSS = DEMO_SCENARIOS["cross"]
+GOAL = tuple(CROSS["goal"])
+WRONG = tuple(CROSS["wrong_goal"])
+
+
+def route_distance(x, y, route):
+    pts = np.column_stack([route.x, route.y])
+    return np.array([np.hypot(*(pts - (a, b)).T).min() for a, b in zip(x, y, strict=True)])
+
+
+@pytest.fixture(scope="module")
+def route():
+    from shared.maps.model import load_map
+
+    return plan_path(load_map("cross"), CROSS["start"][:2], GOAL, theta0=CROSS["start"][2])
+
+
+@pytest.fixture(scope="module")
+def unguided():
+    return {p: run_offline(make_world(p, "cross"), 45.0) for p in ("diligent", "alternative", "rough", "deviating", "forcing")}
+
+
+def test_bundled_profiles_and_user_overrides(tmp_path):
+    profs = load_profiles(load_settings())
+    assert {"diligent", "alternative", "rough", "deviating", "forcing"} <= set(profs)
+    assert profs["forcing"].yielding == 0.0 and profs["forcing"].forcing > 0
+    f = tmp_path / "people.json"
+    f.write_text('{"profiles": {"hurried": {"intent": "route", "speed_mps": 0.9}, "diligent": {"yielding": 0.3}}}')
+    s = load_settings(sim={"profiles_file": str(f), "profiles": {"slow": {"speed_mps": 0.3, "yielding": 1.0}}})
+    profs = load_profiles(s)
+    assert profs["hurried"].speed_mps == 0.9 and profs["slow"].yielding == 1.0
+    assert profs["diligent"].yielding == 0.3 and profs["diligent"].intent == "route"  # merged, not replaced
+    with pytest.raises(ProfileError, match="unknown parameter"):
+        load_profiles(load_settings(sim={"profiles": {"bad": {"speeed": 1.0}}}))
+    with pytest.raises(ProfileError, match="unknown person profile"):
+        get_profile("nobody", load_settings())
+    with pytest.raises(ProfileError, match="yielding"):
+        Profile("x", yielding=1.5)
+
+
+def test_diligent_follows_the_route_to_the_goal(unguided, route):
+    tr = unguided["diligent"]
+    assert tr.goal_reached and tr.world.collisions == 0
+    assert route_distance(tr.x, tr.y, route).max() < 0.4
+
+
+def test_alternative_walks_its_own_path_to_the_same_goal(unguided, route):
+    tr = unguided["alternative"]
+    assert tr.goal_reached and tr.world.collisions == 0
+    own = tr.world.intended
+    assert route_distance(own.x, own.y, route).max() > 0.3  # a different path …
+    assert route_distance(tr.x, tr.y, route).max() > route_distance(unguided["diligent"].x, unguided["diligent"].y, route).max()
+
+
+def test_each_alternative_person_walks_their_own_roadmap():
+    from shared.maps.model import load_map
+    from shared.sim.people import get_profile, intended_path
+
+    fmap = load_map("cross")
+    prof = get_profile("alternative")
+    a, g = intended_path(prof, fmap, (4.0, 10.0), (10.0, 16.0), theta0=0.0)
+    again, _ = intended_path(prof, fmap, (4.0, 10.0), (10.0, 16.0), theta0=0.0, person=0)
+    other, g1 = intended_path(prof, fmap, (4.0, 10.0), (10.0, 16.0), theta0=0.0, person=1)
+    assert g == g1 == (10.0, 16.0)
+    assert np.array_equal(a.x, again.x)  # person 0 is the profile's own roadmap seed
+    assert len(a.x) != len(other.x) or not np.allclose(a.x, other.x)
+
+
+def test_rough_is_noisy_but_arrives(unguided, route):
+    tr, dil = unguided["rough"], unguided["diligent"]
+    assert tr.goal_reached and tr.world.collisions == 0
+    wiggle = lambda t: np.abs(np.diff(np.unwrap(t.theta), 2)).sum()  # noqa: E731
+    assert wiggle(tr) > 2 * wiggle(dil)
+
+
+@pytest.mark.parametrize("profile", ["deviating", "forcing"])
+def test_wrong_exit_profiles_take_the_wrong_exit_with_guidance_off(unguided, profile):
+    tr = unguided[profile]
+    assert not tr.goal_reached and tr.world.collisions == 0
+    assert math.hypot(tr.x[-1] - WRONG[0], tr.y[-1] - WRONG[1]) < 0.6
+    assert tr.world.person.arrived
+
+
+def test_yielding_relaxes_and_forcing_pushes_harder():
+    st = WalkerState(x=0, y=0, theta=0.0, alpha_l=0.3, alpha_r=0.3)  # wheels turned left of the straight path
+
+    class P:  # straight path along +x
+        x = np.linspace(0, 10, 101)
+        y = np.zeros(101)
+
+    def effort(profile, torque):
+        p = Person(profile, P, (10.0, 0.0))
+        p.v = 0.5
+        return p.act(0.01, st, torque, torque).effort_l
+
+    free = effort(Profile("a", yielding=0.8), 0.0)
+    assert free < 0  # the person steers back to the right
+    assert abs(effort(Profile("a", yielding=0.8), 5.0)) < 0.3 * abs(free)  # felt opposing torque: relaxes
+    assert abs(effort(Profile("b", yielding=0.0, forcing=1.5, max_effort_nm=8.0), 5.0)) > 2 * abs(free)
+    assert effort(Profile("a", yielding=0.8), -5.0) == pytest.approx(free)  # torque in its own direction: unchanged
+
+
+def test_a_walker_beside_the_end_of_its_path_still_walks_there():
+    class P:  # straight path along +x, ending at (5, 0)
+        x = np.linspace(0, 5, 51)
+        y = np.zeros(51)
+
+    p = Person(Profile("a"), P, (5.0, 0.0))
+    st = WalkerState(x=4.9, y=0.9, theta=-0.3)  # nearest path point is the end, but 0.9 m away
+    for _ in range(100):
+        act = p.act(0.01, st)
+    assert p.remaining_m < 0.2 and not p.arrived
+    assert act.v > 0.2  # keeps walking to the end instead of stalling beside it
+    st_near = WalkerState(x=4.9, y=0.1, theta=0.0)
+    q = Person(Profile("a"), P, (5.0, 0.0))
+    q.act(0.01, st_near)
+    assert q.arrived  # and still arrives once there
+
+
+def _guidance(world):
+    """A path-following guidance on the planned route (the baseline law, in-process, 1-tick delay)."""
+    p = plan_path(world.fmap, world.scenario.start[:2], world.goal, theta0=world.scenario.start[2])
+    m = Mission(mission_id="t", map_hash="t", goal_x_m=world.goal[0], goal_y_m=world.goal[1], cell_m=1.0,
+                origin_x_m=0.0, origin_y_m=0.0, route_x_m=list(map(float, p.x)), route_y_m=list(map(float, p.y)),
+                route_theta_rad=list(map(float, p.theta)), route_kappa_1pm=list(map(float, p.kappa)), cells=[])  # fmt: skip
+    geo, g = MissionGeometry(m), BaselineGains()
+    held = [(0.0, 0.0)]
+
+    def torque(t, w):
+        s = w.state
+        look = geo.lookahead_heading(s.x, s.y, g.lookahead_m)
+        dev = geo.nearest(s.x, s.y)[1]
+        tl, tr, _, _ = baseline_torque(theta=s.theta, alpha_left=s.alpha_l, alpha_right=s.alpha_r, heading_to_path=look,
+                                       deviation=dev, gains=g, rates=(-s.rate_l, -s.rate_r), limit=8.0)  # fmt: skip
+        out, held[0] = held[0], (tl, tr)
+        return out
+
+    return torque
+
+
+def test_yielding_deviating_person_is_brought_to_the_goal_by_guidance():
+    w = make_world("deviating", "cross")
+    tr = run_offline(w, 45.0, torque=_guidance(w))
+    assert tr.goal_reached and w.person.convinced and w.collisions == 0
+
+
+def test_non_yielding_deviating_person_is_not_persuaded():
+    w = make_world("deviating", "cross", yielding=0.0)
+    run_offline(w, 45.0, torque=_guidance(w))
+    assert not w.person.convinced
+
+
+def test_reckless_heads_through_the_danger_zone_to_its_own_place():
+    import shapely
+
+    w = make_world("reckless", "povo2Atrium")
+    assert w.profile.wrong_goal == "north_passage" and w.person.goal == resolve_point(w.fmap, "north_passage")
+    tr = run_offline(w, 45.0, stop_at_goal=False)
+    stairs = shapely.Polygon(w.fmap.danger_zones[0].ring)
+    assert any(stairs.covers(shapely.Point(x, y)) for x, y in zip(tr.x, tr.y, strict=True))
+    assert w.person.arrived and w.collisions == 0
+    # a profile's own wrong exit is kept over the scenario's
+    assert make_world("reckless", "povo2Atrium", wrong_goal="south_corridor").person.goal == w.person.goal
