@@ -10,24 +10,12 @@ single window goes through the model's numpy fast path.
 from __future__ import annotations
 
 import time
-from typing import Any
-
 import numpy as np
 import zenoh
 
 from services.base import Service
+from shared.guidance.confidence import window_confidence
 from shared.bus.messages import ClassifyReply, ClassifyRequest, Confidence, DecodeError, PathWindow, decode, encode
-
-
-def window_confidence(model: Any, features: np.ndarray, **fields: Any) -> Confidence:
-    """The Confidence of one (5, n) window: the model's probabilities, clipped and renormalised
-    (p_straight takes the remainder, so the three sum to 1), and its latent; ``fields`` are the
-    message's other fields (robot_id, seq, x_m, …)."""
-    p, z = model.classify_one(np.asarray(features, dtype=np.float32))
-    p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
-    p = p / p.sum()
-    return Confidence(p_left=float(p[0]), p_right=float(p[1]), p_straight=float(max(0.0, 1.0 - p[0] - p[1])),
-                      latent=[float(v) for v in z], **fields)
 
 
 class ClassifierService(Service):

@@ -3,7 +3,7 @@
 For parameter studies and ablations (a whole table in seconds instead of minutes): per run
 the same :class:`shared.sim.scenario.SimWorld` as the motor bridge's sim driver, the same
 :class:`shared.behaviour.reconstruction.PathReconstructor`, classifier model and
-:class:`services.controller.Controller` law (``_compute``, fed directly), the mission from
+:class:`shared.guidance.guidance.Guidance` state machine as the controller service, the mission from
 :func:`shared.bmap.route_reference.route_reference` as the API builds it. Every simulator step
 (``sim.rate_hz``) the controller sees that step's pose and wheel state, and the torque it
 returns is applied on the next step (the motor bridge's one-tick delay).
@@ -15,18 +15,14 @@ those of ``humanav demo``.
 
 from __future__ import annotations
 
-import logging
 import math
-import threading
 from typing import Any
 
 import numpy as np
 
-from services.base import ServiceContext
-from services.classifier import window_confidence
-from shared.bus.session import Counters
-from shared.bus.keys import Keys
 from shared.bus.messages import Pose, WheelState
+from shared.guidance.confidence import window_confidence
+from shared.guidance.guidance import Guidance, GuidanceInputs
 
 ROBOT = "walker1"
 
@@ -37,7 +33,6 @@ def _clip(v: float, lim: float) -> float:
 
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run (a ``sim_cli.RunSpec``): returns the same metrics as a real-stack run."""
-    from services.controller import Controller
     from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
     from shared.behaviour.classifier import load_model
     from shared.sim.metrics import RunRecord, mode_code, run_metrics
@@ -62,9 +57,9 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     world = SimWorld(s, sc, fmap=fmap)
     rr = route_reference(bmap, fmap, (float(sc.start[0]), float(sc.start[1])), sc.goal, model=model)
     mission = rr.to_mission(f"inproc-{spec.index}", ROBOT)
-    ctl = Controller(ServiceContext(settings=s, bus=None, keys=Keys(ROBOT), counters=Counters(),  # type: ignore[arg-type]
-                                    stop=threading.Event(), log=logging.getLogger("humanav.in_process")))  # fmt: skip
-    ctl.on_mission(mission)
+    guidance = Guidance(s)
+    guidance.set_mission(mission, 0.0)
+    conf, conf_t = None, -math.inf
     rec = PathReconstructor(n=s.windows.n, ds=s.windows.ds_m)
     dt = 1.0 / s.sim.rate_hz
     lim = min(s.motor.torque_limit_nm, s.controller.torque_limit_nm)
@@ -80,18 +75,17 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
         st = world.state
         v = 0.0 if prev is None else math.hypot(st.x - prev[0], st.y - prev[1]) / dt
         prev = (st.x, st.y)
-        ctl.pose = Pose(robot_id=ROBOT, seq=i, x_m=st.x, y_m=st.y, theta_rad=st.theta, v_mps=min(v, 19.0), odom_seq=i)
-        ctl.pose_rx = t
-        ctl.wheels = WheelState(robot_id=ROBOT, seq=i, alpha_left_rad=st.alpha_l, alpha_right_rad=st.alpha_r,
-                                effort_left_nm=_clip(step.act.effort_l, 999.0),
-                                effort_right_nm=_clip(step.act.effort_r, 999.0))  # fmt: skip
-        ctl.wheels_rx = t
+        pose = Pose(robot_id=ROBOT, seq=i, x_m=st.x, y_m=st.y, theta_rad=st.theta, v_mps=min(v, 19.0), odom_seq=i)
+        wheels = WheelState(robot_id=ROBOT, seq=i, alpha_left_rad=st.alpha_l, alpha_right_rad=st.alpha_r,
+                            effort_left_nm=_clip(step.act.effort_l, 999.0),
+                            effort_right_nm=_clip(step.act.effort_r, 999.0))  # fmt: skip
         win = rec.push(t, st.x, st.y, st.theta) if world.started else None
         if win is not None:
-            ctl.conf = window_confidence(model, win.features, robot_id=ROBOT, seq=i, x_m=float(win.x), y_m=float(win.y))
-            ctl.conf_rx = t
-        cl, cr, d = ctl._compute(t)
-        ctl.last_torque = (cl, cr)
+            conf = window_confidence(model, win.features, robot_id=ROBOT, seq=i, x_m=float(win.x), y_m=float(win.y))
+            conf_t = t
+        out = guidance.step(GuidanceInputs(pose=pose, pose_t=t, wheels=wheels, wheels_t=t, confidence=conf,
+                                           confidence_t=conf_t), t)  # fmt: skip
+        cl, cr, d = out.torque_left, out.torque_right, out.diag
         i += 1
         if world.started:
             t0 = world.t_start

@@ -3,7 +3,7 @@
 For each front wheel w ∈ {left, right}:
 
     ω* = v·κ*                                   (reference curvature of the current cell)
-    α*_w from ω*, v and the Ackermann geometry  (shared.sim.walker_model.ackermann_angles)
+    α*_w from ω*, v and the Ackermann geometry  (shared.guidance.kinematics.ackermann_angles)
     e_α = α*_w − α_w,    e_β = wrap((θ* + α*_w) − (θ + α_w))
     τ_α = a·e_α + b·ė_α, a = a0 + a1·λ, b = b0 + b1·λ
     τ_β = a_β·e_β + b_β·ė_β  (a_β = βa0 + βa1·λ, b_β = βb0 + βb1·λ)
@@ -25,7 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from shared.sim.walker_model import ackermann_angles, wrap
+from shared.common.angles import wrap
+from shared.guidance.kinematics import ackermann_angles
 
 
 @dataclass(frozen=True)

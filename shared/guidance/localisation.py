@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.sim.walker_model import wrap
+from shared.common.angles import wrap
 
 
 @dataclass

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from shapely.geometry import Polygon
 
 from shared.bus.messages import CellReference, Mission
-from shared.sim.walker_model import wrap
+from shared.common.angles import wrap
 
 log = logging.getLogger("humanav.mission")
 
@@ -81,6 +81,7 @@ class MissionGeometry:
             th = np.arctan2(np.diff(self.ry), np.diff(self.rx))
             self.rth = np.concatenate([th, th[-1:]])
         self.rk = np.asarray(m.route_kappa_1pm, float) if m.route_kappa_1pm else np.zeros(len(self.rx))
+        self.rth_unwrapped = np.unwrap(self.rth)
         self.tree = cKDTree(np.column_stack([self.rx, self.ry]))
         self.danger = [Polygon(r) for r in m.danger_zones if len(r) >= 3]
         for p in self.danger:
@@ -133,6 +134,18 @@ class MissionGeometry:
             i, _ = self.nearest(x, y)
             return float(self.rth[i])
         return math.atan2(py - y, px - x)
+
+    def route_heading_at(self, x: float, y: float, theta: float) -> tuple[float, float]:
+        """The route's own heading and curvature at the walker's projection on it (on a detour
+        around an obstacle: the detour's), the heading on the branch nearest ``theta``."""
+        i, _ = self.nearest(x, y)
+        for d in self.detours.values():
+            if d.i_in <= i <= d.i_out:
+                _dd, j = d.tree.query((x, y))
+                return theta + wrap(float(d.theta[int(j)]) - theta), float(d.kappa[int(j)])
+        s, _ = self.project(x, y)
+        th = float(np.interp(s, self.rs, self.rth_unwrapped))
+        return theta + wrap(th - theta), float(np.interp(s, self.rs, self.rk))
 
     def reference(self, x: float, y: float, theta: float) -> Reference:
         i, dev = self.nearest(x, y)

@@ -48,7 +48,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from shared.sim.walker_model import WalkerState, ackermann_angles, wrap
+from shared.common.angles import wrap
+from shared.guidance.kinematics import ackermann_angles
+from shared.sim.walker_model import WalkerState
 
 Intent = Literal["route", "alternative", "wrong_exit"]
 INTENTS = ("route", "alternative", "wrong_exit")

@@ -5,9 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from shared.guidance.control_law import BaselineGains, baseline_torque
-from shared.bus.messages import Mission
-from shared.guidance.mission_geometry import MissionGeometry
+from shared.bus.messages import Mission, Pose, WheelState
+from shared.guidance.guidance import Guidance, GuidanceInputs
 from shared.planning.paths import plan_path
 from shared.sim.people import Person, Profile, ProfileError, get_profile, load_profiles
 from shared.sim.scenario import DEMO_SCENARIOS, make_world, resolve_point, run_offline
@@ -134,22 +133,23 @@ def test_a_walker_beside_the_end_of_its_path_still_walks_there():
 
 
 def _guidance(world):
-    """A path-following guidance on the planned route (the baseline law, in-process, 1-tick delay)."""
+    """The library's guidance (baseline law: path following on the planned route), stepped in-process with the
+    motor bridge's one-tick delay."""
     p = plan_path(world.fmap, world.scenario.start[:2], world.goal, theta0=world.scenario.start[2])
     m = Mission(mission_id="t", map_hash="t", goal_x_m=world.goal[0], goal_y_m=world.goal[1], cell_m=1.0,
                 origin_x_m=0.0, origin_y_m=0.0, route_x_m=list(map(float, p.x)), route_y_m=list(map(float, p.y)),
                 route_theta_rad=list(map(float, p.theta)), route_kappa_1pm=list(map(float, p.kappa)), cells=[])  # fmt: skip
-    geo, g = MissionGeometry(m), BaselineGains()
+    g = Guidance(load_settings(), law="baseline")
+    g.set_mission(m, 0.0)
     held = [(0.0, 0.0)]
 
     def torque(t, w):
         s = w.state
-        look = geo.lookahead_heading(s.x, s.y, g.lookahead_m)
-        dev = geo.nearest(s.x, s.y)[1]
-        tl, tr, _, _ = baseline_torque(theta=s.theta, alpha_left=s.alpha_l, alpha_right=s.alpha_r, heading_to_path=look,
-                                       deviation=dev, gains=g, rates=(-s.rate_l, -s.rate_r), limit=8.0)  # fmt: skip
-        out, held[0] = held[0], (tl, tr)
-        return out
+        inp = GuidanceInputs(pose=Pose(seq=0, x_m=s.x, y_m=s.y, theta_rad=s.theta, v_mps=0.6), pose_t=t,
+                             wheels=WheelState(seq=0, alpha_left_rad=s.alpha_l, alpha_right_rad=s.alpha_r), wheels_t=t)
+        out = g.step(inp, t)
+        cmd, held[0] = held[0], (out.torque_left, out.torque_right)
+        return cmd
 
     return torque
 

@@ -8,7 +8,8 @@ import pytest
 from shared.maps.model import load_map
 from shared.sim.scenario import SimWorld
 from shared.settings import SimScenario, load_settings
-from shared.sim.walker_model import Walker, WalkerParams, WalkerState, Walls, ackermann_angles, central_angle
+from shared.guidance.kinematics import ackermann_angles, central_angle
+from shared.sim.walker_model import Walker, WalkerParams, WalkerState, Walls
 
 
 def test_straight_push_goes_straight():

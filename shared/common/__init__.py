@@ -1,0 +1,1 @@
+"""Small things every block uses, written once: angle wrapping, atomic files."""

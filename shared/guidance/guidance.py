@@ -1,0 +1,270 @@
+"""The guidance state machine: the paper's online guidance as a plain object (no bus, no clock).
+
+``Guidance.step(inputs, now)`` turns the latest pose, wheel state and confidence (each with the
+time it was received, on the same clock as ``now``) into a steering command and its diagnostics.
+The controller service is a thin shell around it (subscriptions, timers, publishing); the
+in-process demo, ``humanav assess`` and the tests drive the very same object.
+
+Modes (``GuidanceOutput.mode``):
+
+- ``idle`` — no mission, or the goal is reached: zero torque.
+- ``guiding`` — the law's torque: λ = 1 − ε (behavioural), or the baselines.
+- ``disengaged`` — the person opposed the command with more than ``opposition_effort_nm`` for
+  ``opposition_time_s``: zero torque for ``disengage_s`` — never inside a danger zone.
+- ``degraded`` — no fresh pose or wheel state (``pose_timeout_s``): zero torque; no fresh
+  confidence (``confidence_timeout_s``) for a law that needs it: ``safe_behaviour`` (zero torque,
+  or guidance with λ = 1 — never a stale λ); a non-finite torque: zero.
+
+Laws (``controller.law``):
+
+- ``behavioural`` — the paper's visco-elastic law (:func:`~shared.guidance.control_law.behavioural_torque`)
+  towards the behavioural map's reference of the walker's cell (c*, θ*, κ*), λ = 1 − ε with ε from
+  :mod:`shared.guidance.confidence`.
+- ``fixed-lambda`` — the same law and gains with λ ≡ 1 and the route's own heading and curvature at
+  the walker's projection as the reference: the law without the behavioural map (a fair rival).
+- ``baseline`` — Andreetto et al. 2019: path following with stiffness and damping growing with the
+  deviation from the route (:func:`~shared.guidance.control_law.baseline_torque`).
+
+A goal change blends from the last torque over ``goal_blend_s`` (no torque jump). A dynamic
+obstacle near the route adds a detour (:class:`~shared.guidance.mission_geometry.MissionGeometry`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from shared.bus.messages import Confidence, DynamicObstacle, Mission, Pose, WheelState
+from shared.common.angles import wrap
+from shared.guidance.confidence import EpsilonRule, accepted_classes, epsilon
+from shared.guidance.control_law import BaselineGains, ErrorDifferentiator, Gains, baseline_torque, behavioural_torque
+from shared.guidance.mission_geometry import MissionGeometry, Reference
+
+LAWS = ("behavioural", "baseline", "fixed-lambda")
+MODES = ("idle", "guiding", "disengaged", "degraded")
+
+
+class MissionRejected(ValueError):
+    """A mission whose geometry cannot be used (e.g. a route of fewer than 2 points)."""
+
+
+@dataclass(frozen=True)
+class GuidanceInputs:
+    """The latest inputs and the time each was received (same clock as ``now`` in :meth:`Guidance.step`)."""
+
+    pose: Pose | None = None
+    pose_t: float = -math.inf
+    wheels: WheelState | None = None
+    wheels_t: float = -math.inf
+    confidence: Confidence | None = None
+    confidence_t: float = -math.inf
+
+
+@dataclass(frozen=True)
+class GuidanceOutput:
+    torque_left: float
+    torque_right: float
+    mode: str
+    diag: dict[str, Any]  # the ControllerDiagnostics fields (without robot_id, seq and torques)
+    events: tuple[str, ...] = ()  # "disengaged" when guidance disengaged at this step
+
+    @property
+    def lam(self) -> float:
+        return float(self.diag.get("lambda", 0.0))
+
+    @property
+    def eps(self) -> float:
+        return float(self.diag.get("epsilon", 0.0))
+
+
+@dataclass
+class Blend:
+    start: float
+    torque: tuple[float, float]
+
+
+@dataclass
+class GuidanceState:
+    """Everything the state machine remembers between steps (explicit, inspectable)."""
+
+    mode: str = "idle"
+    goal_reached: bool = False
+    oppose_s: float = 0.0
+    disengaged_until: float = -math.inf
+    last_t: float | None = None
+    last_torque: tuple[float, float] = (0.0, 0.0)
+    blend: Blend | None = None
+    last_ref_key: tuple[Any, ...] | None = None
+    disengagements: int = 0
+    obstacles: dict[str, tuple[DynamicObstacle, float]] = field(default_factory=dict)
+
+
+class Guidance:
+    """The online guidance for one walker (see module docstring).
+
+    ``settings`` is a :class:`shared.settings.Settings`; ``law`` overrides ``settings.controller.law``.
+    """
+
+    def __init__(self, settings: Any, *, law: str | None = None) -> None:
+        c = settings.controller
+        self.settings = settings
+        self.law = law or c.law
+        if self.law not in LAWS:
+            raise ValueError(f"unknown guidance law {self.law!r}; known: {', '.join(LAWS)}")
+        self.gains = Gains.from_settings(c)
+        self.bgains = BaselineGains(k0=c.baseline_k0, k1=c.baseline_k1, d0=c.baseline_d0, d1=c.baseline_d1)
+        self.rule = EpsilonRule.from_settings(settings)
+        self.mission: Mission | None = None
+        self.geo: MissionGeometry | None = None
+        self.state = GuidanceState()
+        self.diff = ErrorDifferentiator()
+        self.bdiff = ErrorDifferentiator()
+
+    # ------------------------------------------------------------------ mission and obstacles
+    def set_mission(self, m: Mission, now: float) -> bool:
+        """Take a new mission; False if it is the one in force (a re-send keeps the state).
+        Raises :class:`MissionRejected` if its geometry is unusable."""
+        if self.mission is not None and m.mission_id == self.mission.mission_id and m == self.mission:
+            return False
+        try:
+            geo = MissionGeometry(m)
+        except ValueError as exc:
+            raise MissionRejected(str(exc)) from exc
+        st = self.state
+        if self.mission is not None and st.mode == "guiding":
+            st.blend = Blend(now, st.last_torque)  # goal change: no torque jump
+        self.mission, self.geo = m, geo
+        st.goal_reached = False
+        st.disengaged_until = -math.inf
+        st.oppose_s = 0.0
+        for oid, (ob, _exp) in st.obstacles.items():
+            geo.add_obstacle(oid, ob.x_m, ob.y_m, ob.radius_m, self.settings.controller.obstacle_margin_m)
+        return True
+
+    def cancel(self, mission_id: str) -> bool:
+        """Cancel the mission in force if its id matches (``"*"`` = any). True if one was cancelled."""
+        if self.mission is None or (mission_id != self.mission.mission_id and mission_id != "*"):
+            return False
+        self.mission, self.geo, self.state.blend = None, None, None
+        return True
+
+    def set_obstacle(self, o: DynamicObstacle, now: float) -> None:
+        self.state.obstacles[o.obstacle_id] = (o, now + o.ttl_s)
+        if self.geo is not None:
+            self.geo.add_obstacle(o.obstacle_id, o.x_m, o.y_m, o.radius_m, self.settings.controller.obstacle_margin_m)
+
+    def expire_obstacles(self, now: float) -> list[str]:
+        gone = [k for k, (_o, exp) in self.state.obstacles.items() if exp < now]
+        for oid in gone:
+            self.state.obstacles.pop(oid)
+            if self.geo is not None:
+                self.geo.remove_obstacle(oid)
+        return gone
+
+    # ------------------------------------------------------------------ the step
+    def step(self, inputs: GuidanceInputs, now: float) -> GuidanceOutput:
+        tl, tr, diag, events = self._compute(inputs, now)
+        self.state.last_torque = (tl, tr)
+        self.state.mode = diag["mode"]
+        if "disengaged" in events:
+            self.state.disengagements += 1
+        return GuidanceOutput(tl, tr, diag["mode"], diag, events)
+
+    def _zero(self, diag: dict[str, Any], mode: str, reason: str, events: tuple[str, ...] = ()) -> tuple:
+        self.diff.reset()
+        return 0.0, 0.0, {**diag, "mode": mode, "reason": reason}, events
+
+    def _compute(self, inp: GuidanceInputs, now: float) -> tuple[float, float, dict[str, Any], tuple[str, ...]]:
+        c = self.settings.controller
+        st = self.state
+        diag: dict[str, Any] = {"mode": "idle", "mission_id": self.mission.mission_id if self.mission else None}
+        pose, wheels, geo = inp.pose, inp.wheels, self.geo
+        if pose is not None:
+            diag.update(x_m=pose.x_m, y_m=pose.y_m, theta_rad=pose.theta_rad)
+        if geo is None or self.mission is None:
+            return self._zero(diag, "idle", "no mission")
+        if pose is None or now - inp.pose_t > c.pose_timeout_s or wheels is None or now - inp.wheels_t > c.pose_timeout_s:
+            return self._zero(diag, "degraded", "no fresh pose or wheel state")
+        x, y, th, v = pose.x_m, pose.y_m, pose.theta_rad, pose.v_mps
+        if st.goal_reached or geo.goal_distance(x, y) < self.mission.goal_tolerance_m:
+            st.goal_reached = True
+            return 0.0, 0.0, {**diag, "reason": "goal reached"}, ()
+        ref = geo.reference(x, y, th)
+        in_danger = geo.in_danger_zone(x, y)
+        diag.update(cell_ix=ref.ix, cell_iy=ref.iy, ref_class=ref.cls, theta_ref_rad=wrap(ref.theta),
+                    kappa_ref_1pm=max(-100.0, min(100.0, ref.kappa)), deviation_m=ref.deviation, in_danger_zone=in_danger)  # fmt: skip
+        # ---- exceptions: disengagement after strong opposition (never in a danger zone)
+        dt = 0.0 if st.last_t is None else max(0.0, min(0.2, now - st.last_t))
+        st.last_t = now
+        if now < st.disengaged_until and not in_danger:
+            return self._zero(diag, "disengaged", "person opposed guidance")
+        opposing = False
+        el, er = wheels.effort_left_nm, wheels.effort_right_nm
+        if el is not None and er is not None:
+            tl0, tr0 = st.last_torque
+            opposing = any(e * t < 0 and abs(e) > c.opposition_effort_nm for e, t in ((el, tl0), (er, tr0)))
+        st.oppose_s = st.oppose_s + dt if opposing else 0.0
+        if st.oppose_s >= c.opposition_time_s and not in_danger:
+            st.disengaged_until = now + c.disengage_s
+            st.oppose_s = 0.0
+            return self._zero(diag, "disengaged", "person opposed guidance", ("disengaged",))
+        # ---- confidence (never stale)
+        conf = inp.confidence
+        conf_fresh = conf is not None and now - inp.confidence_t <= c.confidence_timeout_s
+        mode = "guiding"
+        if conf_fresh:
+            assert conf is not None
+            eps = epsilon(conf, self.window_classes(ref, pose, conf))
+        elif self.law != "behavioural":  # the baselines do not use the classifier
+            eps = 0.0
+        elif c.safe_behaviour == "max_lambda":
+            eps, mode = 0.0, "degraded"
+        else:
+            return self._zero(diag, "degraded", "no fresh confidence")
+        lim = c.torque_limit_nm
+        w = self.settings.walker
+        if self.law == "baseline":
+            look = geo.lookahead_heading(x, y, self.bgains.lookahead_m)
+            tl, tr, e_l, e_r = baseline_torque(theta=th, alpha_left=wheels.alpha_left_rad, alpha_right=wheels.alpha_right_rad,
+                                               heading_to_path=look, deviation=ref.deviation, gains=self.bgains,
+                                               diff=self.bdiff, t=now, limit=lim)  # fmt: skip
+            diag.update(epsilon=eps, e_beta_left_rad=e_l, e_beta_right_rad=e_r, reason="baseline")
+            diag["lambda"] = 1.0
+        else:
+            if self.law == "fixed-lambda":
+                theta_ref, kappa_ref = geo.route_heading_at(x, y, th)
+                key: tuple[Any, ...] = ("route",)
+                law_eps = 0.0
+                diag.update(theta_ref_rad=wrap(theta_ref), kappa_ref_1pm=max(-100.0, min(100.0, kappa_ref)))
+            else:
+                theta_ref, kappa_ref = ref.theta, ref.kappa
+                key = (ref.ix, ref.iy, ref.source)
+                law_eps = eps
+            law = behavioural_torque(theta=th, v=v, alpha_left=wheels.alpha_left_rad, alpha_right=wheels.alpha_right_rad,
+                                     theta_ref=theta_ref, kappa_ref=kappa_ref, epsilon=law_eps, gains=self.gains,
+                                     wheelbase=w.wheelbase_m, track=w.track_m, diff=self.diff, t=now, limit=lim,
+                                     reference_changed=key != st.last_ref_key)  # fmt: skip
+            st.last_ref_key = key
+            tl, tr = law.torque_left, law.torque_right
+            diag.update(epsilon=eps, e_alpha_left_rad=law.e_alpha_left, e_alpha_right_rad=law.e_alpha_right,
+                        e_beta_left_rad=law.e_beta_left, e_beta_right_rad=law.e_beta_right)  # fmt: skip
+            diag["lambda"] = law.lam
+        if st.blend is not None:  # goal change: blend from the last torque, no jump
+            k = (now - st.blend.start) / c.goal_blend_s if c.goal_blend_s > 0 else 1.0
+            if k >= 1.0:
+                st.blend = None
+            else:
+                tl = (1 - k) * st.blend.torque[0] + k * tl
+                tr = (1 - k) * st.blend.torque[1] + k * tr
+        if not (math.isfinite(tl) and math.isfinite(tr)):
+            return 0.0, 0.0, {**diag, "mode": "degraded", "reason": "non-finite torque"}, ()
+        return max(-lim, min(lim, float(tl))), max(-lim, min(lim, float(tr))), {**diag, "mode": mode}, ()
+
+    def window_classes(self, ref: Reference, pose: Pose, conf: Confidence) -> tuple[str, ...]:
+        """The classes ε sums over, for the classified window ``conf`` (see :mod:`shared.guidance.confidence`)."""
+        wref = ref
+        if self.rule.epsilon_cell == "window" and self.geo is not None:
+            wref = self.geo.reference(conf.x_m, conf.y_m, ref.theta)
+        heading = pose.theta_rad if self.rule.accept_modes else ref.theta
+        return accepted_classes(wref, heading, self.rule)
