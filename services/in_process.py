@@ -43,7 +43,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     from shared.sim.metrics import RunRecord, mode_code, run_metrics
     from shared.behaviour.reconstruction import PathReconstructor
     from shared.bmap.route_reference import route_reference
-    from shared.sim.scenario import GOAL_TOLERANCE_M, ScenarioError, SimWorld
+    from shared.sim.scenario import ScenarioError, SimWorld
     from shared.settings import SimScenario
 
     from services.cli.sim_cli import controller_overrides
@@ -118,7 +118,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
                        diag=np.asarray(diag, float).reshape(-1, 5), route=np.column_stack([mission.route_x_m, mission.route_y_m]),
                        goal=(mission.goal_x_m, mission.goal_y_m), events=events, duration_s=float(t_end),
                        notes=["in-process: ground-truth pose, no bus"])  # fmt: skip
-    out = run_metrics(record, s.sim.perception_threshold_nm, GOAL_TOLERANCE_M)
+    out = run_metrics(record, s.sim.perception_threshold_nm, s.controller.goal_tolerance_m)
     out.update(duration_s=round(float(t_end), 2), mission_via="in-process")
     ctx["records"][spec.label] = record
     return out

@@ -175,6 +175,11 @@ class ControllerSettings(_Section):
     safe_behaviour: Literal["zero", "max_lambda"] = Field("zero", description="on confidence timeout: zero torque, or λ=1")
     pose_timeout_s: float = Field(0.2, gt=0)
     goal_blend_s: float = Field(1.0, ge=0, description="reference blend time after a goal change")
+    goal_tolerance_m: float = Field(
+        0.5, gt=0,
+        description="the goal counts as reached within this distance: every mission's goal tolerance (shared.guidance.missions), "
+        "the simulator's goal event and the demo metrics",
+    )
     obstacle_margin_m: float = Field(0.5, ge=0)
     baseline_k0: float = Field(10.0, description="baseline law stiffness at zero deviation")
     baseline_k1: float = Field(40.0, description="baseline stiffness gain per metre of deviation")

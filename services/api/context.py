@@ -193,12 +193,15 @@ class ApiContext:
             )  # fmt: skip
         art, bmap = self.active_bmap(map_id, fmap)
         from shared.bmap.behavioural_map import BehaviouralMapError
-        from shared.bmap.route_reference import RouteError, route_reference
+        from shared.bmap.route_reference import RouteError
+        from shared.guidance.missions import route_plan
 
         start = (float(st.pose.x_m), float(st.pose.y_m))
         goal: Any = body.place if body.place is not None else (float(body.x), float(body.y))
+        mission_id = f"m-{time.strftime('%H%M%S')}-{secrets.token_hex(4)}"
         try:
-            rr = route_reference(bmap, fmap, start, goal)
+            plan = route_plan(fmap, bmap, start, goal, mission_id=mission_id, robot_id=robot_id,
+                              goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
         except RouteError as exc:
             kind = getattr(exc, "kind", "route")
             status = 404 if kind == "unknown_place" else 422
@@ -208,13 +211,12 @@ class ApiContext:
                 409, f"the active behavioural map {art.id} of map {map_id!r} cannot be used: {exc} "
                 f"(POST /maps/{map_id}/behavioural-maps builds a new one)", "stale_bmap",
             ) from None
-        mission_id = f"m-{time.strftime('%H%M%S')}-{secrets.token_hex(4)}"
-        mission = rr.to_mission(mission_id, robot_id)
+        mission = plan.mission
         if not mission.bmap_id:
             mission = mission.model_copy(update={"bmap_id": art.id[:128]})
         # publish first (the latency that matters), then record; a record that fails withdraws the mission
         self.bridge.publish_mission(mission)
-        route = rr.to_geojson()
+        route = plan.reference.to_geojson()
         gx, gy = float(mission.goal_x_m), float(mission.goal_y_m)
         try:
             rec = self.store.add_mission(mission_id, robot_id, map_id, art.id, (gx, gy), body.place, route)

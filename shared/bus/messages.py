@@ -20,7 +20,13 @@ from typing import Annotated, Any, ClassVar, Literal, TypeVar
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-DEFAULT_MAX_BYTES = 1_048_576
+from shared.settings import BusSettings, ControllerSettings
+
+# the numbers live in shared/settings.py (one home): the payload cap of decode (settings.bus.max_payload_bytes;
+# some models allow a multiple of it) and the goal tolerance of a Mission (settings.controller.goal_tolerance_m;
+# the mission builders of shared.guidance.missions set it from the settings)
+DEFAULT_MAX_BYTES: int = BusSettings.model_fields["max_payload_bytes"].default
+DEFAULT_GOAL_TOLERANCE_M: float = ControllerSettings.model_fields["goal_tolerance_m"].default
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Prob = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -267,7 +273,7 @@ class Mission(Message):
     route_kappa_1pm: list[Finite] = Field(default_factory=list, max_length=200000)
     cells: list[CellReference] = Field(max_length=200000)
     danger_zones: list[list[list[Finite]]] = Field(default_factory=list, max_length=1000)
-    goal_tolerance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 0.5
+    goal_tolerance_m: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = DEFAULT_GOAL_TOLERANCE_M
 
     @model_validator(mode="after")
     def _route(self) -> Mission:

@@ -7,8 +7,8 @@ mode / λ / confidence, the route of the mission and the simulator's events.
 
 Per-run metrics (:func:`run_metrics`):
 
-- ``goal_reached`` / ``goal_time_s`` — the walker came within the goal tolerance (0.5 m)
-  of the mission goal, and when (s after the person started).
+- ``goal_reached`` / ``goal_time_s`` — the walker came within the goal tolerance
+  (``controller.goal_tolerance_m``, 0.5 m) of the mission goal, and when (s after the person started).
 - ``intervention_fraction`` — share of the run's time with max(|τ_l|, |τ_r|) above the
   perception threshold ``sim.perception_threshold_nm`` (default 0.5 N·m): the time the
   person feels the walker steer.
@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from shared.bus.messages import DEFAULT_GOAL_TOLERANCE_M
 
 COMPLIANT = ("diligent", "alternative")
 
@@ -87,7 +89,8 @@ def _time_weights(t: np.ndarray) -> np.ndarray:
     return np.clip(dt, 0.0, 0.2)
 
 
-def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5, goal_tolerance_m: float = 0.5) -> dict[str, Any]:
+def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5,
+                goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M) -> dict[str, Any]:  # fmt: skip
     """The metrics of one run (see module docstring)."""
     out: dict[str, Any] = {"map": rec.map, "profile": rec.profile, "controller": rec.controller, "person": rec.person}
     end = rec.duration_s

@@ -5,7 +5,7 @@ sim_driver.py) and what the library tests run without any bus: ``world.step(dt, 
 advances the person (who reacts to the torque they feel), the walker dynamics (with wall
 collisions), the encoders and the floor camera, and returns a :class:`WorldStep` with the
 events of that step (``start``, ``collision`` — once per contact —, ``goal`` when the walker
-first comes within the goal tolerance of the mission goal, ``stop`` when the person arrives
+first comes within ``controller.goal_tolerance_m`` of the mission goal, ``stop`` when the person arrives
 at their own goal).
 
 :func:`run_offline` closes the loop in-process with an optional torque function (guidance
@@ -30,8 +30,6 @@ import numpy as np
 from shared.sim.camera import CameraParams, FloorCamera, Sighting
 from shared.sim.people import Person, PersonAct, Profile, get_profile, intended_path, with_yielding
 from shared.sim.walker_model import Walker, WalkerState, WalkerStep, Walls
-
-GOAL_TOLERANCE_M = 0.5
 
 # start [x, y, θ], goal, wrong exit (of the deviating / forcing profiles) per bundled map
 DEMO_SCENARIOS: dict[str, dict[str, Any]] = {
@@ -161,7 +159,7 @@ class SimWorld:
         sightings = self.camera.step(dt, s.x, s.y, s.theta)
         self.t += dt
         self.steps += 1
-        if self.goal_reached_t is None and self.goal_distance() < GOAL_TOLERANCE_M:
+        if self.goal_reached_t is None and self.goal_distance() < self.settings.controller.goal_tolerance_m:
             self.goal_reached_t = self.t - self.t_start
             events.append(("goal", f"goal reached t={self.goal_reached_t:.2f}s"))
         if self.person.arrived and not self._stopped:

@@ -184,6 +184,25 @@ def test_destination_plans_publishes_and_cancels(planning_client, bridge):
     assert client.get("/robots/walker1/status").json()["mission"] is None
 
 
+def test_destination_publishes_exactly_the_route_mission(planning_client, bridge, cross_bmap_path):
+    """The API's Mission is shared.guidance.missions.route_mission for the same start and goal (the cross
+    map and its behavioural map: the shipped models/bmaps/cross.npz when it fits the installed model)."""
+    from shared.bmap.behavioural_map import BehaviouralMap
+    from shared.guidance.missions import route_mission
+    from shared.maps.model import load_map
+
+    feed(bridge, x=4.0, y=10.0)
+    for goal, body in (((10.0, 16.0), {"x": 10.0, "y": 16.0}), ("north", {"place": "north"})):
+        r = planning_client.post("/robots/walker1/destination", json={**body, "map_id": "cross"}, headers=AUTH)
+        assert r.status_code == 201, r.text
+        sent = [m for m in bridge.published if isinstance(m, Mission)][-1]
+        fmap = load_map("cross")
+        expected = route_mission(fmap, BehaviouralMap.load(cross_bmap_path, fmap=fmap), (4.0, 10.0), goal,
+                                 mission_id=r.json()["mission_id"], robot_id="walker1")  # fmt: skip
+        assert sent.model_dump(exclude={"stamp_s"}) == expected.model_dump(exclude={"stamp_s"})
+        assert r.json()["goal"] == {"x": expected.goal_x_m, "y": expected.goal_y_m}
+
+
 def test_destination_route_errors_are_4xx_with_reason(planning_client, bridge, rooms):
     """Rooms map: a 1 m block (in_wall), a full-height divider (the right room is unreachable)."""
     client = planning_client

@@ -93,3 +93,11 @@ def test_wrong_shape_maps_only_raise_decode_error(d):
             decode(payload, model)
         except DecodeError:
             pass
+
+
+def test_payload_cap_and_goal_tolerance_come_from_the_settings():
+    from shared.settings import BusSettings, ControllerSettings
+
+    assert M.DEFAULT_MAX_BYTES == BusSettings().max_payload_bytes == 1_048_576
+    assert M.Message.MAX_BYTES == M.DEFAULT_MAX_BYTES and M.Mission.MAX_BYTES == 8 * M.DEFAULT_MAX_BYTES
+    assert M.Mission.model_fields["goal_tolerance_m"].default == ControllerSettings().goal_tolerance_m == 0.5
