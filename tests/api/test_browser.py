@@ -56,7 +56,7 @@ def test_click_on_the_map_sends_a_mission(harness, tmp_path):
         # a usable behavioural map (the shipped one, or one built now if it does not fit the installed model)
         import httpx
 
-        from services.cli.api_cli import ensure_bmap
+        from services.reliability.api_latency import ensure_bmap
 
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", headers={"Authorization": f"Bearer {TOKEN}"},
                           timeout=60) as c:

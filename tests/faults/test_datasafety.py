@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from services import registry
-from services.reliability import StoreSnapshot, geojson_variant, verify_store
+from services.reliability.datasafety import StoreSnapshot, geojson_variant, verify_store
 
 if not registry.get("api").exists():  # pragma: no cover
     pytest.skip("no api service in this build", allow_module_level=True)
@@ -51,7 +51,7 @@ def test_verify_store_reports_a_changed_artefact_and_a_lost_map(tmp_path) -> Non
 @pytest.mark.integration
 @pytest.mark.slow
 def test_kill9_of_the_api_during_mutating_requests(tmp_path) -> None:
-    from services.reliability import api_kill_trials
+    from services.reliability.datasafety import api_kill_trials
 
     res = api_kill_trials(4, seed=3, tmp=tmp_path)
     assert res["trials"] == 4
@@ -62,7 +62,7 @@ def test_kill9_of_the_api_during_mutating_requests(tmp_path) -> None:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_kill9_of_behavioural_map_builds(tmp_path) -> None:
-    from services.reliability import build_kill_trials
+    from services.reliability.datasafety import build_kill_trials
 
     res = build_kill_trials(2, seed=3, tmp=tmp_path)
     assert res["trials"] == 2

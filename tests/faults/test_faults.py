@@ -1,4 +1,4 @@
-"""Fault injection during a simulated mission (services.reliability.MissionRun): each online service
+"""Fault injection during a simulated mission (services.reliability.faults.MissionRun): each online service
 faulted once (SIGKILL, SIGSTOP 2 s + SIGCONT, or restart), the motor bridge killed, and a router
 restart; every fault must bring the applied torque to zero and guidance must come back by itself.
 The timings are benchmarks (``humanav bench faults --json``); these tests check the behaviour.
@@ -15,11 +15,12 @@ import pytest
 
 from services import registry
 from services.harness import Harness
-from services.reliability import FIVE, FaultResult, MissionRun, fault_summary
+from services.reliability.common import ONLINE
+from services.reliability.faults import FaultResult, MissionRun, fault_summary
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-if not all(registry.get(n).exists() for n in FIVE):  # pragma: no cover - partial builds
+if not all(registry.get(n).exists() for n in ONLINE):  # pragma: no cover - partial builds
     pytest.skip("the five online services are not all in this build", allow_module_level=True)
 
 
@@ -100,7 +101,7 @@ def test_bad_command_check_counts_out_of_limit_and_non_finite() -> None:
 
     r = MissionRun.__new__(MissionRun)
     r.limit, r.bad, r.bad_examples, r.states_seen = 8.0, 0, [], 0
-    from services.reliability import Track
+    from services.reliability.faults import Track
 
     r.motor = Track()
     for tl, tr in ((1.0, -1.0), (8.0, -8.0), (8.5, 0.0), (math.nan, 0.0), (0.0, -math.inf)):

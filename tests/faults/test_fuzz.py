@@ -9,7 +9,8 @@ from typing import Any
 import pytest
 
 from services import registry
-from services.reliability import (
+from services.reliability.common import ONLINE
+from services.reliability.fuzz import (
     FAMILY_WEIGHTS,
     fuzz_targets,
     make_plan,
@@ -80,7 +81,7 @@ class _RecordingBus:
         return None
 
 
-@pytest.mark.parametrize("name", ["motor-bridge", "localiser", "reconstructor", "classifier", "controller"])
+@pytest.mark.parametrize("name", ONLINE)
 def test_registry_subscribes_matches_what_the_service_subscribes_to(name: str) -> None:
     import logging
     import threading
@@ -133,10 +134,9 @@ def test_plan_expects_payloads_times_subscribers() -> None:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_ten_thousand_malformed_payloads_during_a_mission(tmp_path) -> None:
-    from services.cli.reliability_cli import run_fuzz
-    from services.reliability import FIVE
+    from services.reliability.fuzz import run_fuzz
 
-    if not all(registry.get(n).exists() for n in FIVE):
+    if not all(registry.get(n).exists() for n in ONLINE):
         pytest.skip("the five online services are not all in this build")
     res = run_fuzz(payloads=10_000, rate=700.0, seed=1, log_dir=tmp_path / "logs")
     assert res["payloads"] >= 10_000

@@ -11,7 +11,7 @@ import time
 import pytest
 
 from services import registry
-from services.reliability import RssSampler, rss_growth
+from services.reliability.soak import RssSampler, rss_growth
 
 
 def test_rss_growth_compares_minute_two_with_the_last_minute() -> None:
@@ -47,7 +47,7 @@ def test_rss_sampler_samples_every_named_process() -> None:
 def test_api_under_concurrent_status_and_destination_requests(tmp_path) -> None:
     if not registry.get("api").exists():
         pytest.skip("no api service in this build")
-    from services.cli.reliability_cli import run_load
+    from services.reliability.load import run_load
 
     res = run_load(clients=12, seconds=6.0, destination_every=5, log_dir=tmp_path / "logs")
     assert res["destination_warmup"] == "ok"

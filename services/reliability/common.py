@@ -1,0 +1,33 @@
+"""What the reliability runs share: their error, the online services (derived from services.registry), the
+environment of a throw-away API process."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from services.registry import SERVICES, get
+
+
+class ReliabilityError(RuntimeError):
+    """A reliability run could not be carried out (stack did not start, mission never guided…)."""
+
+
+# the processes of the guidance loop: every registered service but the HTTP API, in start order
+ONLINE: tuple[str, ...] = tuple(s.name for s in SERVICES if s.name != "api")
+
+
+def require_services(names: Iterable[str]) -> None:
+    """ReliabilityError naming the services whose module is not in this build."""
+    missing = [n for n in names if not get(n).exists()]
+    if missing:
+        raise ReliabilityError(f"services not in this build yet: {', '.join(missing)}")
+
+
+def api_env(tmp: Path, token: str = "reliability-token") -> tuple[dict[str, str], int, str]:
+    """Environment, port and token of an API process on a free port with its data under ``tmp`` (any pose age)."""
+    from services.launcher import free_port
+
+    port = free_port()
+    return ({"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": token, "HUMANAV_API__DATA_DIR": str(tmp / "api-data"),
+             "HUMANAV_API__POSE_MAX_AGE_S": "0"}, port, token)  # fmt: skip

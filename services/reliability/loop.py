@@ -1,0 +1,66 @@
+"""Control-loop latency through the online services (``humanav bench loop``): the simulated walker's
+odometry published by the motor bridge → the torque command it receives, as the bridge measures it
+(``MotorState.cmd_latency_ms``), during a mission on the cross map."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from typing import Any
+
+from services.reliability.common import ONLINE, ReliabilityError, require_services
+from services.reliability.faults import DEFAULT_GOAL, DEFAULT_START
+
+
+def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: float = 2.0,
+                 say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+    """p50 / p99 / max command latency (ms), dropped and matched commands and the odometry rate over
+    ``seconds`` after ``warmup_s``, the bridge publishing odometry at ``rate_hz``."""
+    import numpy as np
+
+    from services.harness import Harness
+    from shared.bus.messages import MotorState
+    from shared.guidance.missions import bench_mission
+    from shared.maps.model import load_map
+
+    say = say or (lambda m: None)
+    require_services(ONLINE)
+    start, goal = DEFAULT_START, DEFAULT_GOAL  # cross map, west arm heading east → east arm
+    env = {
+        "HUMANAV_MOTOR__DRIVER": "sim",
+        "HUMANAV_MOTOR__RATE_HZ": str(rate_hz),
+        "HUMANAV_CONTROLLER__TRIGGER": "pose",
+        "HUMANAV_MAPS__ACTIVE": "cross",
+        "HUMANAV_LOCALISER__INITIAL_POSE": json.dumps(list(start)),
+        "HUMANAV_SIM__SCENARIO": json.dumps({"map": "cross", "start": list(start), "goal": list(goal), "profile": "diligent"}),
+        "HUMANAV_LOG_LEVEL": "WARNING",
+    }
+    with Harness(env=env) as h:
+        h.start(*ONLINE, timeout=120)
+        states = h.collect(h.keys.motor_state, MotorState)
+        mission, fallback = bench_mission(load_map("cross"), start[:2], goal, mission_id="bench", robot_id=h.keys.robot_id,
+                                          theta0=start[2])  # fmt: skip
+        if fallback:
+            say(f"bench: no behavioural-map route ({fallback}); using a route-only mission")
+        h.publish(h.keys.mission, mission)
+        time.sleep(warmup_s)
+        n0 = len(states.messages)
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        t1 = time.monotonic()
+        window = states.messages[n0:]
+    if len(window) < 2:
+        raise ReliabilityError("no motor state received: is the motor bridge running?")
+    lat = np.array([m.cmd_latency_ms for m in window if m.cmd_latency_ms >= 0])
+    return {
+        "p50_ms": round(float(np.percentile(lat, 50)), 3) if len(lat) else None,
+        "p99_ms": round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
+        "max_ms": round(float(lat.max()), 3) if len(lat) else None,
+        "dropped": int(window[-1].dropped_total - window[0].dropped_total),
+        "matched": int(window[-1].matched_total - window[0].matched_total),
+        "samples": len(window),
+        "rate_hz": round(len(window) / (t1 - t0), 2),
+        "target_rate_hz": rate_hz,
+        "seconds": seconds,
+    }
