@@ -1,53 +1,21 @@
-"""``humanav demo`` run planning: profiles × controllers per map, the map's extra demo profiles."""
-
-import argparse
+"""``humanav demo`` (services/cli/sim_cli.py): the arguments reach services.demo; a user error exits 2; the
+in-process demo end to end (the run planning itself: tests/services/demo/test_plan.py)."""
 
 import pytest
 
-from services.cli import CLIError
-from services.cli.sim_cli import DEFAULT_PROFILES, _plan_specs
-from shared.settings import load_settings
+from services.cli import main
 
 
-def args(**kw):
-    base = dict(map="cross", profiles=None, controllers="behavioural,baseline", start=None, goal=None, wrong_goal=None,
-                seed=0, people=1)  # fmt: skip
-    base.update(kw)
-    return argparse.Namespace(**base)
-
-
-def test_default_runs_and_the_atriums_danger_zone_profile():
-    s = load_settings()
-    cross = _plan_specs(args(), s)
-    assert [(r.profile, r.controller) for r in cross[:2]] == [("diligent", "behavioural"), ("diligent", "baseline")]
-    assert {r.profile for r in cross} == set(DEFAULT_PROFILES) and len(cross) == 2 * len(DEFAULT_PROFILES)
-    atrium = _plan_specs(args(map="povo2Atrium"), s)
-    assert {r.profile for r in atrium} == {*DEFAULT_PROFILES, "reckless"}
-    assert all("extra_profiles" not in r.scenario for r in atrium)
-    # profiles given explicitly: exactly those
-    only = _plan_specs(args(map="povo2Atrium", profiles="forcing", controllers="behavioural"), s)
-    assert [(r.profile, r.controller) for r in only] == [("forcing", "behavioural")]
-
-
-def test_people_repeat_every_run_with_the_next_seed():
-    s = load_settings()
-    pop = _plan_specs(args(people=3, seed=5), s)
-    assert len(pop) == 3 * 2 * len(DEFAULT_PROFILES)
-    assert sorted({(r.person, r.scenario["seed"]) for r in pop}) == [(0, 5), (1, 6), (2, 7)]
-    labels = [r.label for r in pop]
-    assert len(set(labels)) == len(labels) and labels[0] == "cross/diligent/behavioural"
-    assert pop[-1].label == "cross/forcing/baseline/p2"
-    for bad in (0, 51):
-        with pytest.raises(CLIError, match="--people"):
-            _plan_specs(args(people=bad), s)
-
-
-def test_unknown_profile_or_controller_is_refused():
-    s = load_settings()
-    with pytest.raises(CLIError, match="unknown profile"):
-        _plan_specs(args(profiles="nobody"), s)
-    with pytest.raises(CLIError, match="unknown controller"):
-        _plan_specs(args(controllers="pid"), s)
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--profiles", "nobody"], "unknown profile 'nobody'"),
+    (["--controllers", "pid"], "unknown controller 'pid'"),
+    (["--people", "0"], "--people must be 1"),
+    (["--map", "square"], "has no demo scenario"),
+])  # fmt: skip
+def test_a_demo_that_cannot_run_is_a_user_error(argv, message, tmp_path, capsys):
+    assert main(["demo", "--in-process", "--out", str(tmp_path), *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "metrics.json").exists()
 
 
 def test_in_process_demo_guides_the_deviating_person_and_leaves_the_diligent_alone(tmp_path):

@@ -4,7 +4,7 @@ For parameter studies and ablations (a whole table in seconds instead of minutes
 the same :class:`shared.sim.scenario.SimWorld` as the motor bridge's sim driver, the same
 :class:`shared.behaviour.reconstruction.PathReconstructor`, classifier model and
 :class:`services.controller.Controller` law (``_compute``, fed directly), the mission from
-:func:`shared.bmap.route_reference.route_reference` as the API builds it. Every simulator step
+:func:`shared.guidance.missions.route_mission` as the API builds it. Every simulator step
 (``sim.rate_hz``) the controller sees that step's pose and wheel state, and the torque it
 returns is applied on the next step (the motor bridge's one-tick delay).
 
@@ -36,17 +36,17 @@ def _clip(v: float, lim: float) -> float:
 
 
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
-    """One run (a ``sim_cli.RunSpec``): returns the same metrics as a real-stack run."""
+    """One run (a :class:`services.demo.plan.RunSpec`): returns the same metrics as a real-stack run."""
     from services.controller import Controller
     from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
     from shared.behaviour.classifier import load_model
     from shared.sim.metrics import RunRecord, mode_code, run_metrics
     from shared.behaviour.reconstruction import PathReconstructor
-    from shared.bmap.route_reference import route_reference
+    from shared.guidance.missions import route_mission
     from shared.sim.scenario import ScenarioError, SimWorld
     from shared.settings import SimScenario
 
-    from services.cli.sim_cli import controller_overrides
+    from services.demo.plan import controller_overrides
 
     s = ctx["settings"].model_copy(deep=True)
     for k, v in controller_overrides(spec.controller).items():  # as the real demo's per-run environment
@@ -60,8 +60,8 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     bmap, model = cache[("bmap", spec.map)], cache["model"]
     sc = SimScenario(**spec.scenario)
     world = SimWorld(s, sc, fmap=fmap)
-    rr = route_reference(bmap, fmap, (float(sc.start[0]), float(sc.start[1])), sc.goal, model=model)
-    mission = rr.to_mission(f"inproc-{spec.index}", ROBOT)
+    mission = route_mission(fmap, bmap, (float(sc.start[0]), float(sc.start[1])), sc.goal, mission_id=f"inproc-{spec.index}",
+                            robot_id=ROBOT, model=model, goal_tolerance_m=s.controller.goal_tolerance_m)  # fmt: skip
     ctl = Controller(ServiceContext(settings=s, bus=None, keys=Keys(ROBOT), counters=Counters(),  # type: ignore[arg-type]
                                     stop=threading.Event(), log=logging.getLogger("humanav.in_process")))  # fmt: skip
     ctl.on_mission(mission)

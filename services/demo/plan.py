@@ -1,0 +1,88 @@
+"""The demo's runs: every person profile × controller law per map (× ``people`` seeds), as :class:`RunSpec`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+DEFAULT_PROFILES = ("diligent", "alternative", "rough", "deviating", "forcing")
+DEFAULT_CONTROLLERS = ("behavioural", "baseline")
+MAX_PEOPLE = 50
+
+
+class DemoError(ValueError):
+    """A demo that cannot be run as asked (unknown profile, controller or map; no scenario): the user can fix it."""
+
+
+@dataclass
+class RunSpec:
+    map: str
+    profile: str
+    controller: str
+    scenario: dict[str, Any]
+    index: int = 0
+    person: int = 0  # k of ``people``: scenario seed = seed + k
+
+    @property
+    def label(self) -> str:
+        base = f"{self.map}/{self.profile}/{self.controller}"
+        return base if self.person == 0 else f"{base}/p{self.person}"
+
+
+def failed_run(spec: RunSpec, exc: Exception) -> dict[str, Any]:
+    """The result of a run that raised (one failed run does not stop the others)."""
+    return {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def controller_overrides(controller: str) -> dict[str, str]:
+    """The controller settings of a run with this law (the real stack's env and --in-process)."""
+    out = {"law": controller}
+    if controller == "baseline":  # it does not use the classifier: without a fresh confidence it still steers (λ = 1)
+        out["safe_behaviour"] = "max_lambda"
+    return out
+
+
+def plan_specs(maps: Sequence[str], settings: Any, *, profiles: Sequence[str] | None = None,
+               controllers: Sequence[str] = DEFAULT_CONTROLLERS, seed: int = 0, people: int = 1, start: Any = None,
+               goal: Any = None, wrong_goal: Any = None) -> list[RunSpec]:  # fmt: skip
+    """The runs of a demo, in order: per map, per person k (seed + k), per profile, per controller.
+
+    ``profiles`` None = the five defaults plus the map's extra demo profiles
+    (:data:`shared.sim.scenario.DEMO_EXTRA_PROFILES`); given = exactly those. ``start`` ([x, y, θ]),
+    ``goal`` and ``wrong_goal`` ([x, y] or a place name) override the map's demo scenario
+    (:data:`shared.sim.scenario.DEMO_SCENARIOS`). Raises :class:`DemoError`."""
+    from shared.sim.people import load_profiles
+    from shared.sim.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS
+
+    chosen = list(profiles) if profiles is not None else None
+    profs = chosen or list(DEFAULT_PROFILES)
+    ctrls = list(controllers)
+    known = load_profiles(settings)
+    for p in profs:
+        if p not in known:
+            raise DemoError(f"unknown profile {p!r}; known: {', '.join(sorted(known))} (add one in settings.sim.profiles)")
+    for c in ctrls:
+        if c not in DEFAULT_CONTROLLERS:
+            raise DemoError(f"unknown controller {c!r}; choose from {', '.join(DEFAULT_CONTROLLERS)}")
+    people = int(people)
+    if not 1 <= people <= MAX_PEOPLE:
+        raise DemoError(f"--people must be 1 … {MAX_PEOPLE}, got {people}")
+    specs = []
+    for map_name in maps:
+        base = dict(DEMO_SCENARIOS.get(map_name, {}))
+        extra = [p for p in DEMO_EXTRA_PROFILES.get(map_name, []) if chosen is None and p not in profs]
+        for k, v in (("start", start), ("goal", goal), ("wrong_goal", wrong_goal)):
+            if v is not None:
+                base[k] = v
+        if "start" not in base or "goal" not in base:
+            raise DemoError(f"map {map_name!r} has no demo scenario: give --start x,y,theta and --goal")
+        for p in extra:
+            if p not in known:
+                raise DemoError(f"map {map_name!r}: demo profile {p!r} is not defined; known: {', '.join(sorted(known))}")
+        for k in range(people):
+            for prof in profs + extra:
+                for ctrl in ctrls:
+                    sc = {"map": map_name, "profile": prof, "seed": seed + k, "start_delay_s": 0.5, **base}
+                    specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs), person=k))
+    return specs
