@@ -40,6 +40,9 @@ class MotorBridge(Service):
         super().__init__(ctx)
         m = self.settings.motor
         self.tick_hz_value = m.rate_hz
+        if self.settings.motor.driver == "sim":
+            from services.motor_bridge import sim_driver  # noqa: F401 - registers the "sim" driver
+
         self.driver: Driver = make_driver(self.settings)
         self._lock = threading.Lock()
         self._cmd: SteeringCommand | None = None

@@ -3,9 +3,12 @@
 A :class:`Driver` is stepped at the bridge rate with the torque to apply to each front
 wheel (already validated and saturated by the bridge) and returns a :class:`Reading`.
 
+This module holds the registry (:func:`register_driver`, :func:`make_driver`) and the drivers that
+need nothing else; registration is one-way — a driver module imports this one and registers itself:
+
 - ``null``: moves nothing, reports a walker standing still (logs what it would apply).
-- ``sim``: the walker simulator (shared.sim.walker_model; the Simulation issue adds people,
-  walls and the marker camera through :func:`register_sim_factory`).
+- ``sim``: the walker simulators of :mod:`services.motor_bridge.sim_driver`, registered when that
+  module is imported (the motor bridge imports it for ``motor.driver = sim``).
 - ``hardware``: the place for the real walker's driver. Implement :class:`Driver` for the
   FriWalk's motor controller (serial device ``motor.hardware_device``) in a module and
   register it with :func:`register_driver("hardware", factory)`; see deploy/README.md.
@@ -19,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from shared.settings import Settings
-from shared.sim.walker_model import Walker, WalkerParams, WalkerState
+from shared.sim.walker_model import WalkerState
 
 log = logging.getLogger("humanav.motor-bridge.driver")
 
@@ -83,39 +86,6 @@ class NullDriver:
         pass
 
 
-class KinematicSimDriver:
-    """Minimal simulated walker: pushed straight at ``sim.speed_mps``, no person effort."""
-
-    name = "sim"
-
-    def __init__(self, settings: Settings) -> None:
-        w = settings.walker
-        self.walker = Walker(
-            WalkerParams(
-                wheelbase_m=w.wheelbase_m, track_m=w.track_m, rear_track_m=w.rear_track_m,
-                rear_wheel_radius_m=w.rear_wheel_radius_m, ticks_per_rev=w.encoder_ticks_per_rev,
-                alpha_limit_rad=w.alpha_limit_rad, inertia=w.steer_inertia, friction=w.steer_friction,
-                encoder_sigma=settings.sim.encoder_sigma,
-            ),
-            seed=settings.sim.seed,
-        )  # fmt: skip
-        self.speed = settings.sim.speed_mps
-
-    def step(self, dt: float, torque_left_nm: float, torque_right_nm: float) -> Reading:
-        st = self.walker.step(dt, self.speed, torque_left_nm, torque_right_nm, 0.0, 0.0)
-        s = self.walker.state
-        return Reading(
-            st.d_left_m, st.d_right_m, st.ticks_left, st.ticks_right,
-            s.alpha_l, s.alpha_r, s.rate_l, s.rate_r, 0.0, 0.0, truth=WalkerState(**vars(s)),
-        )  # fmt: skip
-
-    def apply(self, torque_left_nm: float, torque_right_nm: float) -> None:
-        pass  # torques act through step(); nothing is energised between steps in simulation
-
-    def close(self) -> None:
-        pass
-
-
 class HardwareDriverMissing(RuntimeError):
     pass
 
@@ -130,7 +100,6 @@ def _hardware(settings: Settings) -> Driver:
 
 _FACTORIES: dict[str, Callable[[Settings], Driver]] = {
     "null": NullDriver,
-    "sim": KinematicSimDriver,
     "hardware": _hardware,
 }
 
@@ -140,16 +109,11 @@ def register_driver(name: str, factory: Callable[[Settings], Driver]) -> None:
 
 
 def make_driver(settings: Settings) -> Driver:
+    """The registered driver named ``motor.driver``, built from the settings."""
     name = settings.motor.driver
-    if name == "sim":
-        import importlib
-        import importlib.util
-
-        # the full simulator (services/motor_bridge/sim_driver.py) registers itself when present
-        if importlib.util.find_spec("services.motor_bridge.sim_driver") is not None:
-            importlib.import_module("services.motor_bridge.sim_driver")
     try:
         factory = _FACTORIES[name]
     except KeyError:
-        raise ValueError(f"unknown motor driver {name!r}; known: {', '.join(_FACTORIES)}") from None
+        hint = " (importing services.motor_bridge.sim_driver registers 'sim')" if name == "sim" else ""
+        raise ValueError(f"unknown motor driver {name!r}; known: {', '.join(_FACTORIES)}{hint}") from None
     return factory(settings)

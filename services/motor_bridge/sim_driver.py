@@ -1,11 +1,11 @@
 """The full ``sim`` motor driver: walker + simulated person + floor camera + walls.
 
-Registered as ``register_driver("sim", factory)`` when imported (``make_driver`` imports
+Registered as ``register_driver("sim", factory)`` when imported (the motor bridge imports
 this module for ``motor.driver = sim``). The scenario comes from settings — nothing on the
 bus: ``sim.scenario`` (env ``HUMANAV_SIM__SCENARIO`` as JSON, e.g.
 ``{"map": "cross", "start": [1.5, 10, 0], "goal": [10, 18], "profile": "deviating",
 "wrong_goal": [18, 10]}``). Without a scenario the driver is the minimal straight-push
-simulator of :mod:`services.motor_bridge.drivers`.
+simulator :class:`KinematicSimDriver`.
 
 Each bridge tick (``dt`` of wall time, typically 10 ms) is integrated in sub-steps of at
 most ``1 / sim.rate_hz``; the applied torque is held over the tick. The reading carries the
@@ -20,12 +20,45 @@ from __future__ import annotations
 import logging
 import math
 
-from services.motor_bridge.drivers import Driver, KinematicSimDriver, MarkerSighting, Reading, register_driver
+from services.motor_bridge.drivers import Driver, MarkerSighting, Reading, register_driver
 from shared.sim.scenario import SimWorld
 from shared.settings import Settings
-from shared.sim.walker_model import WalkerState
+from shared.sim.walker_model import Walker, WalkerParams, WalkerState
 
 log = logging.getLogger("humanav.motor-bridge.sim")
+
+
+class KinematicSimDriver:
+    """Minimal simulated walker: pushed straight at ``sim.speed_mps``, no person effort."""
+
+    name = "sim"
+
+    def __init__(self, settings: Settings) -> None:
+        w = settings.walker
+        self.walker = Walker(
+            WalkerParams(
+                wheelbase_m=w.wheelbase_m, track_m=w.track_m, rear_track_m=w.rear_track_m,
+                rear_wheel_radius_m=w.rear_wheel_radius_m, ticks_per_rev=w.encoder_ticks_per_rev,
+                alpha_limit_rad=w.alpha_limit_rad, inertia=w.steer_inertia, friction=w.steer_friction,
+                encoder_sigma=settings.sim.encoder_sigma,
+            ),
+            seed=settings.sim.seed,
+        )  # fmt: skip
+        self.speed = settings.sim.speed_mps
+
+    def step(self, dt: float, torque_left_nm: float, torque_right_nm: float) -> Reading:
+        st = self.walker.step(dt, self.speed, torque_left_nm, torque_right_nm, 0.0, 0.0)
+        s = self.walker.state
+        return Reading(
+            st.d_left_m, st.d_right_m, st.ticks_left, st.ticks_right,
+            s.alpha_l, s.alpha_r, s.rate_l, s.rate_r, 0.0, 0.0, truth=WalkerState(**vars(s)),
+        )  # fmt: skip
+
+    def apply(self, torque_left_nm: float, torque_right_nm: float) -> None:
+        pass  # torques act through step(); nothing is energised between steps in simulation
+
+    def close(self) -> None:
+        pass
 
 
 class SimDriver:
