@@ -228,3 +228,38 @@ class Stack:
 
     def __exit__(self, *exc: Any) -> None:
         self.stop_all()
+
+
+def run_up(names: list[str], *, port: int = 7447, timeout: float = 60.0, duration: float | None = None,
+           stream: IO[str] | None = None) -> int:  # fmt: skip
+    """``humanav up``: the router and ``names`` on 127.0.0.1:``port``, their logs streamed to ``stream``
+    (default stdout), until SIGINT/SIGTERM, ``duration`` seconds or a child's exit (then 1, with its log tail)."""
+    stream = stream or sys.stdout
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stack = Stack(port=port, stream=stream)
+    try:
+        stack.start_router()
+        stack.wait_alive(["router"], timeout=timeout)
+        for n in names:
+            stack.start_service(n)
+        stack.wait_alive(names, timeout=timeout)
+        print(f"humanav up: router {stack.endpoint}; alive: {', '.join(names) or '(no services yet)'}", flush=True)
+        deadline = time.monotonic() + duration if duration else None
+        while not stop.is_set():
+            dead = [c.name for c in list(stack.children.values()) if not c.alive()]
+            if dead:
+                c = stack.children[dead[0]]
+                print(f"humanav up: {dead[0]} exited ({c.proc.returncode}); stopping\n{c.log_tail()}", file=sys.stderr)
+                return 1
+            if deadline and time.monotonic() > deadline:
+                break
+            stop.wait(0.2)
+        return 0
+    except LaunchError as exc:
+        print(f"humanav up: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        codes = stack.stop_all()
+        print(f"humanav up: stopped ({', '.join(f'{k}={v}' for k, v in codes.items())})", flush=True)

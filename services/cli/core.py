@@ -4,12 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import sys
-import threading
-import time
-from typing import Any
 
 from services.cli import CLIError
 
@@ -77,35 +72,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------- router
 def cmd_router(args: argparse.Namespace) -> int:
-    from services.base import setup_logging
-    from shared.bus.session import BusError, make_config, open_session
-    from shared.bus.keys import Keys
-    from shared.settings import REPO_ROOT, get_settings
+    from services.router import run_router
+    from shared.bus.session import BusError
 
-    setup_logging()
-    settings = get_settings()
-    config = args.config or str(REPO_ROOT / "deploy" / "zenoh" / "router.json5")
-    listen = args.listen
-    if listen is None and os.environ.get("HUMANAV_ROUTER_LISTEN"):
-        listen = [e for e in os.environ["HUMANAV_ROUTER_LISTEN"].split(",") if e]
     try:
-        cfg = make_config(settings.bus, mode="router", config_file=config, listen=listen)
-        session = open_session(cfg)
+        return run_router(args.config, args.listen)
     except BusError as exc:
         raise CLIError(str(exc)) from exc
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    keys = Keys(settings.bus.robot_id)
-    try:
-        tok = session.liveliness().declare_token(keys.alive("router"))
-        print(f"router up (pid {os.getpid()}), config {config}, listen {listen or 'from file'}", file=sys.stderr, flush=True)
-        while not stop.is_set():
-            stop.wait(0.5)
-        tok.undeclare()
-    finally:
-        session.close()
-    return 0
 
 
 # ---------------------------------------------------------------------- up
@@ -127,73 +100,14 @@ def _selected(names: str | None) -> list[str]:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from services.launcher import LaunchError, Stack
+    from services.launcher import run_up
 
-    names = _selected(args.services)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    stack = Stack(port=args.port, stream=sys.stdout)
-    try:
-        stack.start_router()
-        stack.wait_alive(["router"], timeout=args.timeout)
-        for n in names:
-            stack.start_service(n)
-        stack.wait_alive(names, timeout=args.timeout)
-        print(f"humanav up: router {stack.endpoint}; alive: {', '.join(names) or '(no services yet)'}", flush=True)
-        deadline = time.monotonic() + args.duration if args.duration else None
-        while not stop.is_set():
-            dead = [c.name for c in list(stack.children.values()) if not c.alive()]
-            if dead:
-                c = stack.children[dead[0]]
-                print(f"humanav up: {dead[0]} exited ({c.proc.returncode}); stopping\n{c.log_tail()}", file=sys.stderr)
-                return 1
-            if deadline and time.monotonic() > deadline:
-                break
-            stop.wait(0.2)
-        return 0
-    except LaunchError as exc:
-        print(f"humanav up: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        codes = stack.stop_all()
-        print(f"humanav up: stopped ({', '.join(f'{k}={v}' for k, v in codes.items())})", flush=True)
+    return run_up(_selected(args.services), port=args.port, timeout=args.timeout, duration=args.duration)
 
 
 # ---------------------------------------------------------------------- ps / health
-def _client_bus(timeout: float) -> Any:
-    from shared.bus.session import open_bus
-
-    return open_bus(wait_s=timeout)
-
-
-def live_services(timeout: float = 1.0) -> dict[str, dict[str, Any]]:
-    """name → {"alive": True, "heartbeat_age_s": float|None, "pid": int|None}."""
-    from shared.bus.messages import Heartbeat
-
-    with _client_bus(timeout) as bus:
-        hb: dict[str, Heartbeat] = {}
-        got_at: dict[str, float] = {}
-
-        def on_hb(m: Heartbeat) -> None:
-            hb[m.service] = m
-            got_at[m.service] = time.time()
-
-        bus.subscribe(bus.keys.heartbeat_all, Heartbeat, on_hb)
-        names = [bus.keys.service_from_alive(k) for k in bus.alive(timeout=timeout)]
-        time.sleep(min(0.3, timeout))
-        out: dict[str, dict[str, Any]] = {}
-        for n in names:
-            m = hb.get(n)
-            out[n] = {
-                "alive": True,
-                "pid": m.pid if m else None,
-                "heartbeat_age_s": round(time.time() - got_at[n], 3) if m else None,
-            }
-        return out
-
-
 def cmd_ps(args: argparse.Namespace) -> int:
+    from services.health import live_services
     from shared.bus.session import BusError
 
     try:
@@ -214,22 +128,11 @@ def cmd_ps(args: argparse.Namespace) -> int:
 
 
 def cmd_health(args: argparse.Namespace) -> int:
-    from shared.bus.session import BusError, open_bus
-    from shared.bus.messages import Heartbeat
-    from shared.settings import get_settings
+    from services.health import service_health
+    from shared.bus.session import BusError
 
-    fresh = get_settings().bus.heartbeat_timeout_s
     try:
-        with open_bus(wait_s=args.timeout) as bus:
-            got = threading.Event()
-
-            def on_hb(m: Heartbeat) -> None:
-                if m.service == args.service and m.state != "stopping":
-                    got.set()
-
-            bus.subscribe(bus.keys.heartbeat(args.service), Heartbeat, on_hb)
-            alive = bool(bus.alive(bus.keys.alive(args.service), timeout=args.timeout))
-            beat = got.wait(max(fresh * 4, 0.5))
+        alive, beat = service_health(args.service, args.timeout)
     except BusError as exc:
         print(f"unhealthy: {exc}", file=sys.stderr)
         return 1

@@ -1,0 +1,43 @@
+"""The Zenoh router process (``humanav router``): mode router, config from ``deploy/zenoh/router.json5``
+(or the file given), its own liveliness token ``humanav/<robot>/alive/router``; stops on SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+
+from shared.settings import REPO_ROOT
+
+DEFAULT_CONFIG = REPO_ROOT / "deploy" / "zenoh" / "router.json5"
+
+
+def run_router(config: str | None = None, listen: list[str] | None = None) -> int:
+    """Run the router until SIGINT/SIGTERM. ``listen`` overrides the file's endpoints (default: the
+    comma-separated ``HUMANAV_ROUTER_LISTEN``, else the file's). Raises shared.bus.session.BusError."""
+    from services.base import setup_logging
+    from shared.bus.keys import Keys
+    from shared.bus.session import make_config, open_session
+    from shared.settings import get_settings
+
+    setup_logging()
+    settings = get_settings()
+    config = config or str(DEFAULT_CONFIG)
+    if listen is None and os.environ.get("HUMANAV_ROUTER_LISTEN"):
+        listen = [e for e in os.environ["HUMANAV_ROUTER_LISTEN"].split(",") if e]
+    cfg = make_config(settings.bus, mode="router", config_file=config, listen=listen)
+    session = open_session(cfg)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    keys = Keys(settings.bus.robot_id)
+    try:
+        tok = session.liveliness().declare_token(keys.alive("router"))
+        print(f"router up (pid {os.getpid()}), config {config}, listen {listen or 'from file'}", file=sys.stderr, flush=True)
+        while not stop.is_set():
+            stop.wait(0.5)
+        tok.undeclare()
+    finally:
+        session.close()
+    return 0
