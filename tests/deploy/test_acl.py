@@ -81,7 +81,7 @@ def test_pinned_robot_id_and_mtls_subjects():
 def test_tables_cover_every_topic_and_agree_with_keys_docstring():
     compose.check_tables()
     keys = Keys("ROBOT")
-    import shared.bus.session.keys as keys_mod
+    import shared.bus.keys as keys_mod
 
     names = {s.name for s in SERVICES}
     for topic, _model, publisher in re.findall(r"^\| ``([^`]+)``[^|]*\| (\S+) \| ([^|]+) \|$", keys_mod.__doc__ or "", re.M):
