@@ -90,9 +90,9 @@ def test_eval_json_on_fresh_paths(capsys) -> None:
 
 
 def test_eval_refuses_a_training_seed(monkeypatch, capsys) -> None:
-    import services.cli.classifier_cli as cc
+    import shared.behaviour.pipeline as pipeline
 
-    monkeypatch.setattr(cc, "EVAL_NS", "train")  # simulate a collision with the training namespace
+    monkeypatch.setattr(pipeline, "EVAL_NS", "train")  # simulate a collision with the training namespace
     assert main(["eval", "--seed", "0", "--paths", "3", "--json"]) == 2
     assert "trained on" in capsys.readouterr().err
 
