@@ -37,7 +37,7 @@ from typing import Any
 import yaml
 
 from services.registry import SERVICES, ServiceSpec
-from shared.bus.keys import PREFIX, Keys
+from shared.bus.keys import PREFIX, KeyError_, Keys
 from shared.settings import REPO_ROOT
 
 # ---------------------------------------------------------------------- who may do what
@@ -257,6 +257,27 @@ def mtls_router_config(
     }
 
 
+def acl_router_config(
+    robot_id: str = ANY_ROBOT, *, mtls: bool = False, users_file: str | None = None, listen: Sequence[str] | None = None
+) -> tuple[dict[str, Any], str]:
+    """``humanav acl``: the router config (user/password + ACL, or the mutual-TLS variant, which has no
+    dictionary file) and a one-line note saying which. ``robot_id`` is ``*`` or a valid robot id
+    (DeployError otherwise); ``None`` arguments keep the defaults of the committed files."""
+    if robot_id != ANY_ROBOT:
+        try:
+            Keys(robot_id)
+        except KeyError_ as exc:
+            raise DeployError(str(exc)) from exc
+    kw: dict[str, Any] = {}
+    if listen:
+        kw["listen"] = listen
+    if mtls:
+        return mtls_router_config(robot_id, **kw), "mutual TLS router config"
+    if users_file:
+        kw["users_file"] = users_file
+    return router_config(robot_id, **kw), "user/password + ACL router config"
+
+
 def mtls_client_config(*, certs_dir: str = CERTS_IN_CONTAINER) -> dict[str, Any]:
     """Client config for mutual TLS (each container mounts its own key/certificate)."""
     return {
@@ -454,6 +475,11 @@ def stale_files(root: Path = REPO_ROOT) -> list[str]:
     return out
 
 
+def compose_file_current(path: Path) -> bool:
+    """True when ``path`` holds exactly the generated compose file (``humanav compose --check --out PATH``)."""
+    return path.is_file() and path.read_text(encoding="utf-8") == render_compose()
+
+
 def write_generated(root: Path = REPO_ROOT) -> list[str]:
     written = []
     for rel, text in generated_files().items():
@@ -466,6 +492,10 @@ def write_generated(root: Path = REPO_ROOT) -> list[str]:
 
 
 # ---------------------------------------------------------------------- secrets
+#: where ``humanav secrets`` writes by default: the compose environment file and the router's dictionary.
+DEFAULT_ENV_FILE = REPO_ROOT / ".env"
+DEFAULT_USERS_FILE = REPO_ROOT / "deploy" / "secrets" / "users.txt"
+
 @dataclass
 class SecretsResult:
     users_file: Path

@@ -1,4 +1,5 @@
-"""Behavioural-map commands: ``humanav bmap build|show``, ``humanav route``, ``humanav bench bmap``.
+"""Behavioural-map commands: ``humanav bmap build|show``, ``humanav route``, ``humanav bench bmap``
+(library: :mod:`shared.bmap.behavioural_map`, :mod:`shared.bmap.route_reference`, :mod:`shared.bmap.bench`).
 
 Regenerate the shipped behavioural maps (``models/bmaps/``) with::
 
@@ -241,66 +242,12 @@ def cmd_route(args: argparse.Namespace) -> int:
 
 
 def bench_bmap(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from shared.bmap.behavioural_map import build_behavioural_map
-    from shared.planning.paths import get_prm
-    from shared.bmap.route_reference import RouteError, route_reference
+    from shared.bmap.bench import bench_bmap as run_bench
 
     fmap = load_map_arg(args.map)
     model = _load_model(args.model)
-    t0 = time.perf_counter()
-    bm = build_behavioural_map(fmap, model, seed=args.seed, workers=args.workers, progress=not args.json,
-                               map_source=args.map)
-    build_s = time.perf_counter() - t0
-    if args.out:
-        bm.save(args.out)
-    # route queries between random free points (roadmap and model cached, as in the API)
-    from shared.behaviour.classifier import load_model
-    from shared.settings import get_settings
-
-    qmodel = load_model(args.model, threads=get_settings().classifier.torch_threads)
-    prm = get_prm(fmap)
-    rng = np.random.default_rng(args.seed + 17)
-    pts = prm.random_free_points(2 * args.queries + 2, rng)
-    t = time.perf_counter()
-    route_reference(bm, fmap, tuple(pts[-2]), tuple(pts[-1]), model=qmodel)  # warm-up (caches)
-    cold_ms = (time.perf_counter() - t) * 1e3
-    times: list[float] = []
-    failed = 0
-    cells: list[int] = []
-    for i in range(args.queries):
-        a, b = pts[2 * i], pts[2 * i + 1]
-        t = time.perf_counter()
-        try:
-            rr = route_reference(bm, fmap, (float(a[0]), float(a[1])), (float(b[0]), float(b[1])), model=qmodel)
-        except RouteError:
-            failed += 1
-            continue
-        times.append((time.perf_counter() - t) * 1e3)
-        cells.append(len(rr.route_cells))
-    ms = np.asarray(times) if times else np.zeros(1)
-    cov = bm.coverage
-    result = {
-        "map": fmap.name,
-        "build_s": round(build_s, 3),
-        "paths": int(cov["paths"]),
-        "windows": int(cov["windows"]),
-        "cells": int(cov["cells"]),
-        "valid_cells": int(cov["valid_cells"]),
-        "reachable_cells": int(cov["reachable_cells"]),
-        "covered_cells": int(cov["covered_cells"]),
-        "covered_fraction": round(float(cov["covered_fraction"]), 4),
-        "min_samples_per_cell": int(cov["min_samples_per_cell"]),
-        "modes": bm.n_modes,
-        "build_phases_s": {k: bm.meta.get(k) for k in ("paths_s", "classify_s", "cluster_s")},
-        "route_queries": len(times),
-        "route_failed": failed,
-        "route_cells_mean": round(float(np.mean(cells)), 1) if cells else 0.0,
-        "route_query_ms_p50": round(float(np.percentile(ms, 50)), 3),
-        "route_query_ms_p99": round(float(np.percentile(ms, 99)), 3),
-        "route_query_cold_ms": round(cold_ms, 3),
-    }
+    result = run_bench(fmap, model, model_name=args.model, seed=args.seed, workers=args.workers, queries=args.queries,
+                       out=args.out, progress=not args.json, map_source=args.map)
     if args.json:
         print(json.dumps(result))
     else:

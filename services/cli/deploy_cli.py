@@ -44,14 +44,12 @@ def cmd_compose(args: argparse.Namespace) -> int:
 
     try:
         if args.out:
-            text = compose.render_compose()
             if args.check:
-                p = Path(args.out)
-                if not p.is_file() or p.read_text(encoding="utf-8") != text:
+                if not compose.compose_file_current(Path(args.out)):
                     print(f"{args.out} differs from the generated compose file; run `humanav compose --out {args.out}`")
                     return 1
                 return 0
-            _write(args.out, text)
+            _write(args.out, compose.render_compose())
             return 0
         if args.check:
             stale = compose.stale_files()
@@ -70,25 +68,8 @@ def cmd_compose(args: argparse.Namespace) -> int:
 def cmd_acl(args: argparse.Namespace) -> int:
     from services import compose
 
-    if args.robot_id != "*":
-        from shared.bus.keys import KeyError_, Keys
-
-        try:
-            Keys(args.robot_id)
-        except KeyError_ as exc:
-            raise CLIError(str(exc)) from exc
-    kw: dict = {}
-    if args.listen:
-        kw["listen"] = args.listen
     try:
-        if args.mtls:
-            cfg = compose.mtls_router_config(args.robot_id, **kw)
-            note = "mutual TLS router config"
-        else:
-            if args.users_file:
-                kw["users_file"] = args.users_file
-            cfg = compose.router_config(args.robot_id, **kw)
-            note = "user/password + ACL router config"
+        cfg, note = compose.acl_router_config(args.robot_id, mtls=args.mtls, users_file=args.users_file, listen=args.listen)
     except compose.DeployError as exc:
         raise CLIError(str(exc)) from exc
     _write(args.out, compose.render_json5(cfg, f"humanav {note} (humanav acl --robot-id {args.robot_id})"))
@@ -97,10 +78,9 @@ def cmd_acl(args: argparse.Namespace) -> int:
 
 def cmd_secrets(args: argparse.Namespace) -> int:
     from services import compose
-    from shared.settings import REPO_ROOT
 
-    env_file = Path(args.env_file) if args.env_file else REPO_ROOT / ".env"
-    users_file = Path(args.users_file) if args.users_file else REPO_ROOT / "deploy" / "secrets" / "users.txt"
+    env_file = Path(args.env_file) if args.env_file else compose.DEFAULT_ENV_FILE
+    users_file = Path(args.users_file) if args.users_file else compose.DEFAULT_USERS_FILE
     try:
         res = compose.write_secrets(env_file, users_file, rotate=args.rotate)
     except compose.DeployError as exc:

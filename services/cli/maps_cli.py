@@ -1,18 +1,18 @@
-"""Map / path commands: ``humanav paths``, ``humanav bench paths``, ``humanav bench prm``."""
+"""Map / path commands: ``humanav paths``, ``humanav bench paths``, ``humanav bench prm``.
+
+Library: :mod:`shared.planning.path_sets` (generation by protocol), :mod:`shared.planning.plot` (the PNG),
+:mod:`shared.planning.bench` (the benchmarks).
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
-import os
 import sys
-import time
-from pathlib import Path
-from typing import Any
+from collections.abc import Iterator
 
 from services.cli import CLIError, load_map_arg
-
-_COLOURS = {0: "tab:blue", 1: "tab:red", 2: "tab:green"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -64,102 +64,36 @@ def _rotations(text: str) -> tuple[int, ...]:
     return rots
 
 
-def _protocol(fmap: Any, protocol: str) -> str:
-    from shared.planning.paths import PathError, cross_layout
-
-    if protocol != "auto":
-        return protocol
-    try:
-        cross_layout(fmap)
-    except PathError:
-        return "random"
-    return "cross"
-
-
-def _generate(fmap: Any, protocol: str, count: int, seed: int, rotations: tuple[int, ...],
-              workers: int | None, progress: bool) -> Any:
-    from shared.planning.paths import PathError, generate_cross_paths, generate_random_paths
-    from shared.planning.prm import PRMError
-
+def _check_counts(count: int, workers: int | None) -> None:
     if count <= 0:
         raise CLIError(f"--count must be positive, got {count}")
     if workers is not None and workers < 1:
         raise CLIError(f"--workers must be ≥ 1, got {workers}")
+
+
+@contextlib.contextmanager
+def _planning_errors() -> Iterator[None]:
+    from shared.planning.paths import PathError
+    from shared.planning.prm import PRMError
+
     try:
-        if protocol == "cross":
-            return generate_cross_paths(fmap, count, seed, rotations=rotations, workers=workers, progress=progress)
-        return generate_random_paths(fmap, count, seed, workers=workers, progress=progress)
+        yield
     except (PathError, PRMError) as exc:
         raise CLIError(str(exc)) from exc
 
 
-def plot_paths(fmap: Any, pathset: Any, out: str | Path, *, prm: Any = None, max_paths: int = 400,
-               title: str | None = None) -> Path:
-    """PNG of walls (grey), roadmap (light) and paths coloured by label (start ●, end ×)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    import shapely
-    from matplotlib.collections import LineCollection
-    from matplotlib.lines import Line2D
-
-    from shared.behaviour.windows import CLASSES
-
-    x0, y0, x1, y1 = fmap.bounds
-    pad = 0.5
-    frame = shapely.box(x0 - pad, y0 - pad, x1 + pad, y1 + pad)
-    walls = frame.difference(fmap.free_space)
-    w, h = x1 - x0 + 2 * pad, y1 - y0 + 2 * pad
-    scale = 9.0 / max(w, h)
-    fig, ax = plt.subplots(figsize=(max(4.0, w * scale), max(4.0, h * scale) + 0.4), dpi=130)
-    for poly in shapely.get_parts(walls):
-        if poly.is_empty:
-            continue
-        ax.fill(*poly.exterior.xy, color="0.55", lw=0)
-        for r in poly.interiors:
-            ax.fill(*r.xy, color="white", lw=0)
-    if prm is not None:
-        segs = prm.nodes[prm.edges]
-        ax.add_collection(LineCollection(segs, colors="0.85", linewidths=0.3, zorder=1))
-        ax.plot(prm.nodes[:, 0], prm.nodes[:, 1], ".", ms=1.0, color="0.7", zorder=1)
-    n = len(pathset)
-    idx = np.arange(n) if n <= max_paths else np.linspace(0, n - 1, max_paths).astype(int)
-    cmap = plt.get_cmap("viridis")
-    for k, i in enumerate(idx):
-        sp = pathset.paths[i]
-        lab = int(pathset.labels[i])
-        col = _COLOURS.get(lab, cmap(k / max(1, len(idx) - 1)))
-        ax.plot(sp.x, sp.y, "-", lw=0.8, color=col, alpha=0.8, zorder=2)
-        ax.plot(sp.x[0], sp.y[0], "o", ms=2.5, color=col, zorder=3)
-        ax.plot(sp.x[-1], sp.y[-1], "x", ms=3.5, color=col, zorder=3)
-    labels_present = sorted(set(int(v) for v in pathset.labels[idx]))
-    handles = [Line2D([], [], color=_COLOURS[c], label=CLASSES[c]) for c in labels_present if c in _COLOURS]
-    if handles:
-        ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.9)
-    ax.set_aspect("equal")
-    ax.set_xlim(x0 - pad, x1 + pad)
-    ax.set_ylim(y0 - pad, y1 + pad)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(title or f"{fmap.name}: {n} paths" + (f" ({len(idx)} shown)" if len(idx) < n else ""), fontsize=9)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
-
-
 # ---------------------------------------------------------------------- commands
 def cmd_paths(args: argparse.Namespace) -> int:
+    from shared.planning.path_sets import generate_paths, resolve_protocol
     from shared.settings import get_settings
 
     fmap = load_map_arg(args.map)
-    protocol = _protocol(fmap, args.protocol)
+    protocol = resolve_protocol(fmap, args.protocol)
     count = args.count if args.count is not None else (get_settings().paths.cross_paths if protocol == "cross" else 100)
-    ps = _generate(fmap, protocol, count, args.seed, _rotations(args.rotations), args.workers, progress=True)
+    rotations = _rotations(args.rotations)
+    _check_counts(count, args.workers)
+    with _planning_errors():
+        ps = generate_paths(fmap, protocol, count, args.seed, rotations, args.workers, progress=True)
     ps.save(args.out)
     st = ps.meta["stats"]
     print(
@@ -169,6 +103,7 @@ def cmd_paths(args: argparse.Namespace) -> int:
     )
     if args.plot:
         from shared.planning.paths import get_prm
+        from shared.planning.plot import plot_paths
 
         prm = get_prm(fmap, args.seed)
         plot_paths(fmap, ps, args.plot, prm=prm, title=f"{fmap.name}: {len(ps)} {protocol} paths (seed {args.seed})")
@@ -176,76 +111,33 @@ def cmd_paths(args: argparse.Namespace) -> int:
     return 0
 
 
-def bench_paths(args: argparse.Namespace) -> int:
-    from shared.planning.clothoid_spline import G2Spline  # noqa: F401 - import cost outside the timing
-
-    fmap = load_map_arg(args.map)
-    fmap.free_space  # noqa: B018 - geometry outside the timing (it is part of loading the map)
-    protocol = _protocol(fmap, args.protocol)
-    workers = args.workers or os.cpu_count() or 1
-    t0 = time.perf_counter()
-    ps = _generate(fmap, protocol, args.count, args.seed, _rotations(args.rotations), workers,
-                   progress=not args.json)
-    total = time.perf_counter() - t0
-    st = ps.meta["stats"]
-    ok = sum(bool(fmap.contains(sp.x, sp.y).all()) for sp in ps.paths)  # independent check
-    max_jump = float(st["max_kappa_jump"])
-    res = {
-        "paths_per_s": round(len(ps) / total, 1),  # wall clock, everything included
-        "cpu_ms_per_path": round(1e3 * st["cpu_s"] / max(1, len(ps)), 3),  # load-independent cost
-        "collision_free_fraction": ok / max(1, len(ps)),
-        "max_kappa_jump": max_jump,
-        "workers": st["workers"],
-        "dropped": st["dropped"],
-        "reasons": st["reasons"],
-        "paths": len(ps),
-        "total_s": round(total, 3),
-        "first_pool_result_s": round(st["startup_s"], 3),
-        "protocol": protocol,
-        "map": fmap.name,
-        "cpu_count": os.cpu_count(),
-    }
-    if args.json:
+def _print_result(res: dict, as_json: bool, width: int) -> None:
+    if as_json:
         print(json.dumps(res))
     else:
         for k, v in res.items():
-            print(f"{k:28s} {v}")
+            print(f"{k:{width}s} {v}")
+
+
+def bench_paths(args: argparse.Namespace) -> int:
+    from shared.planning import bench
+    from shared.planning.path_sets import resolve_protocol
+
+    fmap = load_map_arg(args.map)
+    protocol = resolve_protocol(fmap, args.protocol)
+    rotations = _rotations(args.rotations)
+    _check_counts(args.count, args.workers or None)  # --workers 0 = every core, as the default
+    with _planning_errors():
+        res = bench.bench_paths(fmap, protocol, args.count, args.seed, rotations, args.workers, progress=not args.json)
+    _print_result(res, args.json, 28)
     return 0
 
 
 def bench_prm(args: argparse.Namespace) -> int:
-    from shared.planning.prm import PRM, PRMError
+    from shared.planning import bench
 
     fmap = load_map_arg(args.map)
-    t_geom = time.perf_counter()
-    fmap.free_space  # noqa: B018
-    t_geom = time.perf_counter() - t_geom
-    best = float("inf")
-    prm = None
-    from shared.planning import prm as prm_mod
-
-    for _ in range(max(1, args.repeat)):
-        prm_mod._CHECKERS.clear()  # time the inflation too
-        t = time.perf_counter()
-        try:
-            prm = PRM.build(fmap, seed=args.seed)
-        except PRMError as exc:
-            raise CLIError(str(exc)) from exc
-        best = min(best, time.perf_counter() - t)
-    assert prm is not None
-    res = {
-        "build_s": round(best, 4),
-        "nodes": int(len(prm.nodes)),
-        "edges": int(len(prm.edges)),
-        "components": int(prm.n_components),
-        "largest_component": int(prm.component_sizes[0]),
-        "free_area_m2": round(fmap.free_area, 2),
-        "map_geometry_s": round(t_geom, 4),
-        "map": fmap.name,
-    }
-    if args.json:
-        print(json.dumps(res))
-    else:
-        for k, v in res.items():
-            print(f"{k:20s} {v}")
+    with _planning_errors():
+        res = bench.bench_prm(fmap, seed=args.seed, repeat=args.repeat)
+    _print_result(res, args.json, 20)
     return 0

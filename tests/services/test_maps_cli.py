@@ -5,12 +5,9 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from services.cli import main
 from shared.planning.sampling import PathSet
-
-pytest.importorskip("shared.maps.io")
 
 
 def test_paths_writes_loadable_npz_and_png(tmp_path, capsys) -> None:
