@@ -81,7 +81,7 @@ def test_pinned_robot_id_and_mtls_subjects():
 def test_tables_cover_every_topic_and_agree_with_keys_docstring():
     compose.check_tables()
     keys = Keys("ROBOT")
-    import shared.bus.session.keys as keys_mod
+    import shared.bus.keys as keys_mod
 
     names = {s.name for s in SERVICES}
     for topic, _model, publisher in re.findall(r"^\| ``([^`]+)``[^|]*\| (\S+) \| ([^|]+) \|$", keys_mod.__doc__ or "", re.M):
@@ -91,6 +91,23 @@ def test_tables_cover_every_topic_and_agree_with_keys_docstring():
         attrs = compose.PUBLISHES.get(owner, ()) + compose.QUERYABLES.get(owner, ())
         exprs = {getattr(keys, a) for a in attrs}
         assert f"humanav/ROBOT/{topic}" in exprs, f"keys.py says {owner} publishes {topic}; services/compose.py disagrees"
+
+
+def test_acl_command_prints_the_committed_rules(tmp_path, capsys):
+    from services.cli import main as cli_main
+
+    cfg, note = compose.acl_router_config()
+    assert cfg == compose.router_config() and note.startswith("user/password")
+    cfg, note = compose.acl_router_config("walker2", mtls=True, users_file="/ignored", listen=["tls/0.0.0.0:7447"])
+    assert cfg == compose.mtls_router_config("walker2", listen=["tls/0.0.0.0:7447"]) and note.startswith("mutual TLS")
+    assert compose.acl_router_config("walker2", users_file="/u")[0]["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/u"
+    with pytest.raises(compose.DeployError, match="invalid robot id"):
+        compose.acl_router_config("bad/id")
+    out = tmp_path / "r.json5"
+    assert cli_main(["acl", "--out", str(out)]) == 0
+    assert json5.loads(out.read_text())["access_control"] == _acl()
+    assert cli_main(["acl", "--robot-id", "bad/id"]) == 2
+    assert "invalid robot id 'bad/id'" in capsys.readouterr().err
 
 
 def test_check_tables_rejects_a_second_publisher(monkeypatch):
