@@ -7,7 +7,6 @@ Order = start order (the motor bridge first, so odometry exists; the API last).
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass, field
 
 
@@ -27,13 +26,6 @@ class ServiceSpec:
     @property
     def module(self) -> str:
         return self.target.partition(":")[0]
-
-    def exists(self) -> bool:
-        """True once the service's module has landed in the code base."""
-        try:
-            return importlib.util.find_spec(self.module) is not None
-        except ModuleNotFoundError:
-            return False
 
 
 SERVICES: tuple[ServiceSpec, ...] = (
@@ -66,7 +58,3 @@ def get(name: str) -> ServiceSpec:
         return BY_NAME[name]
     except KeyError:
         raise UnknownService(name) from None
-
-
-def available() -> list[ServiceSpec]:
-    return [s for s in SERVICES if s.exists()]

@@ -89,10 +89,8 @@ class BmapCache:
 
 
 def shipped_bmap(map_name: str) -> Path | None:
-    try:
-        from shared.bmap.behavioural_map import default_bmap_path
-    except ImportError:
-        return None
+    from shared.bmap.behavioural_map import default_bmap_path
+
     p = default_bmap_path(map_name)
     return p if p.is_file() else None
 

@@ -4,29 +4,16 @@ Each area of the project owns one module in this package exposing
 ``register(sub: argparse._SubParsersAction) -> None`` (top-level subcommands) and optionally
 ``register_bench(sub) -> None`` (``humanav bench <name>`` subcommands). Handlers are set
 with ``parser.set_defaults(func=callable)``; a handler returns an exit code.
-Modules listed in ``AREAS`` that do not exist yet are skipped, so areas can land
-independently.
+The areas are listed in :func:`areas` (their order is the order of ``humanav --help``).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 from typing import Any
-
-AREAS = [
-    "services.cli.core",  # run, router, up, ps, health, settings
-    "services.cli.maps_cli",  # paths, bench paths, map tools
-    "services.cli.classifier_cli",  # train, eval, classify-track, bench infer, pedestrians
-    "services.cli.bmap_cli",  # bmap build/show, route, bench bmap
-    "services.cli.online_cli",  # bench loop, bench faults
-    "services.cli.sim_cli",  # demo
-    "services.cli.api_cli",  # bench api
-    "services.cli.reliability_cli",  # bench fuzz, soak
-    "services.cli.deploy_cli",  # compose, acl, secrets
-]
 
 
 class CLIError(Exception):
@@ -43,6 +30,23 @@ def load_map_arg(name: str) -> Any:
         raise CLIError(str(exc)) from exc
 
 
+def areas() -> tuple[ModuleType, ...]:
+    """The CLI area modules (imported here, not at the top: each imports CLIError from this package)."""
+    from services.cli import (
+        api_cli,  # bench api
+        bmap_cli,  # bmap build/show, route, bench bmap
+        classifier_cli,  # train, eval, classify-track, bench infer, pedestrians
+        core,  # run, router, up, ps, health, settings
+        deploy_cli,  # compose, acl, secrets
+        maps_cli,  # paths, bench paths, bench prm
+        online_cli,  # bench loop, bench faults
+        reliability_cli,  # bench fuzz, soak
+        sim_cli,  # demo
+    )
+
+    return (core, maps_cli, classifier_cli, bmap_cli, online_cli, sim_cli, api_cli, reliability_cli, deploy_cli)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="humanav",
@@ -52,13 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks (JSON on stdout, last line)")
     bench_sub = bench.add_subparsers(dest="bench", metavar="BENCH")
     bench.set_defaults(func=lambda args: (bench.print_help(), 2)[1])
-    for name in AREAS:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
+    for mod in areas():
         mod.register(sub)
         if hasattr(mod, "register_bench"):
             mod.register_bench(bench_sub)

@@ -68,8 +68,6 @@ def cmd_run(args: argparse.Namespace) -> int:
             spec = registry.get(args.service)
         except registry.UnknownService as exc:
             raise CLIError(str(exc)) from exc
-        if not spec.exists():
-            raise CLIError(f"service {spec.name!r} is not part of this build yet ({spec.target})")
         target = spec.target
     cls = load_service_class(target)
     return run_service(cls, settings, name=args.service)
@@ -119,11 +117,9 @@ def _selected(names: str | None) -> list[str]:
                 spec = registry.get(n.strip())
             except registry.UnknownService as exc:
                 raise CLIError(str(exc)) from exc
-            if not spec.exists():
-                raise CLIError(f"service {spec.name!r} is not part of this build yet")
             out.append(spec.name)
         return out
-    return [s.name for s in registry.available()]
+    return [s.name for s in registry.SERVICES]
 
 
 def cmd_up(args: argparse.Namespace) -> int:

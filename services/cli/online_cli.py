@@ -75,14 +75,10 @@ def _mission_for(start: tuple[float, float, float], goal: tuple[float, float], m
 def bench_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from services import registry
     from services.harness import Harness
     from shared.bus.messages import MotorState
 
     five = ["motor-bridge", "localiser", "reconstructor", "classifier", "controller"]
-    missing = [n for n in five if not registry.get(n).exists()]
-    if missing:
-        raise CLIError(f"services not in this build yet: {', '.join(missing)}")
     start = (2.0, 10.0, 0.0)  # cross map, west arm, heading east
     env = {
         "HUMANAV_MOTOR__DRIVER": "sim",
@@ -126,7 +122,6 @@ def bench_faults(args: argparse.Namespace) -> int:
     import tempfile
     from pathlib import Path
 
-    from services import registry
     from services.harness import Harness
     from services.launcher import LaunchError
     from services.reliability import EXPECTED_EFFECT, FAULTS, FIVE, MissionRun, ReliabilityError, fault_summary
@@ -140,9 +135,6 @@ def bench_faults(args: argparse.Namespace) -> int:
     for f in faults:
         if f not in FAULTS:
             raise CLIError(f"unknown fault {f!r}; choose from {', '.join(FAULTS)}")
-    missing = [n for n in FIVE if not registry.get(n).exists()]
-    if missing:
-        raise CLIError(f"services not in this build yet: {', '.join(missing)}")
     say = (lambda m: print(f"faults: {m}", file=sys.stderr, flush=True)) if not args.json else (lambda m: None)
     router: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="humanav-faults-") as tmp:

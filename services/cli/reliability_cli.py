@@ -77,24 +77,14 @@ def _api_env(tmp: Path) -> tuple[dict[str, str], int, str]:
              "HUMANAV_API__POSE_MAX_AGE_S": "0"}, port, token)  # fmt: skip
 
 
-def _check_services(names: list[str]) -> None:
-    from services import registry
-
-    missing = [n for n in names if not registry.get(n).exists()]
-    if missing:
-        raise CLIError(f"services not in this build yet: {', '.join(missing)}")
-
-
 # ---------------------------------------------------------------------- fuzz
 def run_fuzz(*, payloads: int, rate: float, seed: int = 0, with_api: bool = True, timeout: float = 120.0,
              log_dir: Path | None = None, say: Any = None) -> dict[str, Any]:  # fmt: skip
     """The fuzz run (used by the bench and tests/faults/test_fuzz.py)."""
-    from services import registry
     from services.harness import Harness
     from services.reliability import FIVE, Fuzzer, MissionRun, StatusBoard, count_rejections, make_plan
 
     say = say or (lambda m: None)
-    with_api = with_api and registry.get("api").exists()
     services = list(FIVE) + (["api"] if with_api else [])
     with tempfile.TemporaryDirectory(prefix="humanav-fuzz-") as tmp_s:
         tmp = Path(tmp_s)
@@ -164,7 +154,6 @@ def bench_fuzz(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
     from services.reliability import FIVE, ReliabilityError
 
-    _check_services(list(FIVE))
     if args.payloads < 1:
         raise CLIError("--payloads must be at least 1")
     try:
@@ -187,13 +176,12 @@ def run_soak(*, seconds: float, log_dir: Path | None = None, say: Any = None, sa
     plus one live event stream, one classify query per second and a trickle of malformed payloads."""
     import httpx
 
-    from services import registry
     from services.harness import Harness
     from services.reliability import FIVE, Fuzzer, RssSampler, StatusBoard, make_plan, straight_mission
     from shared.bus.messages import ClassifyRequest, MotorState, encode
 
     say = say or (lambda m: None)
-    with_api = registry.get("api").exists()
+    with_api = True
     services = list(FIVE) + (["api"] if with_api else [])
     env = {"HUMANAV_LOG_LEVEL": "WARNING", "HUMANAV_MOTOR__DRIVER": "sim", "HUMANAV_MAPS__ACTIVE": "cross",
            "HUMANAV_LOCALISER__INITIAL_POSE": "[0.0, 0.0, 0.0]", "HUMANAV_CONTROLLER__TRIGGER": "pose"}  # fmt: skip
@@ -297,7 +285,6 @@ def bench_soak(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
     from services.reliability import FIVE
 
-    _check_services(list(FIVE))
     if args.minutes < 3:
         raise CLIError("--minutes must be at least 3 (minute 2 is compared with the last minute)")
     try:
@@ -361,7 +348,6 @@ def run_load(*, clients: int, seconds: float, destination_every: int, log_dir: P
 def bench_load(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
 
-    _check_services(["api"])
     if args.clients < 1 or args.seconds <= 0:
         raise CLIError("--clients must be ≥ 1 and --seconds > 0")
     try:
@@ -378,7 +364,6 @@ def bench_datasafety(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
     from services.reliability import ReliabilityError, api_kill_trials, build_kill_trials, summarise_datasafety
 
-    _check_services(["api"])
     if args.trials < 1:
         raise CLIError("--trials must be at least 1")
     say = _say(args, "datasafety")

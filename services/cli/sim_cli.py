@@ -287,7 +287,6 @@ def _run_env(spec: RunSpec, settings: Any) -> dict[str, str]:
 
 def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run in one slot: (re)start the per-run services, send the destination, record until done."""
-    from services import registry
     from services.launcher import LaunchError
     from shared.sim.metrics import run_metrics
     from shared.sim.scenario import resolve_point
@@ -295,11 +294,8 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     settings, fmap = ctx["settings"], ctx["maps"][spec.map]
     notes: list[str] = []
     env = _run_env(spec, settings)
-    per_run = [n for n in SERVICES_PER_RUN if registry.get(n).exists()]
-    per_slot = [n for n in SERVICES_PER_SLOT if registry.get(n).exists()]
-    missing = [n for n in (*SERVICES_PER_RUN, *SERVICES_PER_SLOT) if n not in per_run + per_slot]
-    if missing:
-        notes.append(f"services not available: {', '.join(missing)}")
+    per_run = list(SERVICES_PER_RUN)
+    per_slot = list(SERVICES_PER_SLOT)
     for n in ("motor-bridge", "localiser"):
         slot.stack.stop(n)
     starting = list(per_run)
@@ -469,7 +465,6 @@ def _run_in_process(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[st
 def _run_stack(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[str, Any]) -> Results | None:
     """Every run through the real stack: one router (and the API), ``--parallel`` robot slots
     taking runs from a queue. None if the stack did not start (the reason is said)."""
-    from services import registry
     from services.launcher import LaunchError, Stack, free_port
 
     out = ctx["out"]
@@ -486,7 +481,7 @@ def _run_stack(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[str, An
     try:
         main.start_router()
         main.wait_alive(["router"], timeout=30)
-        if registry.get("api").exists() and not args.no_api:
+        if not args.no_api:
             import shutil
 
             shutil.rmtree(out / "api-data", ignore_errors=True)  # a fresh registry: the bundled maps as shipped now
@@ -502,15 +497,13 @@ def _run_stack(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[str, An
             slot.preferred = ctrls[i % len(ctrls)]
             slot.open()
             slots.append(slot)
-            if registry.get("classifier").exists():
-                slot.stack.start_service("classifier")
-        if registry.get("classifier").exists():
-            for slot in slots:
-                try:
-                    slot.stack.wait_alive(["classifier"], timeout=90)
-                except LaunchError as exc:
-                    ctx.setdefault("global_notes", []).append(f"{slot.robot_id}: classifier not running: {str(exc)[-300:]}")
-                    _say(args, f"demo: warning: classifier not running for {slot.robot_id}: {str(exc)[-300:]}")
+            slot.stack.start_service("classifier")
+        for slot in slots:
+            try:
+                slot.stack.wait_alive(["classifier"], timeout=90)
+            except LaunchError as exc:
+                ctx.setdefault("global_notes", []).append(f"{slot.robot_id}: classifier not running: {str(exc)[-300:]}")
+                _say(args, f"demo: warning: classifier not running for {slot.robot_id}: {str(exc)[-300:]}")
         if ctx.get("api_port"):
             main.wait_alive(["api"], timeout=90)
         _say(args, f"demo: {len(specs)} runs in {n_slots} slot(s); stack up after {time.monotonic() - t0:.1f} s")

@@ -113,11 +113,8 @@ def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, br
 def test_bundled_maps_come_with_their_shipped_bmaps_active(client):
     from shared.bmap.behavioural_map import default_bmap_path
 
-    if not default_bmap_path("cross").is_file():
-        pytest.skip("models/bmaps/cross.npz is not shipped in this checkout")
     for name in ("cross", "povo2Atrium"):
-        if not default_bmap_path(name).is_file():
-            continue
+        assert default_bmap_path(name).is_file(), f"models/bmaps/{name}.npz is not shipped"
         info = client.get(f"/maps/{name}/behavioural-maps/active").json()
         assert info["id"] == f"bmap-{name}-shipped" and info["active"] and info["matches_map"]
         assert info["summary"]["shipped"] is True
@@ -143,8 +140,7 @@ def test_new_walls_make_the_bmap_stale(client):
                    headers=AUTH)
     assert r.status_code == 200, r.text
     rec = client.app.state.ctx.store.get_map("cross")
-    if rec.active_bmap_id is None:
-        pytest.skip("no active behavioural map on cross (nothing shipped)")
+    assert rec.active_bmap_id is not None, "the shipped behavioural map of cross is active"
     assert client.get("/maps/cross/behavioural-maps/active").json()["matches_map"] is False
     client.app.state.ctx.bridge.states.update("walker1", Pose(seq=1, x_m=2.0, y_m=10.0, theta_rad=0.0))
     r = client.post("/robots/walker1/destination", json={"place": "east"}, headers=AUTH)

@@ -1,14 +1,12 @@
 """The compose topology as plain processes: the router from the same json5 file compose
-mounts (passwords generated in tmp_path), every service container whose module exists
-started with its compose command and environment, its compose healthcheck run for real.
-Services not implemented yet are skipped with the reason."""
+mounts (passwords generated in tmp_path), every service container started with its compose
+command and environment, its compose healthcheck run for real. A container that cannot start
+(e.g. ``No module named shared…``) fails the test."""
 
 from __future__ import annotations
 
-import importlib
 import json
 import re
-import time
 import subprocess
 import sys
 import textwrap
@@ -20,12 +18,13 @@ import pytest
 import yaml
 
 from services import registry
-from services.launcher import LaunchError, free_port
+from services.launcher import free_port
 from services.compose import PUBLISHES
 from shared.bus.session import topic_of
 from shared.bus.keys import Keys
 from shared.bus.messages import MotorState, ServiceStatus
 from shared.settings import REPO_ROOT
+from tests.factories import wait_until
 
 from .conftest import SecureRouter, router_config_copy, start_secure_router
 
@@ -91,13 +90,7 @@ class Topology:
         cmd = COMPOSE["services"][name]["command"]
         assert cmd[:2] == ["run", name]
         self.router.stack.start_service(name, extra_env=self.env(name), args=cmd[2:])
-        try:
-            self.router.wait_alive([name], timeout=timeout)
-        except LaunchError as exc:
-            missing = re.search(r"No module named '((?:shared|services)\.[\w.]+)'", str(exc))
-            if missing:  # a colleague's module it needs has not landed in this checkout yet
-                pytest.skip(f"{name}: needs {missing.group(1)}, not in the code base yet")
-            raise
+        self.router.wait_alive([name], timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -121,19 +114,11 @@ def test_motor_bridge_defaults_to_the_sim_driver(topology: Topology):
 @pytest.mark.parametrize("name", [s.name for s in registry.SERVICES])
 def test_compose_service_starts_and_passes_its_healthcheck(topology: Topology, name: str):
     """Services stay up after their test, so later ones run inside a growing topology."""
-    spec = registry.get(name)
-    if not spec.exists():
-        pytest.skip(f"{name}: module {spec.module} not in the code base yet")
-    try:
-        importlib.import_module(spec.module)
-    except ModuleNotFoundError as exc:
-        pytest.skip(f"{name}: not fully landed yet ({exc})")
     if name == "classifier":
         from shared.settings import get_settings
 
         model = get_settings().classifier.model
-        if not (REPO_ROOT / "models" / model).is_dir() and not Path(model).is_dir():
-            pytest.skip(f"classifier: no trained model models/{model} in the checkout yet (the image copies models/)")
+        assert (REPO_ROOT / "models" / model).is_dir() or Path(model).is_dir(), f"no trained model models/{model} (the image copies models/)"
     topology.start(name)
     child = topology.router.stack.children[name]
     assert child.alive(), child.log_tail()
@@ -144,9 +129,7 @@ def test_compose_service_starts_and_passes_its_healthcheck(topology: Topology, n
     with topology.router.session("ops") as ops:
         got: list[ServiceStatus] = []
         ops.subscribe(ops.keys.status(name), ServiceStatus, got.append)
-        deadline = time.monotonic() + 10
-        while not got and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: got, timeout=10)
     assert got, f"no status from {name}"
     keys = Keys("ROBOT")
     allowed = {topic_of(getattr(keys, a)) for a in PUBLISHES.get(name, ())} | {f"heartbeat/{name}", f"status/{name}"}
@@ -187,8 +170,6 @@ register_driver("hardware", FakeWalkerDriver)
 
 
 def test_hardware_override_plugs_a_registered_driver(tmp_path: Path):
-    if not registry.get("motor-bridge").exists():
-        pytest.skip("motor bridge not in the code base")
     plugins = tmp_path / "plugins"
     plugins.mkdir()
     (plugins / "walker_driver.py").write_text(textwrap.dedent(PLUGIN))
@@ -211,9 +192,7 @@ def test_hardware_override_plugs_a_registered_driver(tmp_path: Path):
             router.wait_alive(["motor-bridge"])
             got: list[MotorState] = []
             ops.subscribe(ops.keys.motor_state, MotorState, got.append)
-            deadline = time.monotonic() + 10
-            while not got and time.monotonic() < deadline:
-                time.sleep(0.05)
+            wait_until(lambda: got, timeout=10)
         assert got and got[-1].driver == "fake-walker"
         out = run_healthcheck(base, env, dotenv)
         assert out.returncode == 0, out.stdout + out.stderr

@@ -9,9 +9,6 @@ import pytest
 from services import registry
 from services.reliability import StoreSnapshot, geojson_variant, verify_store
 
-if not registry.get("api").exists():  # pragma: no cover
-    pytest.skip("no api service in this build", allow_module_level=True)
-
 
 def _store_with_map(tmp_path):
     from services.api.store import Store

@@ -19,9 +19,6 @@ from services.reliability import FIVE, FaultResult, MissionRun, fault_summary
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-if not all(registry.get(n).exists() for n in FIVE):  # pragma: no cover - partial builds
-    pytest.skip("the five online services are not all in this build", allow_module_level=True)
-
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[MissionRun]:

@@ -136,8 +136,6 @@ def test_ten_thousand_malformed_payloads_during_a_mission(tmp_path) -> None:
     from services.cli.reliability_cli import run_fuzz
     from services.reliability import FIVE
 
-    if not all(registry.get(n).exists() for n in FIVE):
-        pytest.skip("the five online services are not all in this build")
     res = run_fuzz(payloads=10_000, rate=700.0, seed=1, log_dir=tmp_path / "logs")
     assert res["payloads"] >= 10_000
     assert res["crashes"] == 0, (res["crashed"], res["not_alive"])

@@ -45,8 +45,6 @@ def test_rss_sampler_samples_every_named_process() -> None:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_api_under_concurrent_status_and_destination_requests(tmp_path) -> None:
-    if not registry.get("api").exists():
-        pytest.skip("no api service in this build")
     from services.cli.reliability_cli import run_load
 
     res = run_load(clients=12, seconds=6.0, destination_every=5, log_dir=tmp_path / "logs")
