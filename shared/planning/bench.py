@@ -7,9 +7,8 @@ import time
 from typing import Any
 
 from shared.maps.model import FloorMap
-from shared.planning import prm as prm_mod
 from shared.planning.path_sets import generate_paths
-from shared.planning.prm import PRM
+from shared.planning.prm import PRM, clear_checker_cache
 
 
 def bench_paths(fmap: FloorMap, protocol: str, count: int, seed: int, rotations: tuple[int, ...] = (0,),
@@ -53,7 +52,7 @@ def bench_prm(fmap: FloorMap, seed: int = 0, repeat: int = 3) -> dict[str, Any]:
     best = float("inf")
     prm = None
     for _ in range(max(1, repeat)):
-        prm_mod._CHECKERS.clear()  # time the inflation too (prm.py has no public way to drop its checker cache)
+        clear_checker_cache()  # time the inflation too
         t = time.perf_counter()
         prm = PRM.build(fmap, seed=seed)
         best = min(best, time.perf_counter() - t)

@@ -107,6 +107,11 @@ _CHECKERS: dict[tuple[str, float], FreeSpaceChecker] = {}
 _APSP_MAX_NODES = 3000  # roadmaps up to this size precompute all-pairs shortest paths (≤ 100 MB)
 
 
+def clear_checker_cache() -> None:
+    """Forget the cached checkers (benchmarks that time the free-space inflation)."""
+    _CHECKERS.clear()
+
+
 def free_space_checker(fmap: FloorMap, clearance: float) -> FreeSpaceChecker:
     """Cached :class:`FreeSpaceChecker` of ``fmap`` shrunk by ``clearance`` metres."""
     key = (fmap.content_hash(), round(float(clearance), 9))
