@@ -14,6 +14,14 @@ REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO.parent / "shared"  # the read-only reference kit beside the repo
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """``integration`` (starts real processes) implies ``slow``: ``pytest -m "not slow"`` is the fast loop
+    even for an integration test whose module forgot the second marker."""
+    for item in items:
+        if item.get_closest_marker("integration") and not item.get_closest_marker("slow"):
+            item.add_marker(pytest.mark.slow)
+
+
 @pytest.fixture
 def harness(tmp_path: Path) -> Iterator[Harness]:
     """A fresh router (loopback, free port) and a client session; services via ``harness.start``."""

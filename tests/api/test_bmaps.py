@@ -23,6 +23,7 @@ def wait_job(client, map_id, job_id, pred, timeout=30.0):
         time.sleep(0.05)
 
 
+@pytest.mark.slow  # a build job process
 def test_build_job_runs_in_a_process_reports_progress_and_activates(client):
     r = client.post("/maps/cross/behavioural-maps", json={"seed": 15}, headers=AUTH)  # ~1.5 s build
     assert r.status_code == 202, r.text
@@ -46,6 +47,7 @@ def test_build_job_runs_in_a_process_reports_progress_and_activates(client):
     assert client.app.state.ctx.store.check() == []
 
 
+@pytest.mark.slow  # a build job process
 def test_cancel_terminates_the_build_process(client):
     active_before = client.get("/maps/cross").json()["active_bmap_id"]
     job = client.post("/maps/cross/behavioural-maps", json={"seed": 600}, headers=AUTH).json()  # 60 s
@@ -66,6 +68,7 @@ def test_cancel_terminates_the_build_process(client):
     assert not (client.app.state.ctx.store.root / "bmaps" / job["id"]).exists(), "partial files are removed"
 
 
+@pytest.mark.slow  # a build job process
 def test_failed_build_reports_the_error(client):
     ctx = client.app.state.ctx
     job = ctx.jobs.start("povo2Atrium", {}, target="tests.api.fakes:failing_target")
@@ -84,6 +87,7 @@ def test_bad_build_requests(client):
     assert client.get("/maps/cross/behavioural-maps/bmap-none").status_code == 404
 
 
+@pytest.mark.slow  # a build job process
 def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, bridge):
     """The default target: shared.bmap.behavioural_map.build_behavioural_map in a worker process (~10 s)."""
     from fastapi.testclient import TestClient

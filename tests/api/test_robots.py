@@ -121,6 +121,7 @@ def test_cancel_without_mission_is_409(client):
 
 # ---------------------------------------------------------------------- through real processes
 @pytest.mark.integration
+@pytest.mark.slow
 def test_real_bus_bridge_status_and_rejects_foreign_robot_ids(harness, tmp_path):
     """The api process sees pose/diag on the bus; a sample whose robot_id differs from its key is dropped."""
     import httpx

@@ -134,6 +134,7 @@ def _collect_raw(bus, key: str) -> list[bytes]:
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRouter):
     for user, pw in ((None, None), ("controller", "wrong"), ("nobody", "x"), ("controller", secure_router.passwords["classifier"])):
         with pytest.raises(BusError), secure_router.session(user, pw):
@@ -143,6 +144,7 @@ def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRou
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "topic,owner,intruder",
     [("steering", "controller", "classifier"), ("odometry", "motor-bridge", "controller"),
@@ -163,6 +165,7 @@ def test_only_the_owner_may_put(secure_router: SecureRouter, topic: str, owner: 
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_a_service_cannot_declare_another_services_liveliness(secure_router: SecureRouter):
     k = secure_router.keys
     with secure_router.session("ops") as ops, secure_router.session("classifier") as cls:
@@ -177,6 +180,7 @@ def test_a_service_cannot_declare_another_services_liveliness(secure_router: Sec
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_motor_bridge_accepts_steering_from_controller_only(secure_router: SecureRouter):
     r = secure_router
     r.stack.start_service(
@@ -234,6 +238,7 @@ def test_motor_bridge_accepts_steering_from_controller_only(secure_router: Secur
 
 # ---------------------------------------------------------------------- mTLS variant
 @pytest.mark.integration
+@pytest.mark.slow
 def test_mtls_router_admits_by_certificate_and_applies_the_acl(tmp_path: Path):
     if shutil.which("openssl") is None or shutil.which("bash") is None:
         pytest.skip("openssl/bash not available to run deploy/certs/gen-certs.sh")
@@ -289,6 +294,7 @@ def test_mtls_router_admits_by_certificate_and_applies_the_acl(tmp_path: Path):
 
 # ---------------------------------------------------------------------- router to router
 @pytest.mark.integration
+@pytest.mark.slow
 def test_router_to_router_peer_reads_but_cannot_steer(secure_router: SecureRouter, tmp_path: Path):
     """deploy/README.md §5: an off-board router logs in to the walker's router as ``ops``."""
     import json

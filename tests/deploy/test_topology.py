@@ -28,7 +28,7 @@ from tests.factories import wait_until
 
 from .conftest import SecureRouter, router_config_copy, start_secure_router
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 COMPOSE = yaml.safe_load((REPO_ROOT / "compose.yaml").read_text())
 HARDWARE = yaml.safe_load((REPO_ROOT / "deploy" / "compose.hardware.yaml").read_text())

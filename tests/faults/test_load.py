@@ -25,6 +25,7 @@ def test_rss_growth_compares_minute_two_with_the_last_minute() -> None:
     assert rss_growth([])["growth_pct"] is None
 
 
+@pytest.mark.slow  # starts processes
 def test_rss_sampler_samples_every_named_process() -> None:
     p = subprocess.Popen([sys.executable, "-c", "import time; x = bytearray(30_000_000); time.sleep(30)"])
     try:

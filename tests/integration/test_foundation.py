@@ -13,7 +13,7 @@ import pytest
 from shared.bus.session import config_endpoints, is_loopback_endpoint, make_config
 from shared.bus.messages import SimEvent
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 ECHO = "tests.helpers:Echo"
 

@@ -76,6 +76,7 @@ def test_show_png_with_route(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert main(["bmap", "show", CROSS, "--png", str(png), "--route", "1,10"]) == 2
 
 
+@pytest.mark.slow  # ≈ 30 s: two behavioural-map builds
 def test_build_and_bench_on_a_small_map(room_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "room.npz"
     assert main(["bmap", "build", "--map", str(room_file), "--model", "default", "--out", str(out), "--json"]) == 0

@@ -21,7 +21,7 @@ from shared.bus.messages import (
 from tests.factories import Feeder
 from tests.factories import corridor_mission as straight_mission
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 def start(h, **env):

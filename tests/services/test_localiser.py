@@ -49,6 +49,7 @@ def test_ekf_accuracy_in_sim_povo2atrium(profile, known_start):
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_localiser_process_accuracy_with_sim_driver(harness):
     scenario = {"map": "povo2Atrium", "start": [-4.0, 1.1, 0.0], "goal": "east_bay", "profile": "diligent"}
     env = {"HUMANAV_MAPS__ACTIVE": "povo2Atrium", "HUMANAV_MOTOR__DRIVER": "sim",

@@ -11,7 +11,7 @@ from shared.bus.messages import MotorState, SteeringCommand, encode
 from tests.factories import Feeder
 from tests.factories import corridor_mission as straight_mission
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 NO_HB = {"HUMANAV_MOTOR__DRIVER": "null", "HUMANAV_MOTOR__REQUIRE_CONTROLLER_HEARTBEAT": "false"}
 

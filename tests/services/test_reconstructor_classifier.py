@@ -17,7 +17,7 @@ from shared.bus.messages import (
 )
 from tests.factories import corridor_mission as straight_mission
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 def arc_poses(radius, length=6.0, v=0.6, hz=20.0, x0=2.0, y0=2.0):

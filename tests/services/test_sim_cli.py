@@ -50,6 +50,7 @@ def test_unknown_profile_or_controller_is_refused():
         _plan_specs(args(controllers="pid"), s)
 
 
+@pytest.mark.slow
 def test_in_process_demo_guides_the_deviating_person_and_leaves_the_diligent_alone(tmp_path):
     import json
     import subprocess

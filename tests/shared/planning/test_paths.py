@@ -88,6 +88,7 @@ def test_meta_records_config_seed_and_map_hash(cross_set: PathSet, tmp_path) -> 
     assert _same(back, cross_set)
 
 
+@pytest.mark.slow  # a process pool
 def test_same_seed_same_paths_any_worker_count() -> None:
     fmap = cross_map()
     a = generate_random_paths(fmap, 32, seed=11, workers=1)
