@@ -110,5 +110,23 @@ def wait_until(pred: Any, timeout: float = 5.0, period: float = 0.01) -> bool:
         time.sleep(period)
 
 
+def wait_subscribed(h: Any, *keys: str, timeout: float = 10.0) -> None:
+    """Wait until the harness's session knows a subscriber of every key (a started service's subscription
+    has reached it, so a message published now is delivered). Keys the harness itself subscribes to match
+    at once: use this for keys only a service subscribes to."""
+    for key in keys:
+        probe = h.bus.session.declare_publisher(key)
+        try:
+            assert wait_until(lambda p=probe: p.matching_status.matching, timeout), f"no subscriber of {key} within {timeout} s"
+        finally:
+            probe.undeclare()
+
+
+def steps_after(coll: Any, first: Any, steps: int, pred: Any = None, timeout: float = 10.0) -> Any:
+    """The first message of a harness collector whose ``seq`` is at least ``steps`` past ``first``'s (and that
+    matches ``pred``): the publisher has stepped that often since ``first``, however loaded the machine is."""
+    return coll.wait_for(lambda m: m.seq >= first.seq + steps and (pred is None or pred(m)), timeout=timeout)
+
+
 __all__ = ["KIT", "KIT_MAPS", "KIT_PEDESTRIANS", "REPO", "FakeModel", "Feeder", "Path", "corridor_mission", "sq",
-           "straight_path", "wait_until"]
+           "steps_after", "straight_path", "wait_subscribed", "wait_until"]

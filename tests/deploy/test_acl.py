@@ -24,6 +24,7 @@ from shared.bus.session import BusError
 from shared.bus.keys import Keys
 from shared.bus.messages import MotorState, ServiceStatus, SteeringCommand, encode
 from shared.settings import REPO_ROOT
+from tests.factories import wait_until
 
 from .conftest import ROBOT, SecureRouter, router_config_copy
 
@@ -170,9 +171,7 @@ def test_a_service_cannot_declare_another_services_liveliness(secure_router: Sec
     k = secure_router.keys
     with secure_router.session("ops") as ops, secure_router.session("classifier") as cls:
         tokens = [cls.session.liveliness().declare_token(k.alive(n)) for n in ("controller", "classifier")]
-        deadline = time.monotonic() + 5
-        while k.alive("classifier") not in ops.alive(timeout=0.3) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: k.alive("classifier") in ops.alive(timeout=0.3), timeout=5)
         alive = ops.alive(timeout=0.5)
         del tokens
     assert k.alive("classifier") in alive
@@ -326,7 +325,8 @@ def test_router_to_router_peer_reads_but_cannot_steer(secure_router: SecureRoute
                 ctl.session.put(key, b"ctl")
                 time.sleep(0.1)
             monitor.put(key, b"from-server")
-            time.sleep(0.5)
+            # a message that must never arrive: wait (bounded) for it, failing as soon as it does
+            assert not wait_until(lambda: b"from-server" in at_walker, timeout=1.0)
         monitor.close()
     finally:
         server.close()

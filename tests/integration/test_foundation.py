@@ -12,6 +12,7 @@ import pytest
 
 from shared.bus.session import config_endpoints, is_loopback_endpoint, make_config
 from shared.bus.messages import SimEvent
+from tests.factories import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -25,7 +26,12 @@ def _ps_env(h):
 def test_typed_messages_through_router_and_garbage_is_counted(harness):
     harness.start("echo", target=ECHO)
     echoed = harness.collect(harness.keys.sim_event + "/echo", SimEvent)
-    time.sleep(0.3)
+
+    def probe_came_back() -> bool:  # the round trip harness → echo → harness is up (the probe is resent until)
+        harness.publish(harness.keys.sim_event, SimEvent(kind="start", detail="probe"))
+        return any(m.detail == "probe" for m in echoed.messages)
+
+    assert wait_until(probe_came_back, timeout=10, period=0.05)
     harness.publish(harness.keys.sim_event, SimEvent(kind="start", detail="one"))
     assert echoed.wait_for(lambda m: m.detail == "one", timeout=5).kind == "start"
     # garbage and wrong-shape payloads are counted and dropped, the subscriber keeps working

@@ -18,7 +18,7 @@ from shared.bus.messages import (
     WheelState,
 )
 
-from tests.factories import Feeder
+from tests.factories import Feeder, steps_after, wait_subscribed
 from tests.factories import corridor_mission as straight_mission
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -29,8 +29,15 @@ def start(h, **env):
     h.start("controller", env={**base, **env})
     cmds = h.collect(h.keys.steering, SteeringCommand)
     diags = h.collect(h.keys.controller_diag, ControllerDiagnostics)
-    time.sleep(0.3)
+    cmds.wait_for(timeout=5)  # idle commands (5 Hz) reach the collectors
+    diags.wait_for(timeout=5)
+    wait_subscribed(h, h.keys.mission, h.keys.mission_cancel, h.keys.obstacles, h.keys.pose, h.keys.wheels, h.keys.confidence)
     return cmds, diags
+
+
+def steps(seconds):
+    """Controller steps in ``seconds`` of feeding: it steps on every pose, and the Feeder sends 50 a second."""
+    return int(round(50 * seconds))
 
 
 def settle(coll, pred, timeout=5.0):
@@ -45,8 +52,7 @@ def test_idle_without_mission_then_compliant_walking_gets_near_zero_torque(harne
         assert c.mode == "idle" and c.torque_left_nm == 0.0
         harness.publish(harness.keys.mission, straight_mission())
         d = settle(diags, lambda m: m.mode == "guiding")
-        time.sleep(0.3)
-        d = settle(diags, lambda m: m.mode == "guiding")
+        d = steps_after(diags, d, steps(0.3), lambda m: m.mode == "guiding")
         assert d.ref_class == "straight" and abs(d.lambda_ - 0.03) < 1e-6
         assert abs(d.torque_left_nm) < 0.2 and abs(d.torque_right_nm) < 0.2
 
@@ -55,14 +61,14 @@ def test_unlike_reference_gets_torque_towards_it(harness):
     cmds, diags = start(harness)
     harness.publish(harness.keys.mission, straight_mission())
     with Feeder(harness, theta=-0.5, p_straight=0.1):  # heading right of the reference, unconfident
-        time.sleep(0.3)
         d = settle(diags, lambda m: m.mode == "guiding")
+        d = steps_after(diags, d, steps(0.3), lambda m: m.mode == "guiding")
         assert d.lambda_ > 0.85
         assert d.torque_left_nm > 2.0 and d.torque_right_nm > 2.0  # turn left, towards θ* = 0
     # the same error with a confident classifier is corrected more gently
     with Feeder(harness, theta=-0.5, p_straight=0.95):
-        time.sleep(0.3)
         d2 = settle(diags, lambda m: m.mode == "guiding" and m.lambda_ < 0.1)
+        d2 = steps_after(diags, d2, steps(0.3), lambda m: m.mode == "guiding" and m.lambda_ < 0.1)
         assert 0 < d2.torque_left_nm < d.torque_left_nm
 
 
@@ -77,8 +83,8 @@ def test_epsilon_sums_the_accepted_modes_matching_the_walkers_heading(harness, a
     cmds, diags = start(harness, HUMANAV_CONTROLLER__ACCEPT_MODES=accept_modes)
     harness.publish(harness.keys.mission, straight_mission(accepted=(("straight", 0.0), ("left", left_heading))))
     with Feeder(harness, theta=0.0, p_straight=0.2):  # p_left = p_right = 0.4
-        time.sleep(0.3)
         d = settle(diags, lambda m: m.mode == "guiding")
+        d = steps_after(diags, d, steps(0.3), lambda m: m.mode == "guiding")
         assert abs(d.lambda_ - want_lambda) < 1e-6, (accept_modes, left_heading, d.lambda_, d.epsilon)
 
 
@@ -100,8 +106,8 @@ def test_no_disengagement_inside_a_danger_zone(harness):
     ring = [[0.0, 0.0], [10.0, 0.0], [10.0, 5.0], [0.0, 5.0], [0.0, 0.0]]
     harness.publish(harness.keys.mission, straight_mission(danger=[ring]))
     with Feeder(harness, theta=-0.5, p_straight=0.1, effort=-5.0):
-        time.sleep(1.5)  # far longer than opposition_time_s
         d = settle(diags, lambda m: True)
+        d = steps_after(diags, d, steps(1.5))  # far longer than opposition_time_s
         assert d.in_danger_zone and d.mode == "guiding"
         assert all(m.mode != "disengaged" for m in diags.messages)
 
@@ -112,7 +118,7 @@ def test_no_confidence_is_degraded_with_zero_torque(harness):
     with Feeder(harness, theta=-0.5, conf=False):
         d = settle(diags, lambda m: m.mode == "degraded" and "confidence" in m.reason, timeout=3)
         assert d.torque_left_nm == 0.0 and d.torque_right_nm == 0.0
-        time.sleep(0.5)
+        steps_after(diags, d, steps(0.5))
         assert all(m.mode != "guiding" for m in diags.messages)
 
 
@@ -120,16 +126,14 @@ def test_goal_change_has_no_torque_jump_and_cancel_goes_idle(harness):
     cmds, diags = start(harness, HUMANAV_CONTROLLER__GOAL_BLEND_S="1.0")
     harness.publish(harness.keys.mission, straight_mission("m1"))
     with Feeder(harness, theta=-0.5, p_straight=0.1):
-        settle(diags, lambda m: m.mode == "guiding" and m.mission_id == "m1")
-        time.sleep(0.3)
-        before = settle(cmds, lambda m: m.mission_id == "m1").torque_left_nm
+        g = settle(diags, lambda m: m.mode == "guiding" and m.mission_id == "m1")
+        before = steps_after(cmds, g, steps(0.3), lambda m: m.mission_id == "m1").torque_left_nm
         m2 = straight_mission("m2")
         cells = [c.model_copy(update={"theta_rad": -0.5}) for c in m2.cells]  # new reference = current heading
         harness.publish(harness.keys.mission, m2.model_copy(update={"cells": cells}))
         first = settle(cmds, lambda m: m.mission_id == "m2")
         assert abs(first.torque_left_nm - before) < 0.5 * abs(before) + 0.1  # blended, no jump
-        time.sleep(1.3)
-        after = settle(cmds, lambda m: m.mission_id == "m2")
+        after = steps_after(cmds, first, steps(1.3), lambda m: m.mission_id == "m2")
         assert abs(after.torque_left_nm) < 0.5 * abs(before)
         harness.publish(harness.keys.mission_cancel, MissionCancel(mission_id="m2"))
         settle(cmds, lambda m: m.mode == "idle" and m.mission_id is None)

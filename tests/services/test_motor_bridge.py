@@ -8,12 +8,18 @@ import msgpack
 import pytest
 
 from shared.bus.messages import MotorState, SteeringCommand, encode
-from tests.factories import Feeder
+from tests.factories import Feeder, wait_subscribed, wait_until
 from tests.factories import corridor_mission as straight_mission
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 NO_HB = {"HUMANAV_MOTOR__DRIVER": "null", "HUMANAV_MOTOR__REQUIRE_CONTROLLER_HEARTBEAT": "false"}
+
+
+def ready(h, states):
+    """Motor states reach the collector and the bridge's steering subscription reaches the harness."""
+    states.wait_for(timeout=5)
+    wait_subscribed(h, h.keys.steering)
 
 
 class Commander:
@@ -30,7 +36,7 @@ def test_accepts_saturates_and_times_out(harness):
     harness.start("motor-bridge", env=NO_HB)
     states = harness.collect(harness.keys.motor_state, MotorState)
     c = Commander(harness)
-    time.sleep(0.3)
+    ready(harness, states)
     for _ in range(10):
         c.send(3.0, 15.0)  # 15 N·m is accepted but saturated to the 8 N·m limit
         time.sleep(0.02)
@@ -54,7 +60,7 @@ def test_bad_commands_are_rejected_and_never_applied(harness, make, reason):
     harness.start("motor-bridge", env=NO_HB)
     states = harness.collect(harness.keys.motor_state, MotorState)
     c = Commander(harness)
-    time.sleep(0.3)
+    ready(harness, states)
     for _ in range(5):
         make(c)
         time.sleep(0.02)
@@ -68,7 +74,7 @@ def test_garbage_and_nan_payloads_are_counted(harness):
     harness.start("motor-bridge", env=NO_HB)
     states = harness.collect(harness.keys.motor_state, MotorState)
     good = msgpack.unpackb(encode(SteeringCommand(seq=1, torque_left_nm=1.0, torque_right_nm=1.0, mode="guiding")))
-    time.sleep(0.3)
+    ready(harness, states)
     for payload in [b"\xc1\xc1", msgpack.packb({**good, "torque_left_nm": math.nan}),
                     msgpack.packb({**good, "torque_left_nm": math.inf}), msgpack.packb([1, 2]), b"x" * 2_000_000]:  # fmt: skip
         harness.publish_raw(harness.keys.steering, payload)
@@ -81,7 +87,7 @@ def test_commands_without_a_live_controller_are_not_applied(harness):
     harness.start("motor-bridge", env={"HUMANAV_MOTOR__DRIVER": "null"})
     states = harness.collect(harness.keys.motor_state, MotorState)
     c = Commander(harness)
-    time.sleep(0.3)
+    ready(harness, states)
     for _ in range(20):
         c.send(2.0, 2.0)
         time.sleep(0.02)
@@ -103,8 +109,9 @@ def test_controller_fault_gives_zero_torque(harness, sig):
         first = states.wait_for(lambda m: m.applied_left_nm == 0.0 and m.state == "stale", timeout=2, since=n)
         elapsed = time.monotonic() - t0
         assert elapsed < 1.0
-        time.sleep(0.3)
-        after = states.messages[states.messages.index(first):]
+        i = states.messages.index(first)
+        wait_until(lambda: len(states.messages) - i > 10, timeout=5)
+        after = states.messages[i:]
         assert len(after) > 10 and all(m.applied_left_nm == 0.0 for m in after)
         if sig == signal.SIGSTOP:
             harness.stack.signal("controller", signal.SIGCONT)

@@ -16,6 +16,7 @@ from shared.bus.messages import (
     encode,
 )
 from tests.factories import corridor_mission as straight_mission
+from tests.factories import wait_subscribed
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -37,7 +38,7 @@ def arc_poses(radius, length=6.0, v=0.6, hz=20.0, x0=2.0, y0=2.0):
 def test_reconstructor_windows_and_reset_on_mission_and_jump(harness):
     harness.start("reconstructor")
     wins = harness.collect(harness.keys.window, PathWindow)
-    time.sleep(0.3)
+    wait_subscribed(harness, harness.keys.pose, harness.keys.mission)
     for i, (x, y, th) in enumerate(arc_poses(3.0)):
         harness.publish(harness.keys.pose, Pose(seq=i, x_m=x, y_m=y, theta_rad=th, odom_seq=i))
         time.sleep(0.005)
@@ -46,7 +47,6 @@ def test_reconstructor_windows_and_reset_on_mission_and_jump(harness):
     feats = np.array(w.features).reshape(5, 12)
     assert np.allclose(feats[2] ** 2 + feats[3] ** 2, 1.0, atol=1e-4)
     harness.publish(harness.keys.mission, straight_mission("new"))
-    time.sleep(0.2)
     st = harness.status("reconstructor", pred=lambda s: s.counters.get("resets.mission", 0) >= 1)
     assert st.counters["resets.mission"] == 1
     harness.publish(harness.keys.pose, Pose(seq=999, x_m=1.0, y_m=1.0, theta_rad=0.0))
@@ -57,7 +57,7 @@ def test_reconstructor_windows_and_reset_on_mission_and_jump(harness):
 def test_classifier_service_live_and_batch(harness):
     harness.start("reconstructor", "classifier")
     confs = harness.collect(harness.keys.confidence, Confidence)
-    time.sleep(0.3)
+    wait_subscribed(harness, harness.keys.pose)
     for i, (x, y, th) in enumerate(arc_poses(2.5, length=5.5)):
         harness.publish(harness.keys.pose, Pose(seq=i, x_m=x, y_m=y, theta_rad=th, odom_seq=i))
         time.sleep(0.005)
