@@ -454,10 +454,12 @@ def generated_files() -> dict[str, str]:
     return {
         "compose.yaml": render_compose(),
         "deploy/compose.hardware.yaml": render_yaml(
-            hardware_override(), GENERATED_HEADER + "\nReal motor driver: docker compose -f compose.yaml -f deploy/compose.hardware.yaml up -d"
+            hardware_override(),
+            GENERATED_HEADER + "\nReal motor driver: docker compose -f compose.yaml -f deploy/compose.hardware.yaml up -d",
         ),
         "deploy/compose.mtls.yaml": render_yaml(
-            mtls_override(), GENERATED_HEADER + "\nMutual TLS bus: docker compose -f compose.yaml -f deploy/compose.mtls.yaml up -d"
+            mtls_override(),
+            GENERATED_HEADER + "\nMutual TLS bus: docker compose -f compose.yaml -f deploy/compose.mtls.yaml up -d",
         ),
         "deploy/zenoh/router-secure.json5": render_json5(router_config(), GENERATED_HEADER + _ACL_NOTE),
         "deploy/zenoh/router-mtls.json5": render_json5(mtls_router_config(), GENERATED_HEADER + _MTLS_NOTE),

@@ -29,7 +29,8 @@ class ServiceSpec:
 
 
 SERVICES: tuple[ServiceSpec, ...] = (
-    ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge", "actuators: steering torque in, odometry and wheel state out",
+    ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge",
+                "actuators: steering torque in, odometry and wheel state out",
                 subscribes=(("steering", "SteeringCommand"), ("heartbeat:controller", "Heartbeat"))),
     ServiceSpec("localiser", "services.localiser:Localiser", "EKF: odometry + floor markers → pose",
                 subscribes=(("odometry", "Odometry"), ("markers", "MarkerObservation"))),
@@ -40,7 +41,8 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec("controller", "services.controller:Controller", "behavioural guidance law → steering torque",
                 subscribes=(("pose", "Pose"), ("wheels", "WheelState"), ("confidence", "Confidence"), ("mission", "Mission"),
                             ("mission_cancel", "MissionCancel"), ("obstacles", "DynamicObstacle"))),
-    ServiceSpec("api", "services.api.service:ApiService", "HTTP API and web page: destinations, maps, status", ports=("8000:8000",),
+    ServiceSpec("api", "services.api.service:ApiService", "HTTP API and web page: destinations, maps, status",
+                ports=("8000:8000",),
                 subscribes=(("pose", "Pose"), ("controller_diag", "ControllerDiagnostics"), ("motor_state", "MotorState"),
                             ("confidence", "Confidence"), ("status:*", "ServiceStatus"))),
 )  # fmt: skip

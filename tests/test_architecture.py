@@ -272,7 +272,7 @@ def test_cycle_finder_on_a_small_graph() -> None:
 
 def test_no_import_cycle() -> None:
     cycles = cycles_of(EDGES)
-    lines = [" → ".join(c) + "   (" + ", ".join(_where(a, b) for a, b in zip(c, c[1:])) + ")" for c in cycles]
+    lines = [" → ".join(c) + "   (" + ", ".join(_where(a, b) for a, b in zip(c, c[1:], strict=False)) + ")" for c in cycles]
     assert not cycles, "import cycles:\n" + "\n".join(lines)
 
 

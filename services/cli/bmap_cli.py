@@ -32,7 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "cluster each cell's windows into behaviour modes. Prints the coverage report.",
     )
     p.add_argument("--map", required=True, help="map file, or a bundled map name (cross, povo2Atrium)")
-    p.add_argument("--model", default=None, help="classifier name under models/ or a directory (default settings.classifier.model)")
+    p.add_argument("--model", default=None,
+                   help="classifier name under models/ or a directory (default settings.classifier.model)")
     p.add_argument("--out", required=True, help="output .npz (e.g. models/bmaps/<map>.npz)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None, help="processes for path generation (default: every core)")
@@ -217,7 +218,8 @@ def cmd_route(args: argparse.Namespace) -> int:
             raise CLIError("give --bmap FILE, or --map MAP to use the shipped behavioural map of a bundled map")
         path = default_bmap_path(args.map)
         if not path.is_file():
-            raise CLIError(f"no shipped behavioural map {path}; build one with `humanav bmap build --map {args.map} --out {path}`")
+            raise CLIError(f"no shipped behavioural map {path}; "
+                           f"build one with `humanav bmap build --map {args.map} --out {path}`")
     else:
         path = Path(args.bmap)
     bm = _load_bmap(path)

@@ -82,7 +82,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                          _progress_enabled(args), sys.stderr)
     if not args.json:
         a = res["accuracy"]
-        print(f"model {res['model']} on {res['paths']} fresh {res['map']} paths (seed {res['seed']}), labels {res['label_protocol']}:")
+        print(f"model {res['model']} on {res['paths']} fresh {res['map']} paths (seed {res['seed']}), "
+              f"labels {res['label_protocol']}:")
         print("  accuracy  " + "  ".join(f"{k} {v:.4f}" for k, v in a.items()))
         print("  rmse      " + "  ".join(f"{k} {v:.4f}" for k, v in res["rmse"].items()))
         print(f"  confusion (rows true L/R/S, cols predicted) {res['confusion']}")
@@ -147,7 +148,8 @@ def _cmd_bench_pedestrians(args: argparse.Namespace) -> int:
         for name, r in res["datasets"].items():
             rc, pc = r["raw_counts"], r["pred_counts"]
             print(f"| {name} | {r['windows']} | {r['scored']} | {r['agreement']:.3f} | "
-                  f"{rc['left']}/{rc['right']}/{rc['straight']}/{rc['ambiguous']} | {pc['left']}/{pc['right']}/{pc['straight']} |")
+                  f"{rc['left']}/{rc['right']}/{rc['straight']}/{rc['ambiguous']} | "
+                  f"{pc['left']}/{pc['right']}/{pc['straight']} |")
         o = res["overall"]
         print(f"| **all** | {o['windows']} | {o['scored']} | {o['agreement']:.3f} | | |")
     else:
@@ -161,11 +163,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--map", default="cross", help="map name or file (default: cross)")
     p.add_argument("--protocol", choices=("default", "paper"), default="default",
                    help="default: tuned (≈1 min); paper: Adam 1e-3, batch 64, 300+300 epochs, frozen encoder")
-    p.add_argument("--labels", choices=("geometric", "paper"), default=None, help="window label protocol (default: settings.windows.label_protocol)")
+    p.add_argument("--labels", choices=("geometric", "paper"), default=None,
+                   help="window label protocol (default: settings.windows.label_protocol)")
     p.add_argument("--out", required=True, help="output directory, e.g. models/NAME")
     p.add_argument("--seed", type=int, default=None, help="training seed (default settings.classifier.seed)")
     p.add_argument("--paths", type=int, default=None, help="cross paths to generate (default settings.classifier.train_paths)")
-    p.add_argument("--rotation", choices=("none", "random"), default=None, help="rotation augmentation (default settings.classifier.rotation)")
+    p.add_argument("--rotation", choices=("none", "random"), default=None,
+                   help="rotation augmentation (default settings.classifier.rotation)")
     p.add_argument("--epochs", type=int, default=None, help="override the Net1 (and, for --protocol paper, Net2) epoch count")
     p.add_argument("--workers", type=int, default=None, help="path-generation processes (default: all cores)")
     p.add_argument("--no-cache", action="store_true", help="regenerate paths and do not write data/cache/")
@@ -177,7 +181,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--map", default="cross")
     p.add_argument("--seed", type=int, default=1, help="test-set seed (eval namespace, disjoint from training seeds)")
     p.add_argument("--paths", type=int, default=600)
-    p.add_argument("--labels", choices=("geometric", "paper"), default=None, help="label protocol to score (default: the model's)")
+    p.add_argument("--labels", choices=("geometric", "paper"), default=None,
+                   help="label protocol to score (default: the model's)")
     p.add_argument("--rotation", choices=("none", "random"), default="none", help="rotate every test path by a random angle")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--json", action="store_true")

@@ -10,7 +10,8 @@ from services.cli import CLIError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compose", help="generate compose.yaml (and the deploy/ overrides, router configs) from the service registry")
+    p = sub.add_parser("compose",
+                       help="generate compose.yaml (and the deploy/ overrides, router configs) from the service registry")
     p.add_argument("--check", action="store_true", help="exit 1 if a committed file differs from the generated one")
     p.add_argument("--out", default=None, help="write only the compose file, to this path ('-' = stdout)")
     p.set_defaults(func=cmd_compose)

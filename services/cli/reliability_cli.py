@@ -152,7 +152,7 @@ def run_fuzz(*, payloads: int, rate: float, seed: int = 0, with_api: bool = True
 
 def bench_fuzz(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
-    from services.reliability import FIVE, ReliabilityError
+    from services.reliability import ReliabilityError
 
     if args.payloads < 1:
         raise CLIError("--payloads must be at least 1")
@@ -283,7 +283,6 @@ def run_soak(*, seconds: float, log_dir: Path | None = None, say: Any = None, sa
 
 def bench_soak(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
-    from services.reliability import FIVE
 
     if args.minutes < 3:
         raise CLIError("--minutes must be at least 3 (minute 2 is compared with the last minute)")

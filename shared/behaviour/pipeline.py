@@ -21,6 +21,8 @@ from shared.settings import get_settings
 
 #: seed namespaces of the training and the evaluation paths (:func:`shared.behaviour.classifier.derive_seed`).
 TRAIN_NS, EVAL_NS = "train", "eval"
+#: what of the path set's metadata a model's metadata keeps.
+PATHS_META_KEYS = ("generator", "protocol", "seed", "count", "map_name", "map_hash", "stats")
 
 
 class PipelineError(ValueError):
@@ -75,7 +77,8 @@ def train_model(
     say(f"paths: {len(ps)} cross-protocol paths on {fmap.name!r} (seed {path_seed}) in {t_paths:.1f} s")
 
     dcfg = DatasetConfig.from_settings(
-        label_protocol=labels, split_seed=seed, rotation=rotation, rotation_copies=s.classifier.rotation_copies, rotation_seed=seed
+        label_protocol=labels, split_seed=seed, rotation=rotation, rotation_copies=s.classifier.rotation_copies,
+        rotation_seed=seed,
     )
     t1 = time.perf_counter()
     ds = build_dataset(ps, dcfg, map_hash=fmap.content_hash())
@@ -139,7 +142,7 @@ def train_model(
             "rotation_seed": dcfg.rotation_seed,
             "torch_seed": tcfg.seed,
         },
-        "paths_meta": {k: v for k, v in ps.meta.items() if k in ("generator", "protocol", "seed", "count", "map_name", "map_hash", "stats")},
+        "paths_meta": {k: v for k, v in ps.meta.items() if k in PATHS_META_KEYS},
         "parameters": parameter_count(net),
         "metrics": {
             "test_heldout_paths": test,
@@ -187,7 +190,8 @@ def eval_model(
     path_seed = derive_seed(EVAL_NS, seed)
     train_seeds = meta.get("train_seeds", {})
     if path_seed in train_seeds.get("path_seeds", []):
-        raise PipelineError(f"eval seed {seed} gives path seed {path_seed}, which model {meta.get('name')} was trained on; pick another --seed")
+        raise PipelineError(f"eval seed {seed} gives path seed {path_seed}, which model {meta.get('name')} was trained on; "
+                            "pick another --seed")
     if log is not None and seed == train_seeds.get("seed"):
         print(f"note: --seed {seed} equals the training seed; eval paths use the disjoint '{EVAL_NS}' seed namespace "
               f"(path seed {path_seed} ≠ training path seeds {train_seeds.get('path_seeds')})", file=log)

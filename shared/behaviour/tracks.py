@@ -91,7 +91,7 @@ def classify_track(clf: Any, t: Any, x: Any, y: Any) -> list[dict[str, float]]:
     with its time ``t``, arc length ``s`` and class probabilities ``p_left``, ``p_right``, ``p_straight``."""
     rec = PathReconstructor(n=clf.n, ds=clf.ds)
     out: list[dict[str, float]] = []
-    for ti, xi, yi in zip(t, x, y):
+    for ti, xi, yi in zip(t, x, y, strict=True):
         w = rec.push(float(ti), float(xi), float(yi))
         if w is None:
             continue

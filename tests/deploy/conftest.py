@@ -14,8 +14,8 @@ import pytest
 
 from services import compose
 from services.launcher import Stack
-from shared.bus.session import Bus, open_bus
 from shared.bus.keys import Keys
+from shared.bus.session import Bus, open_bus
 from shared.settings import REPO_ROOT, BusSettings
 
 ROBOT = "walker1"
@@ -50,7 +50,9 @@ class SecureRouter:
         pw = password if password is not None else self.passwords.get(user or "", None)
         return BusSettings(robot_id=ROBOT, connect=[self.endpoint], listen=[], user=user, password=pw)
 
-    def session(self, user: str | None, password: str | None = None, wait_s: float = 0.0) -> contextlib.AbstractContextManager[Bus]:
+    def session(
+        self, user: str | None, password: str | None = None, wait_s: float = 0.0
+    ) -> contextlib.AbstractContextManager[Bus]:
         return open_bus(self.settings(user, password), keys=self.keys, wait_s=wait_s)
 
     def service_env(self, user: str) -> dict[str, str]:

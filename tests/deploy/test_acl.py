@@ -20,9 +20,9 @@ import zenoh
 
 from services import compose
 from services.registry import SERVICES
-from shared.bus.session import BusError
 from shared.bus.keys import Keys
 from shared.bus.messages import MotorState, ServiceStatus, SteeringCommand, encode
+from shared.bus.session import BusError
 from shared.settings import REPO_ROOT
 from tests.factories import wait_until
 
@@ -137,7 +137,8 @@ def _collect_raw(bus, key: str) -> list[bytes]:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRouter):
-    for user, pw in ((None, None), ("controller", "wrong"), ("nobody", "x"), ("controller", secure_router.passwords["classifier"])):
+    wrong = ((None, None), ("controller", "wrong"), ("nobody", "x"), ("controller", secure_router.passwords["classifier"]))
+    for user, pw in wrong:
         with pytest.raises(BusError), secure_router.session(user, pw):
             pass
     with secure_router.session("controller") as bus:  # the right password works
@@ -242,7 +243,8 @@ def test_mtls_router_admits_by_certificate_and_applies_the_acl(tmp_path: Path):
     if shutil.which("openssl") is None or shutil.which("bash") is None:
         pytest.skip("openssl/bash not available to run deploy/certs/gen-certs.sh")
     certs = tmp_path / "certs"
-    out = subprocess.run(["bash", str(REPO_ROOT / "deploy/certs/gen-certs.sh"), "-o", str(certs), "controller", "classifier", "ops"],
+    out = subprocess.run(["bash", str(REPO_ROOT / "deploy/certs/gen-certs.sh"), "-o", str(certs),
+                          "controller", "classifier", "ops"],
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert out.returncode == 0, out.stderr
     from services.launcher import free_port

@@ -18,11 +18,11 @@ import pytest
 import yaml
 
 from services import registry
-from services.launcher import free_port
 from services.compose import PUBLISHES
-from shared.bus.session import topic_of
+from services.launcher import free_port
 from shared.bus.keys import Keys
 from shared.bus.messages import MotorState, ServiceStatus
+from shared.bus.session import topic_of
 from shared.settings import REPO_ROOT
 from tests.factories import wait_until
 
@@ -60,7 +60,9 @@ def container_env(service: dict[str, Any], dotenv: Mapping[str, str], endpoint: 
     return env
 
 
-def run_healthcheck(service: dict[str, Any], env: Mapping[str, str], dotenv: Mapping[str, str]) -> subprocess.CompletedProcess[str]:
+def run_healthcheck(
+    service: dict[str, Any], env: Mapping[str, str], dotenv: Mapping[str, str]
+) -> subprocess.CompletedProcess[str]:
     test = service["healthcheck"]["test"]
     assert test[0] == "CMD" and test[1] == "humanav"
     import os
@@ -118,7 +120,8 @@ def test_compose_service_starts_and_passes_its_healthcheck(topology: Topology, n
         from shared.settings import get_settings
 
         model = get_settings().classifier.model
-        assert (REPO_ROOT / "models" / model).is_dir() or Path(model).is_dir(), f"no trained model models/{model} (the image copies models/)"
+        assert (REPO_ROOT / "models" / model).is_dir() or Path(model).is_dir(), (
+            f"no trained model models/{model} (the image copies models/)")
     topology.start(name)
     child = topology.router.stack.children[name]
     assert child.alive(), child.log_tail()

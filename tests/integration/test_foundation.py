@@ -10,8 +10,8 @@ import time
 import psutil
 import pytest
 
-from shared.bus.session import config_endpoints, is_loopback_endpoint, make_config
 from shared.bus.messages import SimEvent
+from shared.bus.session import config_endpoints, is_loopback_endpoint, make_config
 from tests.factories import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
