@@ -7,7 +7,6 @@ Order = start order (the motor bridge first, so odometry exists; the API last).
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass, field
 
 
@@ -28,16 +27,10 @@ class ServiceSpec:
     def module(self) -> str:
         return self.target.partition(":")[0]
 
-    def exists(self) -> bool:
-        """True once the service's module has landed in the code base."""
-        try:
-            return importlib.util.find_spec(self.module) is not None
-        except ModuleNotFoundError:
-            return False
-
 
 SERVICES: tuple[ServiceSpec, ...] = (
-    ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge", "actuators: steering torque in, odometry and wheel state out",
+    ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge",
+                "actuators: steering torque in, odometry and wheel state out",
                 subscribes=(("steering", "SteeringCommand"), ("heartbeat:controller", "Heartbeat"))),
     ServiceSpec("localiser", "services.localiser:Localiser", "EKF: odometry + floor markers → pose",
                 subscribes=(("odometry", "Odometry"), ("markers", "MarkerObservation"))),
@@ -48,7 +41,8 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec("controller", "services.controller:Controller", "behavioural guidance law → steering torque",
                 subscribes=(("pose", "Pose"), ("wheels", "WheelState"), ("confidence", "Confidence"), ("mission", "Mission"),
                             ("mission_cancel", "MissionCancel"), ("obstacles", "DynamicObstacle"))),
-    ServiceSpec("api", "services.api.service:ApiService", "HTTP API and web page: destinations, maps, status", ports=("8000:8000",),
+    ServiceSpec("api", "services.api.service:ApiService", "HTTP API and web page: destinations, maps, status",
+                ports=("8000:8000",),
                 subscribes=(("pose", "Pose"), ("controller_diag", "ControllerDiagnostics"), ("motor_state", "MotorState"),
                             ("confidence", "Confidence"), ("status:*", "ServiceStatus"))),
 )  # fmt: skip
@@ -66,7 +60,3 @@ def get(name: str) -> ServiceSpec:
         return BY_NAME[name]
     except KeyError:
         raise UnknownService(name) from None
-
-
-def available() -> list[ServiceSpec]:
-    return [s for s in SERVICES if s.exists()]

@@ -64,21 +64,11 @@ def _say(args: argparse.Namespace, prefix: str) -> Callable[[str], None]:
     return lambda m: print(f"{prefix}: {m}", file=sys.stderr, flush=True)
 
 
-def _check_services(names: list[str] | tuple[str, ...]) -> None:
-    from services.reliability.common import ReliabilityError, require_services
-
-    try:
-        require_services(names)
-    except ReliabilityError as exc:
-        raise CLIError(str(exc)) from exc
-
-
 def bench_fuzz(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
-    from services.reliability.common import ONLINE, ReliabilityError
+    from services.reliability.common import ReliabilityError
     from services.reliability.fuzz import run_fuzz
 
-    _check_services(ONLINE)
     if args.payloads < 1:
         raise CLIError("--payloads must be at least 1")
     try:
@@ -93,10 +83,8 @@ def bench_fuzz(args: argparse.Namespace) -> int:
 
 def bench_soak(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
-    from services.reliability.common import ONLINE
     from services.reliability.soak import run_soak
 
-    _check_services(ONLINE)
     if args.minutes < 3:
         raise CLIError("--minutes must be at least 3 (minute 2 is compared with the last minute)")
     try:
@@ -113,7 +101,6 @@ def bench_load(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
     from services.reliability.load import run_load
 
-    _check_services(["api"])
     if args.clients < 1 or args.seconds <= 0:
         raise CLIError("--clients must be ≥ 1 and --seconds > 0")
     try:
@@ -130,7 +117,6 @@ def bench_datasafety(args: argparse.Namespace) -> int:
     from services.reliability.common import ReliabilityError
     from services.reliability.datasafety import run_datasafety
 
-    _check_services(["api"])
     if args.trials < 1:
         raise CLIError("--trials must be at least 1")
     try:

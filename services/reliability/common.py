@@ -3,10 +3,9 @@ environment of a throw-away API process."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from pathlib import Path
 
-from services.registry import SERVICES, get
+from services.registry import SERVICES
 
 
 class ReliabilityError(RuntimeError):
@@ -15,13 +14,6 @@ class ReliabilityError(RuntimeError):
 
 # the processes of the guidance loop: every registered service but the HTTP API, in start order
 ONLINE: tuple[str, ...] = tuple(s.name for s in SERVICES if s.name != "api")
-
-
-def require_services(names: Iterable[str]) -> None:
-    """ReliabilityError naming the services whose module is not in this build."""
-    missing = [n for n in names if not get(n).exists()]
-    if missing:
-        raise ReliabilityError(f"services not in this build yet: {', '.join(missing)}")
 
 
 def api_env(tmp: Path, token: str = "reliability-token") -> tuple[dict[str, str], int, str]:

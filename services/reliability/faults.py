@@ -457,7 +457,6 @@ def run_fault_matrix(services: Sequence[str] = FAULT_ORDER, faults: Sequence[str
     import tempfile
 
     from services.harness import Harness
-    from services.reliability.common import require_services
     from shared.settings import get_settings
 
     for s in services:
@@ -466,7 +465,6 @@ def run_fault_matrix(services: Sequence[str] = FAULT_ORDER, faults: Sequence[str
     for f in faults:
         if f not in FAULTS:
             raise ReliabilityError(f"unknown fault {f!r}; choose from {', '.join(FAULTS)}")
-    require_services(ONLINE)
     router_res: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="humanav-faults-") as tmp:
         with Harness(env={"HUMANAV_LOG_LEVEL": "WARNING"}, log_dir=log_dir or Path(tmp) / "logs") as h:

@@ -277,12 +277,10 @@ def run_fuzz(*, payloads: int, rate: float, seed: int = 0, with_api: bool = True
     """``payloads`` malformed payloads at ≤ ``rate``/s on every key the online services (and the API) subscribe
     to, during a simulated mission (:class:`services.reliability.faults.MissionRun`); then wait ≤ ``timeout`` s
     for the goal. Crashes, exact rejection counts, goal reached, bad commands applied."""
-    from services import registry
     from services.harness import Harness
     from services.reliability.faults import MissionRun
 
     say = say or (lambda m: None)
-    with_api = with_api and registry.get("api").exists()
     services = list(ONLINE) + (["api"] if with_api else [])
     with tempfile.TemporaryDirectory(prefix="humanav-fuzz-") as tmp_s:
         tmp = Path(tmp_s)

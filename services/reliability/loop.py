@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from services.reliability.common import ONLINE, ReliabilityError, require_services
+from services.reliability.common import ONLINE, ReliabilityError
 from services.reliability.faults import DEFAULT_GOAL, DEFAULT_START
 
 
@@ -25,7 +25,6 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
     from shared.maps.model import load_map
 
     say = say or (lambda m: None)
-    require_services(ONLINE)
     start, goal = DEFAULT_START, DEFAULT_GOAL  # cross map, west arm heading east → east arm
     env = {
         "HUMANAV_MOTOR__DRIVER": "sim",

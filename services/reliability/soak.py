@@ -80,14 +80,13 @@ def run_soak(*, seconds: float, log_dir: Path | None = None, say: Callable[[str]
     plus one live event stream, one classify query per second and a trickle of malformed payloads."""
     import httpx
 
-    from services import registry
     from services.harness import Harness
     from services.reliability.fuzz import Fuzzer, StatusBoard, make_plan
     from shared.bus.messages import ClassifyRequest, Mission, MotorState, encode
     from shared.guidance.missions import straight_mission
 
     say = say or (lambda m: None)
-    with_api = registry.get("api").exists()
+    with_api = True
     services = list(ONLINE) + (["api"] if with_api else [])
     env = {"HUMANAV_LOG_LEVEL": "WARNING", "HUMANAV_MOTOR__DRIVER": "sim", "HUMANAV_MAPS__ACTIVE": "cross",
            "HUMANAV_LOCALISER__INITIAL_POSE": "[0.0, 0.0, 0.0]", "HUMANAV_CONTROLLER__TRIGGER": "pose"}  # fmt: skip

@@ -20,10 +20,11 @@ import zenoh
 
 from services import compose
 from services.registry import SERVICES
-from shared.bus.session import BusError
 from shared.bus.keys import Keys
 from shared.bus.messages import MotorState, ServiceStatus, SteeringCommand, encode
+from shared.bus.session import BusError
 from shared.settings import REPO_ROOT
+from tests.factories import wait_until
 
 from .conftest import ROBOT, SecureRouter, router_config_copy
 
@@ -93,6 +94,23 @@ def test_tables_cover_every_topic_and_agree_with_keys_docstring():
         assert f"humanav/ROBOT/{topic}" in exprs, f"keys.py says {owner} publishes {topic}; services/compose.py disagrees"
 
 
+def test_acl_command_prints_the_committed_rules(tmp_path, capsys):
+    from services.cli import main as cli_main
+
+    cfg, note = compose.acl_router_config()
+    assert cfg == compose.router_config() and note.startswith("user/password")
+    cfg, note = compose.acl_router_config("walker2", mtls=True, users_file="/ignored", listen=["tls/0.0.0.0:7447"])
+    assert cfg == compose.mtls_router_config("walker2", listen=["tls/0.0.0.0:7447"]) and note.startswith("mutual TLS")
+    assert compose.acl_router_config("walker2", users_file="/u")[0]["transport"]["auth"]["usrpwd"]["dictionary_file"] == "/u"
+    with pytest.raises(compose.DeployError, match="invalid robot id"):
+        compose.acl_router_config("bad/id")
+    out = tmp_path / "r.json5"
+    assert cli_main(["acl", "--out", str(out)]) == 0
+    assert json5.loads(out.read_text())["access_control"] == _acl()
+    assert cli_main(["acl", "--robot-id", "bad/id"]) == 2
+    assert "invalid robot id 'bad/id'" in capsys.readouterr().err
+
+
 def test_check_tables_rejects_a_second_publisher(monkeypatch):
     monkeypatch.setitem(compose.PUBLISHES, "classifier", ("confidence", "steering"))
     with pytest.raises(compose.DeployError, match="steering"):
@@ -117,8 +135,10 @@ def _collect_raw(bus, key: str) -> list[bytes]:
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRouter):
-    for user, pw in ((None, None), ("controller", "wrong"), ("nobody", "x"), ("controller", secure_router.passwords["classifier"])):
+    wrong = ((None, None), ("controller", "wrong"), ("nobody", "x"), ("controller", secure_router.passwords["classifier"]))
+    for user, pw in wrong:
         with pytest.raises(BusError), secure_router.session(user, pw):
             pass
     with secure_router.session("controller") as bus:  # the right password works
@@ -126,6 +146,7 @@ def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRou
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "topic,owner,intruder",
     [("steering", "controller", "classifier"), ("odometry", "motor-bridge", "controller"),
@@ -146,13 +167,12 @@ def test_only_the_owner_may_put(secure_router: SecureRouter, topic: str, owner: 
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_a_service_cannot_declare_another_services_liveliness(secure_router: SecureRouter):
     k = secure_router.keys
     with secure_router.session("ops") as ops, secure_router.session("classifier") as cls:
         tokens = [cls.session.liveliness().declare_token(k.alive(n)) for n in ("controller", "classifier")]
-        deadline = time.monotonic() + 5
-        while k.alive("classifier") not in ops.alive(timeout=0.3) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: k.alive("classifier") in ops.alive(timeout=0.3), timeout=5)
         alive = ops.alive(timeout=0.5)
         del tokens
     assert k.alive("classifier") in alive
@@ -160,6 +180,7 @@ def test_a_service_cannot_declare_another_services_liveliness(secure_router: Sec
 
 
 @pytest.mark.integration
+@pytest.mark.slow
 def test_motor_bridge_accepts_steering_from_controller_only(secure_router: SecureRouter):
     r = secure_router
     r.stack.start_service(
@@ -217,11 +238,13 @@ def test_motor_bridge_accepts_steering_from_controller_only(secure_router: Secur
 
 # ---------------------------------------------------------------------- mTLS variant
 @pytest.mark.integration
+@pytest.mark.slow
 def test_mtls_router_admits_by_certificate_and_applies_the_acl(tmp_path: Path):
     if shutil.which("openssl") is None or shutil.which("bash") is None:
         pytest.skip("openssl/bash not available to run deploy/certs/gen-certs.sh")
     certs = tmp_path / "certs"
-    out = subprocess.run(["bash", str(REPO_ROOT / "deploy/certs/gen-certs.sh"), "-o", str(certs), "controller", "classifier", "ops"],
+    out = subprocess.run(["bash", str(REPO_ROOT / "deploy/certs/gen-certs.sh"), "-o", str(certs),
+                          "controller", "classifier", "ops"],
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert out.returncode == 0, out.stderr
     from services.launcher import free_port
@@ -272,6 +295,7 @@ def test_mtls_router_admits_by_certificate_and_applies_the_acl(tmp_path: Path):
 
 # ---------------------------------------------------------------------- router to router
 @pytest.mark.integration
+@pytest.mark.slow
 def test_router_to_router_peer_reads_but_cannot_steer(secure_router: SecureRouter, tmp_path: Path):
     """deploy/README.md §5: an off-board router logs in to the walker's router as ``ops``."""
     import json
@@ -303,7 +327,8 @@ def test_router_to_router_peer_reads_but_cannot_steer(secure_router: SecureRoute
                 ctl.session.put(key, b"ctl")
                 time.sleep(0.1)
             monitor.put(key, b"from-server")
-            time.sleep(0.5)
+            # a message that must never arrive: wait (bounded) for it, failing as soon as it does
+            assert not wait_until(lambda: b"from-server" in at_walker, timeout=1.0)
         monitor.close()
     finally:
         server.close()

@@ -6,11 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from services import registry
 from services.reliability.datasafety import StoreSnapshot, geojson_variant, verify_store
-
-if not registry.get("api").exists():  # pragma: no cover
-    pytest.skip("no api service in this build", allow_module_level=True)
 
 
 def _store_with_map(tmp_path):

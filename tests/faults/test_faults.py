@@ -13,15 +13,10 @@ from collections.abc import Iterator
 
 import pytest
 
-from services import registry
 from services.harness import Harness
-from services.reliability.common import ONLINE
 from services.reliability.faults import FaultResult, MissionRun, fault_summary
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
-
-if not all(registry.get(n).exists() for n in ONLINE):  # pragma: no cover - partial builds
-    pytest.skip("the five online services are not all in this build", allow_module_level=True)
 
 
 @pytest.fixture(scope="module")

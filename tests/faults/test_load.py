@@ -10,7 +10,6 @@ import time
 
 import pytest
 
-from services import registry
 from services.reliability.soak import RssSampler, rss_growth
 
 
@@ -25,6 +24,7 @@ def test_rss_growth_compares_minute_two_with_the_last_minute() -> None:
     assert rss_growth([])["growth_pct"] is None
 
 
+@pytest.mark.slow  # starts processes
 def test_rss_sampler_samples_every_named_process() -> None:
     p = subprocess.Popen([sys.executable, "-c", "import time; x = bytearray(30_000_000); time.sleep(30)"])
     try:
@@ -45,8 +45,6 @@ def test_rss_sampler_samples_every_named_process() -> None:
 @pytest.mark.integration
 @pytest.mark.slow
 def test_api_under_concurrent_status_and_destination_requests(tmp_path) -> None:
-    if not registry.get("api").exists():
-        pytest.skip("no api service in this build")
     from services.reliability.load import run_load
 
     res = run_load(clients=12, seconds=6.0, destination_every=5, log_dir=tmp_path / "logs")

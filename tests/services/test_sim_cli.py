@@ -18,6 +18,7 @@ def test_a_demo_that_cannot_run_is_a_user_error(argv, message, tmp_path, capsys)
     assert not (tmp_path / "metrics.json").exists()
 
 
+@pytest.mark.slow
 def test_in_process_demo_guides_the_deviating_person_and_leaves_the_diligent_alone(tmp_path):
     import json
     import subprocess
