@@ -24,7 +24,7 @@ class Localiser(Service):
     name = "localiser"
 
     def setup(self) -> None:
-        from shared.maps.model import load_map
+        from shared.maps.loading import load_map
 
         s = self.settings
         fmap = load_map(s.maps.active)

@@ -915,8 +915,8 @@ def verify_store(data_dir: Path, before: StoreSnapshot, *, mutable_maps: Iterabl
 
 def geojson_variant(i: int, vertices: int = 2000) -> bytes:
     """A valid GeoJSON map (the cross map, boundary subdivided to ``vertices`` points, a name of its own)."""
-    from shared.maps import io as map_io
-    from shared.maps.model import load_map
+    from shared import maps as map_io
+    from shared.maps.loading import load_map
 
     gj = map_io.to_geojson(load_map("cross"))
     wall = next(f for f in gj["features"] if f["properties"].get("kind") == "wall")

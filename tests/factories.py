@@ -10,6 +10,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+from hypothesis import strategies as st
 
 from shared.bus.messages import AcceptedMode, CellReference, Confidence, Mission, Pose, WheelState
 from shared.planning.sampling import SampledPath
@@ -19,6 +22,94 @@ REPO = REPO_ROOT
 KIT = REPO_ROOT.parent / "shared"  # the read-only reference kit beside the checkout
 KIT_MAPS = KIT / "data" / "maps"
 KIT_PEDESTRIANS = KIT / "data" / "pedestrians"
+KIT_MAP_FILES = sorted(KIT_MAPS.glob("*.txt")) if KIT_MAPS.is_dir() else []  # the reference floor maps
+needs_kit_maps = pytest.mark.skipif(not KIT_MAP_FILES, reason="reference data ../shared/data/maps not present")
+
+
+# ---------------------------------------------------------------------- module layout
+def module_imports(module: str) -> set[str]:
+    """Every ``shared.*``/``services.*`` module a module imports, at any depth of its code (lazy
+    imports inside functions included), read from its source without importing it."""
+    import ast
+
+    path = REPO / (module.replace(".", "/") + ".py")
+    if not path.is_file():
+        path = REPO / module.replace(".", "/") / "__init__.py"
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for a in node.names:  # ``from shared.maps import model`` imports shared.maps.model
+                sub = f"{node.module}.{a.name}"
+                is_mod = (REPO / (sub.replace(".", "/") + ".py")).is_file() or (REPO / sub.replace(".", "/")).is_dir()
+                out.add(sub if is_mod else node.module)
+    return {m for m in out if m.split(".")[0] in ("shared", "services")}
+
+
+def package_import_cycle(package: str) -> list[str] | None:
+    """A cycle among the modules of ``package`` (its ``__init__`` excluded), or None."""
+    base = REPO / package.replace(".", "/")
+    mods = sorted(f"{package}.{p.stem}" for p in base.glob("*.py") if p.stem != "__init__")
+    graph = {m: sorted(i for i in module_imports(m) if i in mods and i != m) for m in mods}
+    state: dict[str, int] = {}
+
+    def visit(m: str, stack: list[str]) -> list[str] | None:
+        state[m] = 1
+        for n in graph[m]:
+            if state.get(n) == 1:
+                return [*stack[stack.index(n):], n] if n in stack else [m, n]
+            if n not in state:
+                found = visit(n, [*stack, n])
+                if found:
+                    return found
+        state[m] = 2
+        return None
+
+    for m in mods:
+        if m not in state:
+            found = visit(m, [m])
+            if found:
+                return found
+    return None
+
+
+# ---------------------------------------------------------------------- maps
+def txt_square(x0: float, y0: float, size: float) -> str:
+    """One polygon-text block: an axis-aligned square obstacle."""
+    pts = [(x0, y0), (x0 + size, y0), (x0 + size, y0 + size), (x0, y0 + size), (x0, y0)]
+    return "5\n" + "\n".join(f"{x} {y}" for x, y in pts) + "\n"
+
+
+TWO_BLOCKS_TXT = txt_square(0, 0, 2) + txt_square(5, 5, 2)  # 7 x 7 box, two 2 x 2 blocks → 41 m²
+FAST_HYPOTHESIS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def only_map_error(fn: Any, *args: Any) -> None:
+    """``fn(*args)`` either returns a map (or a tuple of markers) or raises MapError, nothing else."""
+    from shared.maps.model import FloorMap, MapError
+
+    try:
+        result = fn(*args)
+    except MapError:
+        return
+    assert isinstance(result, (FloorMap, tuple))
+
+
+MAP_JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-5, 30) | st.floats(allow_nan=False, width=32) | st.sampled_from(
+        ["Feature", "FeatureCollection", "Polygon", "Point", "MultiPolygon", "wall", "obstacle", "danger", "place",
+         "marker", "x"]
+    ),
+    lambda inner: st.lists(inner, max_size=6)
+    | st.dictionaries(
+        st.sampled_from(["type", "features", "geometry", "properties", "kind", "coordinates", "name", "id", "theta",
+                         "meta", "cmd", "value", "x", "y"]),
+        inner,
+        max_size=6,
+    ),
+    max_leaves=40,
+)  # fmt: skip  (JSON-like garbage shaped like GeoJSON / markers files)
 
 
 def sq(x0: float, y0: float, x1: float, y1: float) -> tuple[tuple[float, float], ...]:
@@ -110,5 +201,6 @@ def wait_until(pred: Any, timeout: float = 5.0, period: float = 0.01) -> bool:
         time.sleep(period)
 
 
-__all__ = ["KIT", "KIT_MAPS", "KIT_PEDESTRIANS", "REPO", "FakeModel", "Feeder", "Path", "corridor_mission", "sq",
-           "straight_path", "wait_until"]
+__all__ = ["FAST_HYPOTHESIS", "KIT", "KIT_MAPS", "KIT_MAP_FILES", "KIT_PEDESTRIANS", "MAP_JSON_VALUES", "REPO",
+           "TWO_BLOCKS_TXT", "FakeModel", "Feeder", "Path", "corridor_mission", "module_imports", "needs_kit_maps", "package_import_cycle", "only_map_error", "sq",
+           "straight_path", "txt_square", "wait_until"]

@@ -100,8 +100,8 @@ def shipped_bmap(map_name: str) -> Path | None:
 def register_bundled(store: Any, *, log: Any = None) -> list[str]:
     """Register the bundled maps once (store meta ``bundled:<name>``) and, once it exists, their
     shipped behavioural map as the active one (meta ``bundled-bmap:<name>``). Returns what was done."""
-    from shared.maps import io as map_io
-    from shared.maps.model import BUNDLED
+    from shared import maps as map_io
+    from shared.maps.loading import BUNDLED
 
     done: list[str] = []
     for name in BUNDLED:

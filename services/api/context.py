@@ -83,7 +83,7 @@ class ApiContext:
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
-            from shared.maps.io import plot_map
+            from shared.maps.plot import plot_map
 
             fig, ax = plt.subplots(figsize=(7, 7))
             try:

@@ -325,7 +325,7 @@ class Store:
         cached = self._map_cache.get(rec.content_hash)
         if cached is not None and cached.name == rec.name:
             return cached
-        from shared.maps import io as map_io
+        from shared import maps as map_io
 
         fmap = map_io.read_geojson(self.map_path(rec).read_bytes())
         self._map_cache[rec.content_hash] = fmap
@@ -335,7 +335,7 @@ class Store:
         self, map_id: str, fmap: FloorMap, *, source_format: str, replace: bool = False, bundled: bool = False
     ) -> MapRecord:
         """Store a validated map under ``map_id`` (new, or a new version with ``replace``)."""
-        from shared.maps import io as map_io
+        from shared import maps as map_io
 
         check_id(map_id, "map id")
         h = fmap.content_hash()
@@ -577,7 +577,7 @@ class Store:
 
     def check(self) -> list[str]:
         """Invariant violations (empty list = consistent)."""
-        from shared.maps import io as map_io
+        from shared import maps as map_io
 
         problems: list[str] = []
         with self._lock:

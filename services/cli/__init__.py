@@ -35,7 +35,8 @@ class CLIError(Exception):
 
 def load_map_arg(name: str) -> Any:
     """A map file or bundled map name given on the command line; a MapError becomes a CLIError."""
-    from shared.maps.model import MapError, load_map
+    from shared.maps.loading import load_map
+    from shared.maps.model import MapError
 
     try:
         return load_map(name)

@@ -61,7 +61,7 @@ def cmd_bench_api(args: argparse.Namespace) -> int:
     from services.cli import CLIError
     from services.harness import Harness
     from services.launcher import LaunchError, free_port
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
     from shared.bus.messages import Mission, Pose
 
     if args.requests < 1:

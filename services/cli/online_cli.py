@@ -61,7 +61,7 @@ def _mission_for(start: tuple[float, float, float], goal: tuple[float, float], m
     """The real route reference when the behavioural map is available, else a straight mission."""
     try:
         from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
-        from shared.maps.model import load_map
+        from shared.maps.loading import load_map
         from shared.bmap.route_reference import route_reference
 
         fmap = load_map(map_name)

@@ -552,7 +552,7 @@ def _run_stack(args: argparse.Namespace, specs: list[RunSpec], ctx: dict[str, An
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from services.cli import CLIError
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
     from shared.sim.metrics import summary, table
     from shared.settings import get_settings
 
@@ -621,7 +621,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from shared.maps.io import plot_map
+    from shared.maps.plot import plot_map
     from shared.sim.metrics import mode_code
 
     disengaged = mode_code("disengaged")

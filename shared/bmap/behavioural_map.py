@@ -929,7 +929,7 @@ def plot_behavioural_map(bmap: BehaviouralMap, fmap: FloorMap, ax: Any = None, r
     from matplotlib.colors import to_rgba
     from matplotlib.patches import Patch
 
-    from shared.maps.io import add_polygon_patches, plot_map
+    from shared.maps.plot import add_polygon_patches, plot_map
 
     if ax is None:
         _, ax = plt.subplots(figsize=(8, 8))

@@ -2,13 +2,15 @@
 
 A :class:`FloorMap` is immutable and hashable; :meth:`FloorMap.content_hash` is the
 sha256 of its canonical JSON and ties behavioural maps and models to the map they were
-built from. Importers and the exporter live in :mod:`shared.maps.io`.
+built from. This module imports no file format: the importers and the exporter are one module
+per format (:mod:`shared.maps.polygon_text`, :mod:`shared.maps.geojson`, :mod:`shared.maps.ros`,
+:mod:`shared.maps.sidecars`), and :mod:`shared.maps.loading` reads any of them by path or bundled name.
 
 Geometry conventions: x right, y up, metres; θ in radians, 0 = +x, counter-clockwise.
 Free space = outer boundary minus the union of obstacle polygons. The boundary is explicit
 (GeoJSON ``wall``, ROS image extent) or derived by the importer when a file has none (the
 outline of the largest connected walking area inside the bounding box or enclosing wall:
-see :mod:`shared.maps.io`). Danger zones (e.g. stairways) are
+see :mod:`shared.maps.boundary`). Danger zones (e.g. stairways) are
 areas inside the floor where guidance never disengages; places are named destinations;
 markers are floor ArUco markers used by the localiser.
 """
@@ -19,8 +21,6 @@ import hashlib
 import json
 from dataclasses import dataclass, field
 from functools import cached_property
-from importlib import resources
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -229,7 +229,7 @@ def union_disjoint_groups(polys: list[Any]) -> Polygon | MultiPolygon:
     return MultiPolygon(polygons) if len(polygons) != 1 else polygons[0]
 
 
-def _rings_needing_full_check(rings: tuple[Ring, ...]) -> list[int]:
+def rings_needing_full_check(rings: tuple[Ring, ...]) -> list[int]:
     """Indexes of rings that a vectorised pre-check cannot pass (they get validate_ring)."""
     if len(rings) < 64:
         return list(range(len(rings)))
@@ -322,7 +322,7 @@ def validate_map(fmap: FloorMap, *, file: str | None = None) -> FloorMap:
 
     cfg = get_settings().maps
     validate_ring(fmap.boundary, what="boundary", file=file, allow_self_touch=False)
-    for i in _rings_needing_full_check(fmap.obstacles):
+    for i in rings_needing_full_check(fmap.obstacles):
         validate_ring(fmap.obstacles[i], what=f"obstacle #{i + 1}", file=file)
     for i, d in enumerate(fmap.danger_zones):
         if not isinstance(d.name, str) or not d.name:
@@ -373,26 +373,3 @@ def validate_map(fmap: FloorMap, *, file: str | None = None) -> FloorMap:
         if not boundary.covers(shapely.Point(m.x, m.y)):
             raise MapError(f"marker {m.id} at ({m.x:g}, {m.y:g}) is outside the map boundary", file=file)
     return fmap
-
-
-BUNDLED = ("cross", "povo2Atrium")
-
-
-def bundled_map_path(name: str) -> Path:
-    """Path of a map bundled inside the package (``cross``, ``povo2Atrium``)."""
-    ref = resources.files("shared") / "data" / "maps" / f"{name}.txt"
-    return Path(str(ref))
-
-
-def load_map(name_or_path: str | Path) -> FloorMap:
-    """Load a bundled map by name, or any supported file by path (see shared.maps.io)."""
-    from shared.maps import io as map_io
-
-    p = Path(name_or_path)
-    if not p.exists() and str(name_or_path) in BUNDLED:
-        return map_io.load_bundled(str(name_or_path))
-    if not p.exists():
-        raise MapError(
-            f"no map file {str(name_or_path)!r}; give a path or one of the bundled maps: {', '.join(BUNDLED)}"
-        )
-    return map_io.read_map(p)

@@ -72,7 +72,7 @@ class SimWorld:
     """Walker + person + camera + walls for one scenario (``settings.sim.scenario``-shaped)."""
 
     def __init__(self, settings: Any, scenario: Any, fmap: Any = None, profile: Profile | None = None) -> None:
-        from shared.maps.model import load_map
+        from shared.maps.loading import load_map
 
         self.settings = settings
         self.scenario = scenario

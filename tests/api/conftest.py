@@ -43,7 +43,7 @@ def cross_bmap_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A behavioural map of the bundled cross map: the shipped one if it fits, else built once (~5 s)."""
     from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError, build_behavioural_map, default_bmap_path
     from shared.behaviour.classifier import load_model
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     from shared.bmap.behavioural_map import model_identity
 
@@ -88,7 +88,7 @@ def planning_client(client: TestClient, cross_bmap_path: Path) -> TestClient:
 def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
     """A 12 x 6 m box: a 1 m block at (4, 3), a full-height divider at x 8…8.5 (the right room is
     cut off), and its behavioural map (built once)."""
-    from shared.maps import io as map_io
+    from shared import maps as map_io
     from shared.bmap.behavioural_map import build_behavioural_map
     from shared.behaviour.classifier import load_model
 

@@ -131,8 +131,8 @@ def test_new_walls_make_the_bmap_stale(client):
     """PUT with other walls: the old behavioural map no longer matches and planning says so (409)."""
     import json
 
-    from shared.maps import io as map_io
-    from shared.maps.model import load_map
+    from shared import maps as map_io
+    from shared.maps.loading import load_map
     from shared.bus.messages import Pose
 
     gj = map_io.to_geojson(load_map("cross"))

@@ -13,8 +13,8 @@ import pytest
 
 from services.api.store import Store
 from services.launcher import free_port
-from shared.maps import io as map_io
-from shared.maps.model import load_map
+from shared import maps as map_io
+from shared.maps.loading import load_map
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 TOKEN = "kill9-token"

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from shared.maps import io as map_io
-from shared.maps.model import load_map
+from shared import maps as map_io
+from shared.maps.loading import load_map
 from tests.api.conftest import AUTH
 
 def block(x0, y0, x1, y1):

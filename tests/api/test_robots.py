@@ -9,7 +9,7 @@ import pytest
 
 from shared.bus.keys import Keys
 from shared.bus.messages import Confidence, ControllerDiagnostics, Mission, MissionCancel, MotorState, Pose
-from shared.maps import io as map_io
+from shared import maps as map_io
 from tests.api.conftest import AUTH, install_bmap
 
 

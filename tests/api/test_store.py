@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from services.api.store import Conflict, NotFound, Store, StoreError, atomic_write
-from shared.maps.model import load_map
+from shared.maps.loading import load_map
 
 
 @pytest.fixture

@@ -15,7 +15,7 @@ if not registry.get("api").exists():  # pragma: no cover
 
 def _store_with_map(tmp_path):
     from services.api.store import Store
-    from shared.maps import io as map_io
+    from shared import maps as map_io
 
     s = Store(tmp_path / "data")
     s.put_map("m1", map_io.read_geojson(geojson_variant(1, vertices=50)), source_format="geojson")

@@ -10,7 +10,7 @@ import pytest
 from services.cli import main
 from shared.planning.sampling import PathSet
 
-pytest.importorskip("shared.maps.io")
+pytest.importorskip("shared.maps.loading")
 
 
 def test_paths_writes_loadable_npz_and_png(tmp_path, capsys) -> None:

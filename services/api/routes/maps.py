@@ -41,7 +41,7 @@ def _format_of(filename: str, data: bytes, image: bool, fmt: Format) -> str:
 
 def parse_upload(filename: str, data: bytes, image: bytes | None, fmt: Format, name: str | None) -> tuple[FloorMap, str]:
     """Validated FloorMap from uploaded bytes (MapError → 422 with file/line/reason)."""
-    from shared.maps import io as map_io
+    from shared import maps as map_io
 
     kind = _format_of(filename, data, image is not None, fmt)
     stem = PurePath(filename or "upload").stem or "upload"
@@ -126,7 +126,7 @@ async def replace_map(
 @router.patch("/{map_id}", response_model=MapInfo, responses=ERRORS, dependencies=[Depends(require_token)])
 def patch_map(map_id: Ident, body: MapPatch, ctx: ApiContext = Depends(get_ctx)) -> dict[str, Any]:
     """Replace the named places and/or danger zones (validated: places must be in free space)."""
-    from shared.maps import io as map_io
+    from shared import maps as map_io
 
     rec = ctx.store.get_map(map_id)
     fmap = ctx.store.load_map(map_id)

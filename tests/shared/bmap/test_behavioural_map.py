@@ -264,7 +264,7 @@ def test_plot(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def cross_bmap() -> BehaviouralMap:
     from shared.behaviour.classifier import load_model
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     model = load_model("default")
     return BehaviouralMap.load(CROSS_BMAP, fmap=load_map("cross"), model_id=model_identity(model))
@@ -286,7 +286,7 @@ def test_corridor_cells_have_both_directions_of_travel(cross_bmap: BehaviouralMa
 
 def test_real_model_build_from_a_few_paths() -> None:
     from shared.behaviour.classifier import load_model
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
     from shared.planning.paths import generate_random_paths
 
     fmap = load_map("cross")

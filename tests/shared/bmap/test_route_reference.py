@@ -28,7 +28,7 @@ TOL = math.radians(20)
 @pytest.fixture(scope="module")
 def cross() -> tuple[BehaviouralMap, FloorMap, object]:
     from shared.behaviour.classifier import load_model
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     fmap = load_map("cross")
     model = load_model("default")
@@ -155,7 +155,7 @@ def test_mission_and_geojson(cross) -> None:
 
 
 def test_mission_carries_danger_zones_and_subsamples_long_routes() -> None:
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     fmap = load_map("povo2Atrium")
     assert fmap.danger_zones

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from shared.maps import model as maps
 from shared.maps.model import DangerZone, FloorMap, MapError, Marker, Place, ring_polygon, validate_map, validate_ring
+from tests.factories import REPO
 
 SQUARE = ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0), (0.0, 0.0))
 PILLAR = ((4.0, 4.0), (6.0, 4.0), (6.0, 6.0), (4.0, 6.0), (4.0, 4.0))
@@ -139,16 +139,6 @@ def test_map_error_message_names_file_and_line() -> None:
     assert isinstance(e, ValueError)
 
 
-def test_load_map_bundled_and_errors(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    m = maps.load_map("cross")
-    assert m.name == "cross" and m.free_area == pytest.approx(144)
-    with pytest.raises(MapError, match="bundled maps: cross, povo2Atrium"):
-        maps.load_map(tmp_path / "missing.txt")
-    p = tmp_path / "room.txt"
-    p.write_text("5\n4 4\n6 4\n6 6\n4 6\n4 4\n5\n0 0\n1 0\n1 1\n0 1\n0 0\n")
-    assert maps.load_map(p).free_area == pytest.approx(6 * 6 - 4 - 1)
-
-
 def test_union_disjoint_groups_matches_unary_union() -> None:
     from shapely.geometry import box
     from shapely.ops import unary_union
@@ -162,3 +152,14 @@ def test_union_disjoint_groups_matches_unary_union() -> None:
     assert fast.is_valid
     assert fast.area == pytest.approx(ref.area)
     assert fast.symmetric_difference(ref).area == pytest.approx(0.0, abs=1e-9)
+
+
+def test_model_imports_no_format_module_and_the_block_has_no_cycle() -> None:
+    from tests.factories import module_imports, package_import_cycle
+
+    assert {m for m in module_imports("shared.maps.model") if m.startswith("shared.maps")} == set()
+    assert package_import_cycle("shared.maps") is None
+    # submodules import each other by full module path, never through the package
+    for p in sorted((REPO / "shared" / "maps").glob("*.py")):
+        if p.stem != "__init__":
+            assert "shared.maps" not in module_imports(f"shared.maps.{p.stem}"), p.name

@@ -26,7 +26,7 @@ def route_distance(x, y, route):
 
 @pytest.fixture(scope="module")
 def route():
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     return plan_path(load_map("cross"), CROSS["start"][:2], GOAL, theta0=CROSS["start"][2])
 
@@ -69,7 +69,7 @@ def test_alternative_walks_its_own_path_to_the_same_goal(unguided, route):
 
 
 def test_each_alternative_person_walks_their_own_roadmap():
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
     from shared.sim.people import get_profile, intended_path
 
     fmap = load_map("cross")

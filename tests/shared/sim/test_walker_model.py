@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from shared.maps.model import load_map
+from shared.maps.loading import load_map
 from shared.sim.scenario import SimWorld
 from shared.settings import SimScenario, load_settings
 from shared.sim.walker_model import Walker, WalkerParams, WalkerState, Walls, ackermann_angles, central_angle
