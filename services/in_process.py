@@ -38,7 +38,7 @@ def _clip(v: float, lim: float) -> float:
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run (a ``sim_cli.RunSpec``): returns the same metrics as a real-stack run."""
     from services.controller import Controller
-    from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+    from shared.bmap.artefact import BehaviouralMap, default_bmap_path
     from shared.behaviour.classifier import load_model
     from shared.sim.metrics import RunRecord, mode_code, run_metrics
     from shared.behaviour.reconstruction import PathReconstructor

@@ -1181,7 +1181,7 @@ def build_kill_trials(trials: int, *, seed: int = 0, tmp: Path, log: Callable[[s
                 problems.append(f"job {jid} ended {j['state']}")
             if j["state"] == "done":
                 with contextlib.suppress(Exception):
-                    from shared.bmap.behavioural_map import BehaviouralMap
+                    from shared.bmap.artefact import BehaviouralMap
 
                     s = Store(data_dir, recover=False)
                     try:

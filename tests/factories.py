@@ -146,6 +146,18 @@ def straight_path(x0: float, y0: float, theta: float, length: float, ds: float =
     return SampledPath(s, x0 + s * math.cos(theta), y0 + s * math.sin(theta), np.full_like(s, theta), np.zeros_like(s))
 
 
+def small_corridor_bmap(model_id: str = "fake-geometric-v1") -> tuple[Any, Any]:
+    """(behavioural map, map) of an 8 x 2 m corridor from 3 + 3 straight paths in both directions (FakeModel)."""
+    from shared.bmap.build import build_behavioural_map
+    from shared.maps.model import FloorMap
+    from shared.planning.sampling import PathSet
+
+    fmap = FloorMap("corridor", sq(0, 0, 8, 2))
+    paths = [straight_path(0.3, 0.4, 0.0, 7.4), straight_path(7.7, 0.8, math.pi, 7.4)] * 3
+    bm = build_behavioural_map(fmap, FakeModel(model_id), paths=PathSet(paths, np.full(len(paths), -1)))
+    return bm, fmap
+
+
 def corridor_mission(mid: str = "m1", danger: Any = None, accepted: Any = ()) -> Mission:
     """A 20 m route along y = 2.5 (x 0 → 20), straight references in cells (0..19, 2)."""
     modes = [AcceptedMode(cls=k, theta_rad=t) for k, t in accepted]

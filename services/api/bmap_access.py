@@ -72,7 +72,7 @@ class BmapCache:
     def load(self, path: Path) -> Any:
         """Load (once) the artefact at ``path``; compatibility with a map is the caller's check
         (artefact map hash == map content hash, or same :func:`geometry_key`)."""
-        from shared.bmap.behavioural_map import BehaviouralMap
+        from shared.bmap.artefact import BehaviouralMap
 
         key = str(path)
         with self._lock:
@@ -90,7 +90,7 @@ class BmapCache:
 
 def shipped_bmap(map_name: str) -> Path | None:
     try:
-        from shared.bmap.behavioural_map import default_bmap_path
+        from shared.bmap.artefact import default_bmap_path
     except ImportError:
         return None
     p = default_bmap_path(map_name)
@@ -116,7 +116,7 @@ def register_bundled(store: Any, *, log: Any = None) -> list[str]:
         if src is None:
             continue
         rec = store.get_map(name)
-        from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError
+        from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError
 
         try:
             bm = BehaviouralMap.load(src, fmap=store.load_map(name))

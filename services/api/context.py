@@ -107,7 +107,7 @@ class ApiContext:
         return art.map_hash == fmap.content_hash() or art.summary.get("geometry_key") == geometry_key(fmap)
 
     def load_bmap(self, art: ArtefactRecord) -> Any:
-        from shared.bmap.behavioural_map import BehaviouralMapError
+        from shared.bmap.artefact import BehaviouralMapError
 
         try:
             return self.bmaps.load(self.store.root / art.path)
@@ -141,7 +141,7 @@ class ApiContext:
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
-            from shared.bmap.behavioural_map import plot_behavioural_map
+            from shared.bmap.plot import plot_behavioural_map
 
             fig, ax = plt.subplots(figsize=(8, 8))
             try:
@@ -192,7 +192,7 @@ class ApiContext:
                 "is the localiser running?", "stale_pose",
             )  # fmt: skip
         art, bmap = self.active_bmap(map_id, fmap)
-        from shared.bmap.behavioural_map import BehaviouralMapError
+        from shared.bmap.artefact import BehaviouralMapError
         from shared.bmap.route_reference import RouteError, route_reference
 
         start = (float(st.pose.x_m), float(st.pose.y_m))

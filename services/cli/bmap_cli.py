@@ -101,7 +101,7 @@ def _goal(text: str) -> tuple[float, float] | str:
 
 
 def _load_bmap(path: str | Path, fmap: Any = None) -> Any:
-    from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError
+    from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError
 
     try:
         return BehaviouralMap.load(path, fmap=fmap)
@@ -128,7 +128,7 @@ def _check_map(bm: Any, fmap: Any) -> None:
 
 
 def _route(bm: Any, fmap: Any, start: tuple[float, float], goal: Any, model: Any = None, theta0: float | None = None) -> Any:
-    from shared.bmap.behavioural_map import BehaviouralMapError
+    from shared.bmap.artefact import BehaviouralMapError
     from shared.bmap.route_reference import RouteError, route_reference
 
     try:
@@ -151,7 +151,8 @@ def _summary_line(bm: Any) -> str:
 
 # ---------------------------------------------------------------------- commands
 def cmd_build(args: argparse.Namespace) -> int:
-    from shared.bmap.behavioural_map import BehaviouralMapError, build_behavioural_map
+    from shared.bmap.artefact import BehaviouralMapError
+    from shared.bmap.build import build_behavioural_map
 
     fmap = load_map_arg(args.map)
     model = _load_model(args.model)
@@ -182,7 +183,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from shared.bmap.behavioural_map import plot_behavioural_map
+    from shared.bmap.plot import plot_behavioural_map
 
     bm = _load_bmap(args.file)
     fmap = _map_for(bm, args.map)
@@ -209,7 +210,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_route(args: argparse.Namespace) -> int:
-    from shared.bmap.behavioural_map import default_bmap_path
+    from shared.bmap.artefact import default_bmap_path
 
     if args.bmap is None:
         if args.map is None:
@@ -243,7 +244,7 @@ def cmd_route(args: argparse.Namespace) -> int:
 def bench_bmap(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from shared.bmap.behavioural_map import build_behavioural_map
+    from shared.bmap.build import build_behavioural_map
     from shared.planning.paths import get_prm
     from shared.bmap.route_reference import RouteError, route_reference
 

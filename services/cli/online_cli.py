@@ -60,7 +60,7 @@ def straight_mission(x0: float, y0: float, x1: float, y1: float, mission_id: str
 def _mission_for(start: tuple[float, float, float], goal: tuple[float, float], map_name: str) -> Any:
     """The real route reference when the behavioural map is available, else a straight mission."""
     try:
-        from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+        from shared.bmap.artefact import BehaviouralMap, default_bmap_path
         from shared.maps.loading import load_map
         from shared.bmap.route_reference import route_reference
 

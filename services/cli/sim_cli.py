@@ -185,7 +185,7 @@ def _bus_mission(fmap: Any, map_name: str, start: tuple[float, float], goal: Any
                  notes: list[str]) -> Any:
     """The Mission a user's destination would produce, built here (no API)."""
     try:
-        from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+        from shared.bmap.artefact import BehaviouralMap, default_bmap_path
         from shared.bmap.route_reference import route_reference
 
         bmap = BehaviouralMap.load(default_bmap_path(map_name))
@@ -645,7 +645,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
         run = {(r.controller, r.profile): r for r in recs}
         bmap = None
         try:
-            from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+            from shared.bmap.artefact import BehaviouralMap, default_bmap_path
 
             bmap = BehaviouralMap.load(default_bmap_path(map_name))
         except Exception:  # noqa: BLE001 - no shipped behavioural map: the floor map alone
@@ -659,7 +659,7 @@ def _plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
                 drawn = False
                 if bmap is not None:
                     try:
-                        from shared.bmap.behavioural_map import plot_behavioural_map
+                        from shared.bmap.plot import plot_behavioural_map
 
                         plot_behavioural_map(bmap, fmap, ax)
                         drawn = True

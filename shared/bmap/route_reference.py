@@ -44,13 +44,9 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from shared.bmap.behavioural_map import (
-    BehaviouralMap,
-    BehaviouralMapError,
-    angle_diff,
-    model_identity,
-    path_windows_in_cells,
-)
+from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError, model_identity
+from shared.bmap.circular import angle_diff
+from shared.bmap.records import path_windows_in_cells
 from shared.bmap.grid import cell_index
 from shared.maps.model import FloorMap, MapError
 from shared.planning.sampling import SampledPath

@@ -41,11 +41,12 @@ def client(api_settings: Settings, bridge: FakeBridge) -> Iterator[TestClient]:
 @pytest.fixture(scope="session")
 def cross_bmap_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A behavioural map of the bundled cross map: the shipped one if it fits, else built once (~5 s)."""
-    from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError, build_behavioural_map, default_bmap_path
+    from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError, default_bmap_path
+    from shared.bmap.build import build_behavioural_map
     from shared.behaviour.classifier import load_model
     from shared.maps.loading import load_map
 
-    from shared.bmap.behavioural_map import model_identity
+    from shared.bmap.artefact import model_identity
 
     fmap = load_map("cross")
     model = load_model("default")
@@ -65,7 +66,7 @@ def install_bmap(store, map_id: str, npz: Path, artefact_id: str = "bmap-test") 
     import shutil
 
     from services.api.bmap_access import geometry_key, summarise
-    from shared.bmap.behavioural_map import BehaviouralMap
+    from shared.bmap.artefact import BehaviouralMap
 
     d = store.artefact_dir(artefact_id)
     d.mkdir(parents=True, exist_ok=True)
@@ -89,7 +90,7 @@ def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
     """A 12 x 6 m box: a 1 m block at (4, 3), a full-height divider at x 8…8.5 (the right room is
     cut off), and its behavioural map (built once)."""
     from shared import maps as map_io
-    from shared.bmap.behavioural_map import build_behavioural_map
+    from shared.bmap.build import build_behavioural_map
     from shared.behaviour.classifier import load_model
 
     def poly(x0: float, y0: float, x1: float, y1: float, kind: str) -> dict[str, Any]:

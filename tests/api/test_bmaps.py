@@ -111,7 +111,7 @@ def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, br
 
 
 def test_bundled_maps_come_with_their_shipped_bmaps_active(client):
-    from shared.bmap.behavioural_map import default_bmap_path
+    from shared.bmap.artefact import default_bmap_path
 
     if not default_bmap_path("cross").is_file():
         pytest.skip("models/bmaps/cross.npz is not shipped in this checkout")

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError, angle_diff, circular_mean, model_identity
+from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError, model_identity
+from shared.bmap.circular import angle_diff, circular_mean
 from shared.bmap.grid import cell_index
 from shared.maps.model import FloorMap
 from shared.bmap.route_reference import (
@@ -205,7 +206,7 @@ def test_unreachable_destination() -> None:
 
 
 def build_behavioural_map_empty(fmap: FloorMap) -> BehaviouralMap:
-    from shared.bmap.behavioural_map import build_behavioural_map
+    from shared.bmap.build import build_behavioural_map
 
     return build_behavioural_map(fmap, FakeModel(), paths=PathSet([], np.zeros(0)))
 
