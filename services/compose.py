@@ -548,10 +548,6 @@ def write_secrets(
 
 
 def _write_private(path: Path, text: str) -> None:
-    import os
+    from shared.common.files import atomic_write_text
 
-    tmp = path.with_name(path.name + ".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text, mode=0o600)  # owner-only from the first byte; fsynced, atomic

@@ -130,16 +130,11 @@ def register_bundled(store: Any, *, log: Any = None) -> list[str]:
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         shutil.copyfile(src, tmp / src.name)
-        from services.api.store import fsync_dir
+        from shared.common.files import publish_dir
 
-        with open(tmp / src.name, "rb") as f:
-            import os
-
-            os.fsync(f.fileno())
         final = store.artefact_dir(aid)
         shutil.rmtree(final, ignore_errors=True)
-        tmp.rename(final)
-        fsync_dir(final.parent)
+        publish_dir(tmp, final)  # the copy fsynced, renamed whole, the parent fsynced
         summary = summarise(bm)
         summary["shipped"] = True
         summary["geometry_key"] = geometry_key(store.load_map(name))

@@ -96,7 +96,7 @@ class ApiContext:
     def _save_fig(self, fig: Any, out: Path) -> Path:
         import io
 
-        from services.api.store import atomic_write
+        from shared.common.files import atomic_write
 
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")

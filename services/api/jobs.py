@@ -306,14 +306,9 @@ def run_job(store: Store, job_id: str) -> int:
         return 0
     artefact_id = "bmap-" + job_id.removeprefix("job-")
     final = store.artefact_dir(artefact_id)
-    from services.api.store import fsync_dir
+    from shared.common.files import publish_dir
 
-    for p in part.rglob("*"):
-        if p.is_file():
-            with open(p, "rb") as f:
-                os.fsync(f.fileno())
-    os.replace(part, final)
-    fsync_dir(final.parent)
+    publish_dir(part, final)  # every file fsynced, renamed whole, the parent fsynced
     from services.api.bmap_access import geometry_key
 
     result.summary.setdefault("geometry_key", geometry_key(fmap))

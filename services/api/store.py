@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import re
 import secrets
 import shutil
@@ -32,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from shared.common import files
+from shared.common.files import fsync_dir  # noqa: F401 - re-exported for the API's other modules
 from shared.maps.model import FloorMap, MapError
 
 ID_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
@@ -130,33 +131,10 @@ def new_id(prefix: str) -> str:
 
 
 # ---------------------------------------------------------------------- atomic files
-def fsync_dir(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(str(path), os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
 def atomic_write(path: Path, data: bytes, *, tmp_dir: Path | None = None) -> Path:
-    """Write ``data`` to ``path`` so that ``path`` is either absent/old or complete."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_parent = tmp_dir if tmp_dir is not None else path.parent
-    tmp_parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    fsync_dir(path.parent)
-    return path
+    """Write ``data`` to ``path`` so that ``path`` is either absent/old or complete
+    (:func:`shared.common.files.atomic_write`: fsync of the file and its directory)."""
+    return files.atomic_write(path, data, tmp_dir=tmp_dir)
 
 
 # ---------------------------------------------------------------------- records

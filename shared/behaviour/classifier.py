@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from shared.behaviour.windows import CLASSES, FEATURES
+from shared.common.files import atomic_path, atomic_write_text
 
 WEIGHTS_FILE = "weights.pt"
 METADATA_FILE = "metadata.json"
@@ -297,11 +298,10 @@ def save_model(out_dir: str | Path, net: Any, meta: dict[str, Any]) -> Path:
         "versions": library_versions(),
         **meta,
     }
-    tmp = d / (WEIGHTS_FILE + ".tmp")
     state = {k: v.detach().clone().contiguous() for k, v in net.state_dict().items()}
-    torch.save(state, tmp)
-    tmp.replace(d / WEIGHTS_FILE)
-    (d / METADATA_FILE).write_text(json.dumps(full, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    with atomic_path(d / WEIGHTS_FILE) as tmp:  # a path, so torch names the archive "weights.pt" as before
+        torch.save(state, tmp)
+    atomic_write_text(d / METADATA_FILE, json.dumps(full, indent=2, sort_keys=True) + "\n")
     return d
 
 

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from shared.common.files import save_npz_atomic
 from shared.behaviour.labels import AMBIGUOUS, LEFT, RIGHT, STRAIGHT, class_counts, window_labels
 from shared.planning.sampling import LABEL_UNKNOWN, PathSet, SampledPath
 from shared.behaviour.windows import CLASSES, FEATURES, sliding_windows
@@ -246,7 +247,6 @@ class WindowDataset:
     def save(self, path: str | Path) -> None:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(p.name + ".tmp.npz")
         info = {
             "version": DATASET_VERSION,
             "config": self.config.to_json(),
@@ -255,8 +255,8 @@ class WindowDataset:
             "features": list(FEATURES),
             "classes": list(CLASSES),
         }
-        np.savez_compressed(
-            tmp,
+        save_npz_atomic(
+            p,
             windows=self.windows,
             labels=self.labels,
             path_index=self.path_index,
@@ -264,7 +264,6 @@ class WindowDataset:
             path_split=self.path_split,
             info=np.frombuffer(json.dumps(info, sort_keys=True).encode(), dtype=np.uint8),
         )
-        tmp.replace(p)
 
     @classmethod
     def load(cls, path: str | Path) -> WindowDataset:

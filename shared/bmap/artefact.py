@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from shared.behaviour.windows import CLASSES
+from shared.common.files import NpzError, load_npz, save_npz_atomic
 from shared.bmap.grid import SquareGrid, grid_from_json
 from shared.bmap.modes import MODE_FIELDS, Mode
 from shared.maps.model import FloorMap
@@ -176,16 +177,14 @@ class BehaviouralMap:
             "coverage": self.coverage,
             "meta": self.meta,
         }
-        tmp = p.with_name(p.name + ".tmp.npz")
-        np.savez_compressed(
-            tmp,
+        save_npz_atomic(
+            p,
             header=np.frombuffer(json.dumps(header, sort_keys=True).encode(), dtype=np.uint8),
             free_fraction=self.grid.free_fraction.astype(np.float32),
             reach_fraction=self.reach_fraction.astype(np.float32),
             class_counts=self.class_counts.astype(np.int32),
             **self.modes,
         )
-        tmp.replace(p)
         return p
 
     @classmethod
@@ -197,11 +196,14 @@ class BehaviouralMap:
                 f"behavioural map {p} does not exist (build one with `humanav bmap build --map MAP --out {p}`)"
             )
         try:
-            with np.load(p, allow_pickle=False) as z:
-                header = json.loads(bytes(z["header"]).decode())
-                arrays = {k: z[k] for k in z.files if k != "header"}
-        except Exception as exc:  # noqa: BLE001
-            raise BehaviouralMapError(f"behavioural map {p}: unreadable ({exc})") from exc
+            arrays = load_npz(p)
+            header = json.loads(bytes(arrays.pop("header")).decode())
+        except NpzError as exc:
+            raise BehaviouralMapError(f"behavioural map {p}: unreadable ({exc.reason})") from None
+        except (KeyError, ValueError) as exc:  # no header, or not JSON
+            raise BehaviouralMapError(f"behavioural map {p}: unreadable (bad header: {exc})") from None
+        if not isinstance(header, dict):
+            raise BehaviouralMapError(f"behavioural map {p}: unreadable (the header is not a JSON object)")
         if header.get("format") != FORMAT:
             raise BehaviouralMapError(f"{p} is not a behavioural map (format {header.get('format')!r})")
         if header.get("version") != FORMAT_VERSION:

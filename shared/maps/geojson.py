@@ -31,6 +31,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from shared.common.files import atomic_write_text
 from shared.maps.boundary import derive_boundary
 from shared.maps.model import DangerZone, FloorMap, MapError, Marker, Place, Ring, validate_map, validate_ring
 from shared.maps.sources import guard, is_num, load_json, position
@@ -211,7 +212,7 @@ def to_geojson(fmap: FloorMap) -> dict[str, Any]:
 
 
 def write_geojson(fmap: FloorMap, path: str | Path) -> Path:
-    """Write :func:`to_geojson` to ``path`` (UTF-8, indented); returns the path."""
+    """Write :func:`to_geojson` to ``path`` (UTF-8, indented, atomically); returns the path."""
     p = Path(path)
-    p.write_text(json.dumps(to_geojson(fmap), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    atomic_write_text(p, json.dumps(to_geojson(fmap), indent=1, allow_nan=False) + "\n")
     return p

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from shared.common.files import save_npz_atomic
+
 LABEL_UNKNOWN = -1
 FORMAT_VERSION = 1
 
@@ -71,9 +73,8 @@ class PathSet:
             if self.paths
             else (lambda name: np.zeros(0))
         )
-        tmp = p.with_name(p.name + ".tmp.npz")
-        np.savez_compressed(
-            tmp,
+        save_npz_atomic(
+            p,
             version=np.int64(FORMAT_VERSION),
             lengths=lengths,
             labels=self.labels,
@@ -84,7 +85,6 @@ class PathSet:
             kappa=cat("kappa"),
             meta=np.frombuffer(json.dumps(self.meta, sort_keys=True).encode(), dtype=np.uint8),
         )
-        tmp.replace(p)
 
     @classmethod
     def load(cls, path: str | Path) -> PathSet:
