@@ -54,6 +54,12 @@ class MapSettings(_Section):
     max_extent_m: float = Field(2000.0, gt=0, description="maps larger than this per side are rejected")
     max_vertices: int = Field(2_000_000, gt=0, description="maps with more vertices are rejected")
     occupancy_simplify_m: float = Field(0.05, ge=0, description="simplification tolerance of ROS occupancy polygons")
+    ring_closure_tolerance_m: float = Field(
+        0.001, ge=0, le=0.1,
+        description="a read ring (polygon text, GeoJSON, danger zone) whose last vertex is this close to its first is "
+        "closed exactly, and consecutive vertices this close are merged (CAD/MATLAB exports); counted in the map's "
+        "import report. Farther apart is an error",
+    )  # fmt: skip
 
 
 class PRMSettings(_Section):

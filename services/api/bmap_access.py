@@ -107,7 +107,9 @@ def register_bundled(store: Any, *, log: Any = None) -> list[str]:
     for name in BUNDLED:
         if store.get_meta(f"bundled:{name}") is None:
             if not store.has_map(name):
-                store.put_map(name, map_io.load_bundled(name), source_format="bundled", bundled=True)
+                fmap = map_io.load_bundled(name)
+                store.put_map(name, fmap, source_format="bundled", bundled=True)
+                store.set_import_report(name, fmap.import_report.as_dict() if fmap.import_report else None)
                 done.append(f"map {name}")
             store.set_meta(f"bundled:{name}", "1")
         if store.get_meta(f"bundled-bmap:{name}") is not None or not store.has_map(name):

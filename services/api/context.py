@@ -68,7 +68,7 @@ class ApiContext:
             "places": [{"name": p.name, "x": p.x, "y": p.y} for p in fmap.places],
             "danger_zones": [{"name": d.name, "ring": [list(v) for v in d.ring]} for d in fmap.danger_zones],
             "markers": len(fmap.markers), "active_bmap_id": rec.active_bmap_id, "in_use_by": users,
-            "created_s": rec.created_s, "updated_s": rec.updated_s,
+            "created_s": rec.created_s, "updated_s": rec.updated_s, "import_report": self.store.get_import_report(map_id),
         }  # fmt: skip
 
     def map_png(self, map_id: str) -> Path:

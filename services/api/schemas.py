@@ -44,6 +44,19 @@ class MapPatch(_In):
     danger_zones: list[DangerZoneIO] | None = Field(None, max_length=1000)
 
 
+class ImportReportIO(BaseModel):
+    """What the importer repaired when the map was uploaded (shared.maps.model.ImportReport)."""
+
+    source_format: str = Field(description="polygon-text, geojson or ros-map")
+    rings: int = Field(description="rings read (obstacles, wall, danger zones)")
+    rings_closed: int = Field(description="rings whose ends were within tolerance_m, closed exactly")
+    max_closure_gap_m: float
+    duplicate_vertices: int = Field(description="consecutive vertices within tolerance_m merged")
+    rings_dropped: int = Field(description="generated rings dropped (ROS slivers)")
+    tolerance_m: float | None = Field(description="settings.maps.ring_closure_tolerance_m; null for generated rings")
+    notes: list[str] = Field(description="where, for the first repairs")
+
+
 class MapInfo(BaseModel):
     id: str
     name: str
@@ -61,6 +74,7 @@ class MapInfo(BaseModel):
     in_use_by: list[str] = Field(description="robots whose current mission uses this map")
     created_s: float
     updated_s: float
+    import_report: ImportReportIO | None = Field(None, description="what the importer repaired (null: not recorded)")
 
 
 # ---------------------------------------------------------------------- behavioural maps

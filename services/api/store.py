@@ -297,6 +297,15 @@ class Store:
     def map_path(self, rec: MapRecord) -> Path:
         return self.root / rec.file
 
+    def set_import_report(self, map_id: str, report: dict[str, Any] | None) -> None:
+        """What the importer repaired when ``map_id`` was uploaded (the stored GeoJSON is already
+        repaired, so it cannot tell); ``None`` forgets it."""
+        self.set_meta(f"import_report:{map_id}", json.dumps(report))
+
+    def get_import_report(self, map_id: str) -> dict[str, Any] | None:
+        raw = self.get_meta(f"import_report:{map_id}")
+        return json.loads(raw) if raw else None
+
     def load_map(self, map_id: str) -> FloorMap:
         """The stored map (cached by content hash)."""
         rec = self.get_map(map_id)

@@ -155,6 +155,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     from shared.bmap.build import build_behavioural_map
 
     fmap = load_map_arg(args.map)
+    if fmap.import_report is not None:
+        print(f"map {fmap.name}: {fmap.import_report.summary()}", file=sys.stderr)
     model = _load_model(args.model)
     t0 = time.perf_counter()
     try:
@@ -173,7 +175,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     if args.json:
         s = bm.summary()
         s["coverage"] = {k: v for k, v in s["coverage"].items() if k != "rounds"}
-        print(json.dumps({**s, "file": str(out), "bytes": size, "build_s": round(build_s, 3)}))
+        report = fmap.import_report.as_dict() if fmap.import_report is not None else None
+        print(json.dumps({**s, "file": str(out), "bytes": size, "build_s": round(build_s, 3), "import_report": report}))
     return 0
 
 

@@ -157,6 +157,8 @@ def cmd_paths(args: argparse.Namespace) -> int:
     from shared.settings import get_settings
 
     fmap = load_map_arg(args.map)
+    if fmap.import_report is not None:
+        print(f"map {fmap.name}: {fmap.import_report.summary()}", file=sys.stderr)
     protocol = _protocol(fmap, args.protocol)
     count = args.count if args.count is not None else (get_settings().paths.cross_paths if protocol == "cross" else 100)
     ps = _generate(fmap, protocol, count, args.seed, _rotations(args.rotations), args.workers, progress=True)

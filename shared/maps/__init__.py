@@ -1,22 +1,19 @@
 """The floor-map block: the map model and one module per file format.
 
-=========================== ==============================================================
-module                      what
-=========================== ==============================================================
-``shared.maps.model``       FloorMap, MapError, Place, Marker, DangerZone, ring/map validation
-``shared.maps.sources``     byte sources (path, text, bytes), size limits, JSON, the MapError guard
-``shared.maps.boundary``    the derived outer boundary of a map without one
-``shared.maps.polygon_text`` polygon text (``.txt``, the reference maps)
-``shared.maps.geojson``     GeoJSON reader and lossless writer
-``shared.maps.ros``         ROS map_server (``.yaml`` + PGM/PNG)
-``shared.maps.sidecars``    markers JSON, ``<stem>.places.json``, ``with_places`` & co.
-``shared.maps.loading``     ``read_map`` (by suffix), ``load_bundled``, ``load_map``
-``shared.maps.plot``        ``plot_map`` (matplotlib, imported on use)
-=========================== ==============================================================
+- ``shared.maps.model``: FloorMap, MapError, Place, Marker, DangerZone, ImportReport, ring/map validation
+- ``shared.maps.sources``: byte sources (path, text, bytes), size limits, JSON, the MapError-only guard
+- ``shared.maps.rings``: rings as files give them (closure tolerance, repeated vertices)
+- ``shared.maps.boundary``: the derived outer boundary of a map without one
+- ``shared.maps.polygon_text``: polygon text (``.txt``, the reference maps)
+- ``shared.maps.geojson``: GeoJSON reader and lossless writer
+- ``shared.maps.ros``: ROS map_server (``.yaml`` + PGM/PNG)
+- ``shared.maps.sidecars``: markers JSON, ``<stem>.places.json``, ``with_places`` and co.
+- ``shared.maps.loading``: ``read_map`` (by suffix), ``load_bundled``, ``load_map``
+- ``shared.maps.plot``: ``plot_map`` (matplotlib, imported on use)
 
 This package re-exports the public API (``from shared.maps import FloorMap, load_map``). The
 submodules import each other by full module path, never through this package; imports flow
-model → sources → boundary → formats → loading, with no cycle.
+model → sources → rings, boundary → formats → loading, with no cycle.
 """
 
 from shared.maps.geojson import GEOJSON_KINDS, read_geojson, to_geojson, write_geojson
@@ -24,6 +21,7 @@ from shared.maps.loading import BUNDLED, bundled_dir, bundled_map_path, load_bun
 from shared.maps.model import (
     DangerZone,
     FloorMap,
+    ImportReport,
     MapError,
     Marker,
     Place,
@@ -42,6 +40,7 @@ __all__ = [
     "GEOJSON_KINDS",
     "DangerZone",
     "FloorMap",
+    "ImportReport",
     "MapError",
     "Marker",
     "Place",

@@ -17,8 +17,8 @@ marker     Point                        ``id`` (integer, required, unique), ``th
                                         (radians, default 0): a floor ArUco marker pose
 ========== ============================ =====================================================
 
-Rings are closed (first position repeated last); a position is ``[x, y]`` (a third value
-is ignored). Top-level foreign members ``name`` (string) and ``meta`` (object of strings)
+Rings are closed (first position repeated last, to within ``settings.maps.ring_closure_tolerance_m``:
+see :mod:`shared.maps.rings`); a position is ``[x, y]`` (a third value is ignored). Top-level foreign members ``name`` (string) and ``meta`` (object of strings)
 carry the map name and metadata. :func:`to_geojson` writes exactly this, so
 ``read_geojson(to_geojson(m)) == m`` with the same ``content_hash``.
 """
@@ -34,6 +34,7 @@ from typing import Any
 from shared.common.files import atomic_write_text
 from shared.maps.boundary import derive_boundary
 from shared.maps.model import DangerZone, FloorMap, MapError, Marker, Place, Ring, validate_map, validate_ring
+from shared.maps.rings import RingTally
 from shared.maps.sources import guard, is_num, load_json, position
 
 __all__ = ["GEOJSON_KINDS", "read_geojson", "to_geojson", "write_geojson"]
@@ -52,7 +53,7 @@ def _rings(coords: Any, where: str, file: str | None) -> list[list[tuple[float, 
     return out
 
 
-def _single_ring(geom: dict[str, Any], where: str, file: str | None) -> Ring:
+def _single_ring(geom: dict[str, Any], where: str, file: str | None, tally: RingTally) -> Ring:
     rings = _rings(geom.get("coordinates"), where, file)
     if len(rings) != 1:
         raise MapError(
@@ -60,13 +61,14 @@ def _single_ring(geom: dict[str, Any], where: str, file: str | None) -> Ring:
             "split it into several obstacles)",
             file=file,
         )
-    return validate_ring(rings[0], what=where, file=file)
+    return validate_ring(tally.clean(rings[0], what=f"{where}: ring", file=file, where=where), what=where, file=file)
 
 
 @guard
 def read_geojson(path_or_dict: str | Path | bytes | Mapping[str, Any]) -> FloorMap:
     """Read a GeoJSON FeatureCollection (kinds in the module docstring)."""
     obj, file, default = load_json(path_or_dict)
+    tally = RingTally()
     if not isinstance(obj, dict) or obj.get("type") != "FeatureCollection":
         got = obj.get("type") if isinstance(obj, dict) else type(obj).__name__
         raise MapError(f"GeoJSON top level must be a FeatureCollection, got {str(got)[:40]!r}", file=file)
@@ -125,24 +127,24 @@ def read_geojson(path_or_dict: str | Path | bytes | Mapping[str, Any]) -> FloorM
         if kind == "wall":
             if wall is not None:
                 raise MapError(f"{where}: more than one wall (the outer boundary) feature", file=file)
-            wall = _single_ring(geom, where, file)
+            wall = _single_ring(geom, where, file, tally)
             explicit = props.get("explicit", True)
             if not isinstance(explicit, bool):
                 raise MapError(f"{where}: 'explicit' must be true or false", file=file)
         elif kind == "obstacle":
             if gtype == "Polygon":
-                obstacles.append(_single_ring(geom, where, file))
+                obstacles.append(_single_ring(geom, where, file, tally))
             else:
                 polys = geom.get("coordinates")
                 if not isinstance(polys, list) or not polys:
                     raise MapError(f"{where}: MultiPolygon coordinates must be a non-empty list", file=file)
                 for poly in polys:
-                    obstacles.append(_single_ring({"coordinates": poly}, where, file))
+                    obstacles.append(_single_ring({"coordinates": poly}, where, file, tally))
         elif kind == "danger":
             dname = props.get("name")
             if not isinstance(dname, str) or not dname:
                 raise MapError(f"{where}: a danger zone needs a non-empty 'name'", file=file)
-            dangers.append(DangerZone(dname, _single_ring(geom, where, file)))
+            dangers.append(DangerZone(dname, _single_ring(geom, where, file, tally)))
         else:
             x, y = position(geom.get("coordinates"), where, file)
             if kind == "place":
@@ -170,6 +172,7 @@ def read_geojson(path_or_dict: str | Path | bytes | Mapping[str, Any]) -> FloorM
         markers=tuple(markers),
         boundary_explicit=explicit,
         meta=tuple(meta),
+        import_report=tally.report("geojson"),
     )
     return validate_map(fmap, file=file)
 

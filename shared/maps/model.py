@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -71,9 +72,74 @@ class DangerZone:
     ring: Ring
 
 
+@dataclass(frozen=True)
+class ImportReport:
+    """What an importer repaired while reading a map (never part of the map's content or hash).
+
+    Real exports (CAD, MATLAB) close rings only to within rounding and repeat vertices. A ring whose
+    last vertex lies within ``tolerance_m`` (``settings.maps.ring_closure_tolerance_m``) of its first
+    is closed exactly (``rings_closed``, the largest such gap in ``max_closure_gap_m``); consecutive
+    vertices that close together are merged into the first of them (``duplicate_vertices``: zero-length
+    and shorter edges, a closing vertex repeated twice). ``rings_dropped``: generated rings thrown
+    away (slivers of a ROS occupancy map). ``notes``: where, for the first few repairs.
+    """
+
+    source_format: str  # polygon-text, geojson, ros-map
+    rings: int = 0  # rings read (obstacles, wall, danger zones)
+    rings_closed: int = 0  # ends within tolerance_m, closed exactly
+    max_closure_gap_m: float = 0.0
+    duplicate_vertices: int = 0  # consecutive vertices within tolerance_m merged
+    rings_dropped: int = 0
+    tolerance_m: float | None = None  # None: rings are generated, not read (ROS)
+    notes: tuple[str, ...] = ()
+
+    MAX_NOTES = 20
+
+    @property
+    def repaired(self) -> bool:
+        return bool(self.rings_closed or self.duplicate_vertices)
+
+    def merged(self, other: ImportReport) -> ImportReport:
+        """This report plus the repairs of ``other`` (e.g. a sidecar's danger zones)."""
+        return ImportReport(
+            source_format=self.source_format,
+            rings=self.rings + other.rings,
+            rings_closed=self.rings_closed + other.rings_closed,
+            max_closure_gap_m=max(self.max_closure_gap_m, other.max_closure_gap_m),
+            duplicate_vertices=self.duplicate_vertices + other.duplicate_vertices,
+            rings_dropped=self.rings_dropped + other.rings_dropped,
+            tolerance_m=self.tolerance_m if self.tolerance_m is not None else other.tolerance_m,
+            notes=(self.notes + other.notes)[: self.MAX_NOTES],
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "source_format": self.source_format, "rings": self.rings, "rings_closed": self.rings_closed,
+            "max_closure_gap_m": self.max_closure_gap_m, "duplicate_vertices": self.duplicate_vertices,
+            "rings_dropped": self.rings_dropped, "tolerance_m": self.tolerance_m, "notes": list(self.notes),
+        }  # fmt: skip
+
+    def summary(self) -> str:
+        """One line for people: what was read and what was repaired."""
+        parts = [f"{self.rings} rings read ({self.source_format})"]
+        if self.tolerance_m is not None:
+            parts.append(
+                f"{self.rings_closed} closed within {self.tolerance_m:g} m"
+                + (f" (largest gap {self.max_closure_gap_m:.3g} m)" if self.rings_closed else "")
+            )
+            parts.append(f"{self.duplicate_vertices} duplicate vertices merged")
+        if self.rings_dropped:
+            parts.append(f"{self.rings_dropped} slivers dropped")
+        return "; ".join(parts)
+
+
 @dataclass(frozen=True, eq=True)
 class FloorMap:
-    """Immutable floor map. Construct through importers, or directly with validated rings."""
+    """Immutable floor map. Construct through importers, or directly with validated rings.
+
+    ``import_report`` says what the importer repaired; it is not content: equality, ``hash`` and
+    :meth:`content_hash` ignore it, and :func:`dataclasses.replace` carries it over.
+    """
 
     name: str
     boundary: Ring
@@ -83,6 +149,7 @@ class FloorMap:
     markers: tuple[Marker, ...] = ()
     boundary_explicit: bool = False
     meta: tuple[tuple[str, str], ...] = field(default=())
+    import_report: ImportReport | None = field(default=None, compare=False)
 
     # ------------------------------------------------------------------ identity
     def canonical(self) -> dict[str, Any]:
@@ -287,9 +354,11 @@ def validate_ring(
     if not np.isfinite(arr).all():
         raise MapError(f"{what}: coordinates must be finite (found NaN or inf)", file=file, line=line)
     if not np.array_equal(arr[0], arr[-1]):
+        gap = math.hypot(*(arr[-1] - arr[0]))
         raise MapError(
-            f"{what}: ring is not closed: last vertex ({arr[-1, 0]:g}, {arr[-1, 1]:g}) differs from the "
-            f"first ({arr[0, 0]:g}, {arr[0, 1]:g}); repeat the first vertex at the end",
+            f"{what}: ring is not closed: its last vertex ({float(arr[-1, 0])!r}, {float(arr[-1, 1])!r}) is "
+            f"{gap:.6g} m from its first ({float(arr[0, 0])!r}, {float(arr[0, 1])!r}); repeat the first vertex "
+            "at the end",
             file=file,
             line=line,
         )

@@ -2,7 +2,9 @@
 
 Repeated blocks: a line with a vertex count ``N`` (a positive integer), then ``N`` lines
 ``x y`` (whitespace separated, metres). Each block is one closed obstacle polygon: its last
-vertex repeats the first. Blank lines are ignored, ``#`` starts a comment. A ring may touch
+vertex repeats the first (to within ``settings.maps.ring_closure_tolerance_m``, default 1 mm: such a
+ring is closed exactly, and repeated vertices are merged; see :mod:`shared.maps.rings` and the map's
+``import_report``). Blank lines are ignored, ``#`` starts a comment. A ring may touch
 itself (the zero-width "keyhole" slit that turns a wall outline into one ring, as in
 ``square.txt`` / ``void.txt``) but its edges may not cross.
 
@@ -21,6 +23,7 @@ from pathlib import Path
 
 from shared.maps.boundary import derive_boundary
 from shared.maps.model import FloorMap, MapError, Ring, validate_map, validate_ring
+from shared.maps.rings import RingTally
 from shared.maps.sources import guard, maps_settings, text_source
 
 __all__ = ["read_polygon_txt"]
@@ -28,7 +31,15 @@ __all__ = ["read_polygon_txt"]
 _INT_RE = re.compile(r"^[+-]?\d+$")
 
 
-def _parse_polygon_text(text: str, file: str | None) -> list[Ring]:
+def _repeated_closing_vertex(toks: list[str], ring: Ring, tol: float) -> bool:
+    try:
+        x, y = float(toks[0]), float(toks[1])
+    except ValueError:
+        return False
+    return math.hypot(x - ring[-1][0], y - ring[-1][1]) <= tol
+
+
+def _parse_polygon_text(text: str, file: str | None, tally: RingTally) -> list[Ring]:
     cfg = maps_settings()
     rings: list[Ring] = []
     total = 0
@@ -46,6 +57,14 @@ def _parse_polygon_text(text: str, file: str | None) -> list[Ring]:
         if expected == 0:
             if len(toks) != 1:
                 hint = ""
+                if len(toks) == 2 and rings and _repeated_closing_vertex(toks, rings[-1], tally.tolerance_m):
+                    raise MapError(
+                        f"expected a vertex count (one integer), found the closing vertex {s[:60]!r} of the block at "
+                        f"line {block_line} again: the file repeats it, but the block's count {count} does not "
+                        "include the repeat; delete this line or count it in (a repeated vertex is merged)",
+                        file=file,
+                        line=lineno,
+                    )
                 if len(toks) == 2 and rings:
                     hint = f" (an 'x y' vertex line: does the block at line {block_line} declare too few vertices?)"
                 raise MapError(
@@ -94,14 +113,10 @@ def _parse_polygon_text(text: str, file: str | None) -> list[Ring]:
         pts.append((xy[0], xy[1]))
         expected -= 1
         if expected == 0:
-            if pts[0] != pts[-1]:
-                raise MapError(
-                    f"ring of the block at line {block_line} is not closed: last vertex "
-                    f"({pts[-1][0]:g}, {pts[-1][1]:g}) differs from the first ({pts[0][0]:g}, {pts[0][1]:g}) "
-                    f"(or the vertex count {count} is wrong)",
-                    file=file,
-                    line=lineno,
-                )
+            pts = tally.clean(
+                pts, what=f"ring of the block at line {block_line}", file=file, line=lineno,
+                where=f"line {block_line}", hint=f" (or the vertex count {count} is wrong)",
+            )  # fmt: skip
             rings.append(validate_ring(pts, what=f"polygon of the block at line {block_line}", file=file, line=block_line))
             total += count
     if expected:
@@ -121,7 +136,11 @@ def read_polygon_txt(path_or_text: str | Path | bytes, name: str | None = None) 
     """Read the polygon text format. A ``Path`` (or a str naming a file) is read from disk;
     other strings and bytes are the content itself."""
     text, file, default = text_source(path_or_text)
-    rings = _parse_polygon_text(text, file)
+    tally = RingTally()
+    rings = _parse_polygon_text(text, file, tally)
     boundary = derive_boundary(rings, file=file)
-    fmap = FloorMap(name=name or default, boundary=boundary, obstacles=tuple(rings), boundary_explicit=False)
+    fmap = FloorMap(
+        name=name or default, boundary=boundary, obstacles=tuple(rings), boundary_explicit=False,
+        import_report=tally.report("polygon-text"),
+    )  # fmt: skip
     return validate_map(fmap, file=file)

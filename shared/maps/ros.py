@@ -8,7 +8,8 @@ map_server, a pixel's occupancy is ``p = (maxval − v)/maxval`` (``v/maxval`` w
 only ``p < free_thresh`` is free: occupied **and unknown** cells are obstacles. Obstacle
 cells are merged into rectangles (row runs stacked vertically), unioned, simplified by
 ``settings.maps.occupancy_simplify_m`` and cut into hole-free rings; the boundary is the image
-extent (``boundary_explicit=True``).
+extent (``boundary_explicit=True``). The rings are generated, closed exactly: the import report
+counts them and the slivers dropped, and the ring closure tolerance does not apply.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from shapely.geometry import Polygon
 from shared.maps.boundary import bbox_ring
 from shared.maps.model import (
     FloorMap,
+    ImportReport,
     MapError,
     Ring,
     rings_needing_full_check,
@@ -273,11 +275,13 @@ def _ros_map(fields: dict[str, Any], image: bytes, name: str, file: str | None) 
     candidates = [ring_of(np.asarray(poly.exterior.coords)) for poly in polys]
     suspect = set(rings_needing_full_check(tuple(candidates)))
     obstacles = []
+    dropped = 0
     for i, ring in enumerate(candidates):
         if i in suspect:
             try:
                 ring = validate_ring(ring, what="occupancy obstacle", file=file)
             except MapError:
+                dropped += 1
                 continue  # a sliver left by simplification/cutting: nothing to avoid
         obstacles.append(ring)
     meta = (
@@ -286,7 +290,9 @@ def _ros_map(fields: dict[str, Any], image: bytes, name: str, file: str | None) 
         ("origin", ",".join(repr(v) for v in fields["origin"])),
         ("size_px", f"{w}x{h}"),
     )
-    fmap = FloorMap(name=name, boundary=boundary, obstacles=tuple(obstacles), boundary_explicit=True, meta=meta)
+    report = ImportReport("ros-map", rings=len(candidates), rings_dropped=dropped)  # generated rings: closed exactly
+    fmap = FloorMap(name=name, boundary=boundary, obstacles=tuple(obstacles), boundary_explicit=True, meta=meta,
+                    import_report=report)  # fmt: skip
     return validate_map(fmap, file=file)
 
 

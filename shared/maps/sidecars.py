@@ -16,7 +16,9 @@ Sidecar ``<stem>.places.json``
 ------------------------------
 ``{"places": [{"name", "x", "y"}], "danger_zones": [{"name", "ring": [[x, y], ...]}],
 "markers": {"file": "<stem>_markers.json", "offset": [dx, dy]}}`` – every key optional;
-without ``markers`` a ``<stem>_markers.json`` beside the map is attached with zero offset.
+without ``markers`` a ``<stem>_markers.json`` beside the map is attached with zero offset. Danger-zone
+rings get the same closure tolerance as the map's own rings (:mod:`shared.maps.rings`); their repairs
+are added to the map's ``import_report``.
 The bundled ``povo2Atrium`` danger zone ("stairs") is illustrative, not surveyed.
 """
 
@@ -29,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.maps.model import DangerZone, FloorMap, MapError, Marker, Place, validate_map, validate_ring
+from shared.maps.rings import RingTally
 from shared.maps.sources import guard, is_num, load_json, position
 
 __all__ = ["apply_sidecars", "read_markers_json", "with_danger_zones", "with_markers", "with_places"]
@@ -114,14 +117,18 @@ def apply_sidecars(fmap: FloorMap, map_path: Path) -> FloorMap:
             raise MapError("sidecar 'places' and 'danger_zones' must be lists", file=file)
         try:
             dz = []
+            tally = RingTally()
             for z in zones:
                 if not isinstance(z, dict) or not isinstance(z.get("ring"), list):
                     raise MapError("a danger zone needs 'name' and 'ring' [[x, y], ...]")
-                ring = [position(p, f"danger zone {z.get('name')!r}", file) for p in z["ring"]]
+                label = f"danger zone {z.get('name')!r}"
+                ring = tally.clean([position(p, label, file) for p in z["ring"]], what=f"{label}: ring", where=label)
                 dz.append(DangerZone(str(z.get("name", "")), validate_ring(ring, what="danger zone", file=file)))
+            report = fmap.import_report.merged(tally.report("sidecar")) if fmap.import_report is not None else None
             fmap = dataclasses.replace(
-                fmap, places=fmap.places + tuple(_as_place(p) for p in places), danger_zones=fmap.danger_zones + tuple(dz)
-            )
+                fmap, places=fmap.places + tuple(_as_place(p) for p in places), danger_zones=fmap.danger_zones + tuple(dz),
+                import_report=report,
+            )  # fmt: skip
         except MapError as exc:
             raise MapError(exc.reason, file=file) from None
         markers_spec = obj.get("markers")

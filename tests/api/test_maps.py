@@ -128,3 +128,26 @@ def test_unknown_map_404(client):
         r = client.get(path)
         assert r.status_code == 404 and "nope" in r.json()["detail"]
     assert client.delete("/maps/nope", headers=AUTH).status_code == 404
+
+
+def test_import_report_in_map_metadata(client):
+    assert SQUARE_TXT.endswith(b"4 6\n4 4\n")
+    cad = SQUARE_TXT[:-4] + b"4 4.000001\n"  # the middle block's ring 1 µm short of closing
+    r = up(client, {"file": ("cad.txt", cad, "text/plain")})
+    assert r.status_code == 201, r.text
+    rep = r.json()["import_report"]
+    assert rep["source_format"] == "polygon-text" and rep["rings"] == 3 and rep["rings_closed"] == 1
+    assert rep["tolerance_m"] == 0.001 and rep["max_closure_gap_m"] > 0 and rep["notes"] == ["line 14: closed (gap 1e-06 m)"]
+    assert client.get("/maps/cad").json()["import_report"] == rep  # kept with the map, not recomputed
+    exact = up(client, {"file": ("room.txt", SQUARE_TXT, "text/plain")}).json()
+    assert exact["content_hash"] == r.json()["content_hash"] and exact["import_report"]["rings_closed"] == 0
+    bundled = client.get("/maps/cross").json()["import_report"]
+    assert bundled["rings"] == 4 and bundled["rings_closed"] == 0
+    # a ring open by 5 cm is refused, and the reason names the gap
+    bad = up(client, {"file": ("open.txt", SQUARE_TXT[:-4] + b"4 4.05\n", "text/plain")})
+    assert bad.status_code == 422 and "is 0.05 m from its first (4.0, 4.0)" in bad.json()["detail"]
+    # PATCH keeps the report (the walls are the same), DELETE forgets it
+    assert client.patch("/maps/cad", json={"name": "cad2"}, headers=AUTH).json()["import_report"] == rep
+    assert client.delete("/maps/cad", headers=AUTH).status_code == 200
+    again = up(client, {"file": ("cad.txt", SQUARE_TXT, "text/plain")}).json()
+    assert again["import_report"]["rings_closed"] == 0

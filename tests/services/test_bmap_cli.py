@@ -97,3 +97,24 @@ def test_build_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["bmap", "build", "--map", "cross", "--model", "no-such-model", "--out", str(tmp_path / "x.npz")]) == 2
     err = capsys.readouterr().err
     assert "no map file" in err and "no model" in err
+
+
+def test_build_reports_rings_closed_within_the_tolerance(room_file: Path, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    cad = tmp_path / "cad.txt"  # the pillar's closing vertex 1 µm off, as CAD exports write it
+    cad.write_text(room_file.read_text().replace("3 1\n", "3 1.000001\n", 2).replace("3 1.000001\n", "3 1\n", 1))
+    assert "3 1.000001" in cad.read_text()
+    out = tmp_path / "cad.npz"
+    assert main(["bmap", "build", "--map", str(cad), "--model", "default", "--out", str(out), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "map cad: 3 rings read (polygon-text); 1 closed within 0.001 m (largest gap 1e-06 m)" in captured.err
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert summary["import_report"]["rings_closed"] == 1 and summary["import_report"]["tolerance_m"] == 0.001
+    from shared.maps.loading import load_map
+
+    assert summary["map_hash"] == load_map(room_file).content_hash()  # closed exactly: the map closed by hand
+    cad.write_text(room_file.read_text().replace("3 1\n", "3 1.05\n", 2).replace("3 1.05\n", "3 1\n", 1))
+    assert main(["bmap", "build", "--map", str(cad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "is not closed: its last vertex (3.0, 1.05) is 0.05 m from its first (3.0, 1.0)" in err
+    assert "Traceback" not in err

@@ -54,3 +54,12 @@ def test_user_errors_exit_2(tmp_path, capsys) -> None:
     assert "no map file" in capsys.readouterr().err
     assert main(["paths", "--map", "cross", "--count", "0", "--out", str(tmp_path / "x.npz")]) == 2
     assert main(["paths", "--map", "cross", "--count", "3", "--rotations", "45", "--out", str(tmp_path / "x.npz")]) == 2
+
+
+def test_paths_prints_the_import_report(tmp_path, capsys) -> None:
+    txt = tmp_path / "room.txt"
+    blocks = [((0, 0), (1, 0), (1, 1), (0, 1)), ((9, 7), (10, 7), (10, 8), (9, 8)), ((4, 3), (6, 3), (6, 5), (4, 5))]
+    txt.write_text("".join("5\n" + "".join(f"{x} {y}\n" for x, y in b) + f"{b[0][0]} {b[0][1] + 2e-6}\n"
+                           for b in blocks))  # every ring 2 µm short of closing
+    assert main(["paths", "--map", str(txt), "--count", "3", "--out", str(tmp_path / "r.npz"), "--workers", "1"]) == 0
+    assert "map room: 3 rings read (polygon-text); 3 closed within 0.001 m (largest gap 2e-06 m)" in capsys.readouterr().err

@@ -84,6 +84,7 @@ async def _upload(
         raise _map_error(exc, file.filename or "") from None
     mid = map_id or slug(name or fmap.name)
     ctx.store.put_map(mid, fmap, source_format=kind, replace=replace)
+    ctx.store.set_import_report(mid, fmap.import_report.as_dict() if fmap.import_report is not None else None)
     return ctx.map_info(mid)
 
 
@@ -149,6 +150,7 @@ def patch_map(map_id: Ident, body: MapPatch, ctx: ApiContext = Depends(get_ctx))
 def delete_map(map_id: Ident, ctx: ApiContext = Depends(get_ctx)) -> dict[str, str]:
     """Delete a map and its behavioural maps (409 while a robot's current mission uses it)."""
     ctx.store.delete_map(map_id)
+    ctx.store.set_import_report(map_id, None)  # a later map under this id gets its own report
     return {"deleted": map_id}
 
 

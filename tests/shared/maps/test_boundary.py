@@ -68,3 +68,31 @@ def test_enclosing_wall_with_thin_slit_ring() -> None:
     m = read_polygon_txt(txt)
     assert m.free_area == pytest.approx(18 * 18 - 4)
     assert not m.contains(0.5, 0.5)
+
+
+@needs_ref
+@pytest.mark.parametrize("path", REF_FILES, ids=lambda p: p.stem)
+def test_reference_maps_need_no_repair(path: Path) -> None:
+    m = read_polygon_txt(path)
+    rep = m.import_report
+    assert rep is not None and rep.rings == len(m.obstacles) and not rep.repaired
+
+
+@needs_ref
+def test_povo1_floor1_with_micrometre_closures_is_the_same_floor(tmp_path: Path) -> None:
+    """The issue's case: a CAD export of a real floor whose closing vertices are off by 1 µm."""
+    lines = (REF_MAPS / "Povo1_floor1.txt").read_text().splitlines()
+    out, i, block_no = [], 0, 0
+    while i < len(lines):
+        n = int(lines[i])
+        body = lines[i + 1 : i + 1 + n]
+        if block_no % 10 == 0:  # 11 of the 109 blocks
+            x, y = body[-1].split()
+            body[-1] = f"{x} {float(y) - 1e-6:.6f}"
+        out += [lines[i], *body]
+        i += 1 + n
+        block_no += 1
+    (tmp_path / "floor.txt").write_text("\n".join(out) + "\n")
+    m = read_polygon_txt(tmp_path / "floor.txt")
+    assert m.import_report is not None and m.import_report.rings_closed == 11
+    assert m.content_hash() == read_polygon_txt(REF_MAPS / "Povo1_floor1.txt").content_hash()

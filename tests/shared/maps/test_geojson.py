@@ -172,3 +172,34 @@ def test_random_input_geojson(data: bytes | str) -> None:
 @given(MAP_JSON_VALUES)
 def test_random_json_structures_geojson(obj: Any) -> None:
     only_map_error(read_geojson, json.dumps(obj) + "\n")
+
+
+# ---------------------------------------------------------------------- real exports: closure to within rounding
+def test_geojson_rings_closed_to_a_micrometre_import_and_open_ones_name_the_gap() -> None:
+    g = sample_geojson()
+    ring = g["features"][OBST]["geometry"]["coordinates"][0]
+    exact = read_geojson(g)
+    ring[-1] = [ring[0][0] + 1e-6, ring[0][1]]
+    ring.insert(2, list(ring[1]))  # and a zero-length edge
+    m = read_geojson(g)
+    assert m == exact and m.content_hash() == exact.content_hash()
+    rep = m.import_report
+    assert rep is not None and rep.source_format == "geojson" and rep.rings == 1 + 4 + 1  # wall, obstacles, danger
+    assert (rep.rings_closed, rep.duplicate_vertices) == (1, 1)
+    assert rep.notes == ("feature #2 (obstacle): closed (gap 1e-06 m)", "feature #2 (obstacle): 1 duplicate vertices merged")
+    assert exact.import_report is not None and not exact.import_report.repaired
+    ring[-1] = [ring[0][0], ring[0][1] + 0.05]
+    with pytest.raises(MapError) as info:
+        read_geojson(g)
+    assert info.value.reason.startswith("feature #2 (obstacle): ring is not closed: its last vertex (")
+    assert "is 0.05 m from its first" in info.value.reason and "tolerance_m = 0.001 m" in info.value.reason
+
+
+def test_the_writer_exports_the_repaired_rings() -> None:
+    txt = "5\n0 0\n2 0\n2 2\n0 2\n0 0.0000004\n" + TWO_BLOCKS.split("\n", 6)[6]
+    m = read_polygon_txt(txt)
+    assert m.import_report.rings_closed == 1  # type: ignore[union-attr]
+    g = to_geojson(m)
+    assert "import_report" not in g  # not content: the stored GeoJSON is the repaired map
+    ring = g["features"][1]["geometry"]["coordinates"][0]
+    assert ring[0] == ring[-1] == [0.0, 0.0]

@@ -163,3 +163,25 @@ def test_model_imports_no_format_module_and_the_block_has_no_cycle() -> None:
     for p in sorted((REPO / "shared" / "maps").glob("*.py")):
         if p.stem != "__init__":
             assert "shared.maps" not in module_imports(f"shared.maps.{p.stem}"), p.name
+
+
+def test_the_import_report_is_not_content() -> None:
+    from shared.maps.model import ImportReport
+
+    rep = ImportReport("polygon-text", rings=2, rings_closed=1, max_closure_gap_m=1e-6, tolerance_m=0.001)
+    m = dataclasses.replace(room(), import_report=rep)
+    assert m == room() and hash(m) == hash(room()) and m.content_hash() == room().content_hash()
+    assert dataclasses.replace(m, name="other").import_report is rep
+    more = rep.merged(ImportReport("sidecar", rings=1, duplicate_vertices=2, tolerance_m=0.001, notes=("z",)))
+    assert (more.source_format, more.rings, more.rings_closed, more.duplicate_vertices, more.notes) == (
+        "polygon-text", 3, 1, 2, ("z",),
+    )  # fmt: skip
+    assert more.as_dict()["max_closure_gap_m"] == 1e-6 and more.repaired
+
+
+def test_validate_ring_not_closed_message_has_full_precision() -> None:
+    """The model's own check is exact (importers apply the closure tolerance first); it prints what it got."""
+    ring = ((0.0, -48.695541), (2.0, -48.695541), (2.0, -46.0), (0.0, -46.0), (0.0, -48.69554))
+    with pytest.raises(MapError) as info:
+        validate_ring(ring)
+    assert "its last vertex (0.0, -48.69554) is 1e-06 m from its first (0.0, -48.695541)" in str(info.value)

@@ -118,3 +118,68 @@ def test_random_token_text_polygon_txt(text: str) -> None:
         return
     assert m.free_area > 0  # a map that parses is complete and valid
     assert m.validate() is m
+
+
+# ---------------------------------------------------------------------- real exports: closure to within rounding
+def _rows(pts: list[tuple[float, float]] | list[str]) -> list[str]:
+    return [p if isinstance(p, str) else f"{p[0]} {p[1]}" for p in pts]
+
+
+def test_a_ring_closed_to_a_micrometre_imports_and_is_counted() -> None:
+    exact = block("5", "0 0", "2 0", "2 2", "0 2", "0 0") + square(5, 5, 2)
+    cad = block("5", "0 0", "2 0", "2 2", "0 2", "0 -0.000001") + square(5, 5, 2)
+    m, ref = read_polygon_txt(cad), read_polygon_txt(exact)
+    assert m == ref and m.content_hash() == ref.content_hash()  # closed exactly: the same map
+    rep = m.import_report
+    assert rep is not None and rep.source_format == "polygon-text"
+    assert (rep.rings, rep.rings_closed, rep.duplicate_vertices) == (2, 1, 0)
+    assert rep.max_closure_gap_m == pytest.approx(1e-6) and rep.notes == ("line 1: closed (gap 1e-06 m)",)
+    assert "1 closed within 0.001 m (largest gap 1e-06 m)" in rep.summary()
+    assert ref.import_report is not None and not ref.import_report.repaired
+
+
+def test_a_ring_open_by_5_cm_is_an_error_naming_the_gap() -> None:
+    text = square(5, 5, 2) + block("5", "324.196 -48.695541", "330 -48.695541", "330 -40", "324.196 -40",
+                                   "324.196 -48.745541")  # fmt: skip
+    with pytest.raises(MapError) as info:
+        read_polygon_txt(text)
+    assert info.value.line == 12
+    assert info.value.reason == (
+        "ring of the block at line 7 is not closed: its last vertex (324.196, -48.745541) is 0.05 m from its first "
+        "(324.196, -48.695541), more than settings.maps.ring_closure_tolerance_m = 0.001 m; repeat the first vertex "
+        "at the end (or the vertex count 5 is wrong)"
+    )
+
+
+def test_duplicate_and_repeated_closing_vertices_are_merged_or_named() -> None:
+    dup = block("7", "0 0", "2 0", "2 0", "2 2", "0 2", "0 0", "0 0") + square(5, 5, 2)
+    m = read_polygon_txt(dup)
+    assert m.obstacles[0] == ((0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (0.0, 2.0), (0.0, 0.0))
+    assert m.import_report is not None and m.import_report.duplicate_vertices == 2
+    assert m == read_polygon_txt(TWO_BLOCKS)
+    # the closing vertex written twice, but not counted: named, not "too few vertices?"
+    with pytest.raises(MapError, match="found the closing vertex '0 0' of the block at line 1 again") as info:
+        read_polygon_txt(block("5", "0 0", "2 0", "2 2", "0 2", "0 0", "0 0") + square(5, 5, 2))
+    assert info.value.line == 7
+    with pytest.raises(MapError, match="fewer than 3 distinct corners once vertices closer than"):
+        read_polygon_txt(block("5", "0 0", "0.0002 0", "0.0002 0.0002", "0 0.0002", "0 0") + square(5, 5, 2))
+
+
+def test_the_closure_tolerance_is_a_setting(monkeypatch: pytest.MonkeyPatch) -> None:
+    from shared import settings
+
+    micro = block("5", "0 0", "2 0", "2 2", "0 2", "0 0.000001") + square(5, 5, 2)
+    five_cm = block("5", "0 0", "2 0", "2 2", "0 2", "0 0.05") + square(5, 5, 2)
+    with pytest.raises(MapError, match="is 0.05 m from its first"):
+        read_polygon_txt(five_cm)
+    try:
+        monkeypatch.setenv("HUMANAV_MAPS__RING_CLOSURE_TOLERANCE_M", "0")
+        settings.get_settings.cache_clear()
+        with pytest.raises(MapError, match="is 1e-06 m from its first.*tolerance_m = 0 m"):
+            read_polygon_txt(micro)
+        monkeypatch.setenv("HUMANAV_MAPS__RING_CLOSURE_TOLERANCE_M", "0.06")
+        settings.get_settings.cache_clear()
+        assert read_polygon_txt(five_cm).import_report.rings_closed == 1  # type: ignore[union-attr]
+    finally:
+        monkeypatch.delenv("HUMANAV_MAPS__RING_CLOSURE_TOLERANCE_M")
+        settings.get_settings.cache_clear()

@@ -204,3 +204,11 @@ def test_random_bytes_ros(yaml_bytes: bytes, pgm: bytes) -> None:
 )
 def test_random_pgm_bodies(head: bytes, body: bytes) -> None:
     only_map_error(read_ros_bytes, ros_yaml().encode(), head + body, "g")
+
+
+def test_ros_import_report_counts_generated_rings() -> None:
+    m = read_ros_bytes(ros_yaml().encode(), pgm_p5(room_grid()), "r")
+    rep = m.import_report
+    assert rep is not None and rep.source_format == "ros-map" and rep.tolerance_m is None
+    assert rep.rings == len(m.obstacles) + rep.rings_dropped and not rep.repaired
+    assert "rings read (ros-map)" in rep.summary() and "closed within" not in rep.summary()

@@ -111,3 +111,25 @@ def test_random_input_markers(data: bytes | str) -> None:
 @given(MAP_JSON_VALUES)
 def test_random_json_structures_markers(obj: Any) -> None:
     only_map_error(read_markers_json, json.dumps(obj) + "\n")
+
+
+def test_sidecar_danger_zone_rings_get_the_closure_tolerance(tmp_path: Path) -> None:
+    (tmp_path / "b.txt").write_text(TWO_BLOCKS)
+    zone = [[3, 0], [4, 0], [4, 1], [3, 1], [3, 0.0000005]]
+    (tmp_path / "b.places.json").write_text(json.dumps({"danger_zones": [{"name": "step", "ring": zone}]}))
+    m = read_map(tmp_path / "b.txt")
+    assert m.danger_zones[0].ring[-1] == (3.0, 0.0)
+    rep = m.import_report
+    assert rep is not None and rep.source_format == "polygon-text" and rep.rings == 3 and rep.rings_closed == 1
+    assert rep.notes == ("danger zone 'step': closed (gap 5e-07 m)",)
+    zone[-1] = [3, 0.2]
+    (tmp_path / "b.places.json").write_text(json.dumps({"danger_zones": [{"name": "step", "ring": zone}]}))
+    with pytest.raises(MapError, match="danger zone 'step': ring is not closed: .* is 0.2 m from its first") as info:
+        read_map(tmp_path / "b.txt")
+    assert info.value.file == str(tmp_path / "b.places.json")
+
+
+def test_editors_keep_the_import_report() -> None:
+    m = read_polygon_txt("5\n0 0\n2 0\n2 2\n0 2\n0 0.000001\n" + TWO_BLOCKS.split("\n", 6)[6])
+    m2 = with_places(m, [("middle", 3.5, 3.5)])
+    assert m2.import_report == m.import_report and m2.import_report is not None
