@@ -1,4 +1,4 @@
-"""The API's view of behavioural maps (shared.bmap.behavioural_map): load with a cache, summarise,
+"""The API's view of behavioural maps (shared.bmap: artefact, build): load with a cache, summarise,
 export cells for the web page, plot. Also the bundled-artefact registration at first start.
 
 A behavioural map is tied to its map's content hash. Editing only the named places or danger
@@ -72,7 +72,7 @@ class BmapCache:
     def load(self, path: Path) -> Any:
         """Load (once) the artefact at ``path``; compatibility with a map is the caller's check
         (artefact map hash == map content hash, or same :func:`geometry_key`)."""
-        from shared.bmap.behavioural_map import BehaviouralMap
+        from shared.bmap.artefact import BehaviouralMap
 
         key = str(path)
         with self._lock:
@@ -89,7 +89,7 @@ class BmapCache:
 
 
 def shipped_bmap(map_name: str) -> Path | None:
-    from shared.bmap.behavioural_map import default_bmap_path
+    from shared.bmap.artefact import default_bmap_path
 
     p = default_bmap_path(map_name)
     return p if p.is_file() else None
@@ -98,14 +98,16 @@ def shipped_bmap(map_name: str) -> Path | None:
 def register_bundled(store: Any, *, log: Any = None) -> list[str]:
     """Register the bundled maps once (store meta ``bundled:<name>``) and, once it exists, their
     shipped behavioural map as the active one (meta ``bundled-bmap:<name>``). Returns what was done."""
-    from shared.maps import io as map_io
-    from shared.maps.model import BUNDLED
+    from shared import maps as map_io
+    from shared.maps.loading import BUNDLED
 
     done: list[str] = []
     for name in BUNDLED:
         if store.get_meta(f"bundled:{name}") is None:
             if not store.has_map(name):
-                store.put_map(name, map_io.load_bundled(name), source_format="bundled", bundled=True)
+                fmap = map_io.load_bundled(name)
+                store.put_map(name, fmap, source_format="bundled", bundled=True)
+                store.set_import_report(name, fmap.import_report.as_dict() if fmap.import_report else None)
                 done.append(f"map {name}")
             store.set_meta(f"bundled:{name}", "1")
         if store.get_meta(f"bundled-bmap:{name}") is not None or not store.has_map(name):
@@ -114,7 +116,7 @@ def register_bundled(store: Any, *, log: Any = None) -> list[str]:
         if src is None:
             continue
         rec = store.get_map(name)
-        from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError
+        from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError
 
         try:
             bm = BehaviouralMap.load(src, fmap=store.load_map(name))
@@ -128,16 +130,11 @@ def register_bundled(store: Any, *, log: Any = None) -> list[str]:
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         shutil.copyfile(src, tmp / src.name)
-        from services.api.store import fsync_dir
+        from shared.common.files import publish_dir
 
-        with open(tmp / src.name, "rb") as f:
-            import os
-
-            os.fsync(f.fileno())
         final = store.artefact_dir(aid)
         shutil.rmtree(final, ignore_errors=True)
-        tmp.rename(final)
-        fsync_dir(final.parent)
+        publish_dir(tmp, final)  # the copy fsynced, renamed whole, the parent fsynced
         summary = summarise(bm)
         summary["shipped"] = True
         summary["geometry_key"] = geometry_key(store.load_map(name))

@@ -68,7 +68,7 @@ class ApiContext:
             "places": [{"name": p.name, "x": p.x, "y": p.y} for p in fmap.places],
             "danger_zones": [{"name": d.name, "ring": [list(v) for v in d.ring]} for d in fmap.danger_zones],
             "markers": len(fmap.markers), "active_bmap_id": rec.active_bmap_id, "in_use_by": users,
-            "created_s": rec.created_s, "updated_s": rec.updated_s,
+            "created_s": rec.created_s, "updated_s": rec.updated_s, "import_report": self.store.get_import_report(map_id),
         }  # fmt: skip
 
     def map_png(self, map_id: str) -> Path:
@@ -83,7 +83,7 @@ class ApiContext:
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
-            from shared.maps.io import plot_map
+            from shared.maps.plot import plot_map
 
             fig, ax = plt.subplots(figsize=(7, 7))
             try:
@@ -96,7 +96,7 @@ class ApiContext:
     def _save_fig(self, fig: Any, out: Path) -> Path:
         import io
 
-        from services.api.store import atomic_write
+        from shared.common.files import atomic_write
 
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
@@ -107,7 +107,7 @@ class ApiContext:
         return art.map_hash == fmap.content_hash() or art.summary.get("geometry_key") == geometry_key(fmap)
 
     def load_bmap(self, art: ArtefactRecord) -> Any:
-        from shared.bmap.behavioural_map import BehaviouralMapError
+        from shared.bmap.artefact import BehaviouralMapError
 
         try:
             return self.bmaps.load(self.store.root / art.path)
@@ -141,7 +141,7 @@ class ApiContext:
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
-            from shared.bmap.behavioural_map import plot_behavioural_map
+            from shared.bmap.plot import plot_behavioural_map
 
             fig, ax = plt.subplots(figsize=(8, 8))
             try:
@@ -192,7 +192,7 @@ class ApiContext:
                 "is the localiser running?", "stale_pose",
             )  # fmt: skip
         art, bmap = self.active_bmap(map_id, fmap)
-        from shared.bmap.behavioural_map import BehaviouralMapError
+        from shared.bmap.artefact import BehaviouralMapError
         from shared.bmap.route_reference import RouteError
         from shared.guidance.missions import route_plan
 

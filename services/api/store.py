@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import re
 import secrets
 import shutil
@@ -32,6 +31,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from shared.common import files
+from shared.common.files import fsync_dir  # noqa: F401 - re-exported for the API's other modules
 from shared.maps.model import FloorMap, MapError
 
 ID_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
@@ -130,33 +131,10 @@ def new_id(prefix: str) -> str:
 
 
 # ---------------------------------------------------------------------- atomic files
-def fsync_dir(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(str(path), os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
 def atomic_write(path: Path, data: bytes, *, tmp_dir: Path | None = None) -> Path:
-    """Write ``data`` to ``path`` so that ``path`` is either absent/old or complete."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_parent = tmp_dir if tmp_dir is not None else path.parent
-    tmp_parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    fsync_dir(path.parent)
-    return path
+    """Write ``data`` to ``path`` so that ``path`` is either absent/old or complete
+    (:func:`shared.common.files.atomic_write`: fsync of the file and its directory)."""
+    return files.atomic_write(path, data, tmp_dir=tmp_dir)
 
 
 # ---------------------------------------------------------------------- records
@@ -319,13 +297,22 @@ class Store:
     def map_path(self, rec: MapRecord) -> Path:
         return self.root / rec.file
 
+    def set_import_report(self, map_id: str, report: dict[str, Any] | None) -> None:
+        """What the importer repaired when ``map_id`` was uploaded (the stored GeoJSON is already
+        repaired, so it cannot tell); ``None`` forgets it."""
+        self.set_meta(f"import_report:{map_id}", json.dumps(report))
+
+    def get_import_report(self, map_id: str) -> dict[str, Any] | None:
+        raw = self.get_meta(f"import_report:{map_id}")
+        return json.loads(raw) if raw else None
+
     def load_map(self, map_id: str) -> FloorMap:
         """The stored map (cached by content hash)."""
         rec = self.get_map(map_id)
         cached = self._map_cache.get(rec.content_hash)
         if cached is not None and cached.name == rec.name:
             return cached
-        from shared.maps import io as map_io
+        from shared import maps as map_io
 
         fmap = map_io.read_geojson(self.map_path(rec).read_bytes())
         self._map_cache[rec.content_hash] = fmap
@@ -335,7 +322,7 @@ class Store:
         self, map_id: str, fmap: FloorMap, *, source_format: str, replace: bool = False, bundled: bool = False
     ) -> MapRecord:
         """Store a validated map under ``map_id`` (new, or a new version with ``replace``)."""
-        from shared.maps import io as map_io
+        from shared import maps as map_io
 
         check_id(map_id, "map id")
         h = fmap.content_hash()
@@ -577,7 +564,7 @@ class Store:
 
     def check(self) -> list[str]:
         """Invariant violations (empty list = consistent)."""
-        from shared.maps import io as map_io
+        from shared import maps as map_io
 
         problems: list[str] = []
         with self._lock:

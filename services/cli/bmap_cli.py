@@ -1,5 +1,5 @@
 """Behavioural-map commands: ``humanav bmap build|show``, ``humanav route``, ``humanav bench bmap``
-(library: :mod:`shared.bmap.behavioural_map`, :mod:`shared.bmap.route_reference`, :mod:`shared.bmap.bench`).
+(library: :mod:`shared.bmap.build`, :mod:`shared.bmap.artefact`, :mod:`shared.bmap.route_reference`, :mod:`shared.bmap.bench`).
 
 Regenerate the shipped behavioural maps (``models/bmaps/``) with::
 
@@ -103,7 +103,7 @@ def _goal(text: str) -> tuple[float, float] | str:
 
 
 def _load_bmap(path: str | Path, fmap: Any = None) -> Any:
-    from shared.bmap.behavioural_map import BehaviouralMap, BehaviouralMapError
+    from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError
 
     try:
         return BehaviouralMap.load(path, fmap=fmap)
@@ -130,7 +130,7 @@ def _check_map(bm: Any, fmap: Any) -> None:
 
 
 def _route(bm: Any, fmap: Any, start: tuple[float, float], goal: Any, model: Any = None, theta0: float | None = None) -> Any:
-    from shared.bmap.behavioural_map import BehaviouralMapError
+    from shared.bmap.artefact import BehaviouralMapError
     from shared.bmap.route_reference import RouteError, route_reference
 
     try:
@@ -153,9 +153,12 @@ def _summary_line(bm: Any) -> str:
 
 # ---------------------------------------------------------------------- commands
 def cmd_build(args: argparse.Namespace) -> int:
-    from shared.bmap.behavioural_map import BehaviouralMapError, build_behavioural_map
+    from shared.bmap.artefact import BehaviouralMapError
+    from shared.bmap.build import build_behavioural_map
 
     fmap = load_map_arg(args.map)
+    if fmap.import_report is not None:
+        print(f"map {fmap.name}: {fmap.import_report.summary()}", file=sys.stderr)
     model = _load_model(args.model)
     t0 = time.perf_counter()
     try:
@@ -174,7 +177,8 @@ def cmd_build(args: argparse.Namespace) -> int:
     if args.json:
         s = bm.summary()
         s["coverage"] = {k: v for k, v in s["coverage"].items() if k != "rounds"}
-        print(json.dumps({**s, "file": str(out), "bytes": size, "build_s": round(build_s, 3)}))
+        report = fmap.import_report.as_dict() if fmap.import_report is not None else None
+        print(json.dumps({**s, "file": str(out), "bytes": size, "build_s": round(build_s, 3), "import_report": report}))
     return 0
 
 
@@ -184,7 +188,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from shared.bmap.behavioural_map import plot_behavioural_map
+    from shared.bmap.plot import plot_behavioural_map
 
     bm = _load_bmap(args.file)
     fmap = _map_for(bm, args.map)
@@ -211,7 +215,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_route(args: argparse.Namespace) -> int:
-    from shared.bmap.behavioural_map import default_bmap_path
+    from shared.bmap.artefact import default_bmap_path
 
     if args.bmap is None:
         if args.map is None:

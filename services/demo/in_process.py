@@ -33,7 +33,7 @@ def _clip(v: float, lim: float) -> float:
 
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run (a :class:`services.demo.plan.RunSpec`): returns the same metrics as a real-stack run."""
-    from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+    from shared.bmap.artefact import BehaviouralMap, default_bmap_path
     from shared.behaviour.classifier import load_model
     from shared.sim.metrics import RunRecord, mode_code, run_metrics
     from shared.behaviour.reconstruction import PathReconstructor

@@ -14,7 +14,7 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from shared.maps.io import plot_map
+    from shared.maps.plot import plot_map
     from shared.sim.metrics import mode_code
 
     disengaged = mode_code("disengaged")
@@ -38,7 +38,7 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
         run = {(r.controller, r.profile): r for r in recs}
         bmap = None
         try:
-            from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+            from shared.bmap.artefact import BehaviouralMap, default_bmap_path
 
             bmap = BehaviouralMap.load(default_bmap_path(map_name))
         except Exception:  # noqa: BLE001 - no shipped behavioural map: the floor map alone
@@ -52,7 +52,7 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
                 drawn = False
                 if bmap is not None:
                     try:
-                        from shared.bmap.behavioural_map import plot_behavioural_map
+                        from shared.bmap.plot import plot_behavioural_map
 
                         plot_behavioural_map(bmap, fmap, ax)
                         drawn = True

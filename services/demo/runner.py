@@ -37,7 +37,7 @@ def run_demo(specs: list[RunSpec], settings: Any, out: Path, *, in_process: bool
     did not start (said). ``timeout`` per run defaults to ``sim.mission_timeout_s``. Raises :class:`DemoError`
     for a map that cannot be loaded."""
     from services.demo.records import save_metrics, save_records
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
     from shared.sim.metrics import summary
 
     out.mkdir(parents=True, exist_ok=True)

@@ -200,7 +200,7 @@ def _run_env(spec: RunSpec, settings: Any) -> dict[str, str]:
 def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run in one slot: (re)start the per-run services, send the destination, record until done."""
     from services.launcher import LaunchError
-    from shared.bmap.behavioural_map import default_bmap_path
+    from shared.bmap.artefact import default_bmap_path
     from shared.guidance.missions import bench_mission
     from shared.sim.metrics import run_metrics
     from shared.sim.scenario import resolve_point

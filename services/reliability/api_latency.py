@@ -55,7 +55,7 @@ def destination_latency(*, requests: int = 100, map_name: str = "cross",
     from services.harness import Harness
     from services.launcher import free_port
     from shared.bus.messages import Mission, Pose
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     if requests < 1:
         raise ReliabilityError("requests must be at least 1")

@@ -234,7 +234,7 @@ class MissionRun:
     def new_segment(self) -> None:
         """(Re)start the per-run services with a fresh scenario from the start pose and send the mission."""
         from shared.guidance.missions import bench_mission
-        from shared.maps.model import load_map
+        from shared.maps.loading import load_map
 
         for n in reversed(PER_RUN):
             self.h.stack.stop(n)

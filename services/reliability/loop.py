@@ -22,7 +22,7 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
     from services.harness import Harness
     from shared.bus.messages import MotorState
     from shared.guidance.missions import bench_mission
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     say = say or (lambda m: None)
     start, goal = DEFAULT_START, DEFAULT_GOAL  # cross map, west arm heading east → east arm

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from shared.behaviour.classifier import load_model
-from shared.maps.model import load_map
+from shared.maps.loading import load_map
 from shared.planning.path_sets import cross_paths, default_cache_dir
 from shared.settings import get_settings
 

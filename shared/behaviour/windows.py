@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared.planning.sampling import CLASSES  # the one definition: planning labels paths with it
+
 FEATURES: tuple[str, ...] = ("x", "y", "cos", "sin", "kappa")
-CLASSES: tuple[str, ...] = ("left", "right", "straight")
+__all__ = ["CLASSES", "FEATURES", "WindowError", "sliding_windows", "window_end_indices", "window_features"]
 
 
 class WindowError(ValueError):

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from shared.bmap.behavioural_map import build_behavioural_map
+from shared.bmap.build import build_behavioural_map
 from shared.bmap.route_reference import RouteError, route_reference
 from shared.maps.model import FloorMap
 

@@ -66,7 +66,7 @@ def route_plan(fmap: Any, bmap: Any, start: Sequence[float], goal: Sequence[floa
     """The route reference from ``start`` (x, y) to ``goal`` (point or place name) on ``bmap`` and its Mission.
 
     Raises :class:`shared.bmap.route_reference.RouteError` (no route) and
-    :class:`shared.bmap.behavioural_map.BehaviouralMapError` (a behavioural map the model cannot use)."""
+    :class:`shared.bmap.artefact.BehaviouralMapError` (a behavioural map the model cannot use)."""
     from shared.bmap.route_reference import route_reference
 
     goal_arg: Any = goal if isinstance(goal, str) else (float(goal[0]), float(goal[1]))
@@ -109,10 +109,10 @@ def bench_mission(fmap: Any, start: Sequence[float], goal: Sequence[float] | str
                   robot_id: str = "walker1", theta0: float | None = None, bmap_path: str | Path | None = None,
                   goal_tolerance_m: float | None = None) -> tuple[Mission, str | None]:  # fmt: skip
     """``(mission, None)``: :func:`route_mission` on the behavioural map at ``bmap_path`` (default: the map's
-    shipped one, :func:`shared.bmap.behavioural_map.default_bmap_path`); ``(mission, reason)``: that failed
+    shipped one, :func:`shared.bmap.artefact.default_bmap_path`); ``(mission, reason)``: that failed
     (no or another map's behavioural map, no route reference, …) and the mission is :func:`route_only_mission`.
     """
-    from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+    from shared.bmap.artefact import BehaviouralMap, default_bmap_path
 
     try:
         bmap = BehaviouralMap.load(bmap_path if bmap_path is not None else default_bmap_path(fmap.name), fmap=fmap)

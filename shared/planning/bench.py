@@ -8,7 +8,8 @@ from typing import Any
 
 from shared.maps.model import FloorMap
 from shared.planning.path_sets import generate_paths
-from shared.planning.prm import PRM, clear_checker_cache
+from shared.planning.free_space import clear_checker_cache
+from shared.planning.prm import PRM
 
 
 def bench_paths(fmap: FloorMap, protocol: str, count: int, seed: int, rotations: tuple[int, ...] = (0,),

@@ -2,7 +2,7 @@
 
 A :class:`SampledPath` holds arrays s, x, y, θ (continuous, unwrapped), κ at a fixed
 arc-length step δs. A :class:`PathSet` is a list of them plus one integer label per path
-(:data:`LABEL_UNKNOWN`, or an index into ``shared.behaviour.windows.CLASSES``) and a JSON-able
+(:data:`LABEL_UNKNOWN`, or an index into :data:`CLASSES`) and a JSON-able
 ``meta`` dict (generator config, seed, map hash). It is stored as one ``.npz``.
 """
 
@@ -15,7 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from shared.common.files import save_npz_atomic
+
 LABEL_UNKNOWN = -1
+#: the behaviour classes, in label order: a path's label indexes this (``shared.behaviour.windows`` uses the same tuple)
+CLASSES: tuple[str, ...] = ("left", "right", "straight")
 FORMAT_VERSION = 1
 
 
@@ -71,9 +75,8 @@ class PathSet:
             if self.paths
             else (lambda name: np.zeros(0))
         )
-        tmp = p.with_name(p.name + ".tmp.npz")
-        np.savez_compressed(
-            tmp,
+        save_npz_atomic(
+            p,
             version=np.int64(FORMAT_VERSION),
             lengths=lengths,
             labels=self.labels,
@@ -84,7 +87,6 @@ class PathSet:
             kappa=cat("kappa"),
             meta=np.frombuffer(json.dumps(self.meta, sort_keys=True).encode(), dtype=np.uint8),
         )
-        tmp.replace(p)
 
     @classmethod
     def load(cls, path: str | Path) -> PathSet:

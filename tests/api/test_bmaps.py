@@ -89,7 +89,7 @@ def test_bad_build_requests(client):
 
 @pytest.mark.slow  # a build job process
 def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, bridge):
-    """The default target: shared.bmap.behavioural_map.build_behavioural_map in a worker process (~10 s)."""
+    """The default target: shared.bmap.build.build_behavioural_map in a worker process (~10 s)."""
     from fastapi.testclient import TestClient
 
     from services.api.app import create_app
@@ -115,7 +115,7 @@ def test_real_build_registers_an_active_bmap_with_cells_and_png(api_settings, br
 
 
 def test_bundled_maps_come_with_their_shipped_bmaps_active(client):
-    from shared.bmap.behavioural_map import default_bmap_path
+    from shared.bmap.artefact import default_bmap_path
 
     for name in ("cross", "povo2Atrium"):
         assert default_bmap_path(name).is_file(), f"models/bmaps/{name}.npz is not shipped"
@@ -132,8 +132,8 @@ def test_new_walls_make_the_bmap_stale(client):
     """PUT with other walls: the old behavioural map no longer matches and planning says so (409)."""
     import json
 
-    from shared.maps import io as map_io
-    from shared.maps.model import load_map
+    from shared import maps as map_io
+    from shared.maps.loading import load_map
     from shared.bus.messages import Pose
 
     gj = map_io.to_geojson(load_map("cross"))

@@ -9,7 +9,7 @@ import pytest
 
 from shared.bus.keys import Keys
 from shared.bus.messages import Confidence, ControllerDiagnostics, Mission, MissionCancel, MotorState, Pose
-from shared.maps import io as map_io
+from shared import maps as map_io
 from tests.api.conftest import AUTH, install_bmap
 
 
@@ -188,9 +188,9 @@ def test_destination_plans_publishes_and_cancels(planning_client, bridge):
 def test_destination_publishes_exactly_the_route_mission(planning_client, bridge, cross_bmap_path):
     """The API's Mission is shared.guidance.missions.route_mission for the same start and goal (the cross
     map and its behavioural map: the shipped models/bmaps/cross.npz when it fits the installed model)."""
-    from shared.bmap.behavioural_map import BehaviouralMap
+    from shared.bmap.artefact import BehaviouralMap
     from shared.guidance.missions import route_mission
-    from shared.maps.model import load_map
+    from shared.maps.loading import load_map
 
     feed(bridge, x=4.0, y=10.0)
     for goal, body in (((10.0, 16.0), {"x": 10.0, "y": 16.0}), ("north", {"place": "north"})):

@@ -41,7 +41,7 @@ def _format_of(filename: str, data: bytes, image: bool, fmt: Format) -> str:
 
 def parse_upload(filename: str, data: bytes, image: bytes | None, fmt: Format, name: str | None) -> tuple[FloorMap, str]:
     """Validated FloorMap from uploaded bytes (MapError → 422 with file/line/reason)."""
-    from shared.maps import io as map_io
+    from shared import maps as map_io
 
     kind = _format_of(filename, data, image is not None, fmt)
     stem = PurePath(filename or "upload").stem or "upload"
@@ -84,6 +84,7 @@ async def _upload(
         raise _map_error(exc, file.filename or "") from None
     mid = map_id or slug(name or fmap.name)
     ctx.store.put_map(mid, fmap, source_format=kind, replace=replace)
+    ctx.store.set_import_report(mid, fmap.import_report.as_dict() if fmap.import_report is not None else None)
     return ctx.map_info(mid)
 
 
@@ -126,7 +127,7 @@ async def replace_map(
 @router.patch("/{map_id}", response_model=MapInfo, responses=ERRORS, dependencies=[Depends(require_token)])
 def patch_map(map_id: Ident, body: MapPatch, ctx: ApiContext = Depends(get_ctx)) -> dict[str, Any]:
     """Replace the named places and/or danger zones (validated: places must be in free space)."""
-    from shared.maps import io as map_io
+    from shared import maps as map_io
 
     rec = ctx.store.get_map(map_id)
     fmap = ctx.store.load_map(map_id)
@@ -149,6 +150,7 @@ def patch_map(map_id: Ident, body: MapPatch, ctx: ApiContext = Depends(get_ctx))
 def delete_map(map_id: Ident, ctx: ApiContext = Depends(get_ctx)) -> dict[str, str]:
     """Delete a map and its behavioural maps (409 while a robot's current mission uses it)."""
     ctx.store.delete_map(map_id)
+    ctx.store.set_import_report(map_id, None)  # a later map under this id gets its own report
     return {"deleted": map_id}
 
 

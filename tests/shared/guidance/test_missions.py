@@ -7,10 +7,10 @@ import math
 
 import pytest
 
-from shared.bmap.behavioural_map import BehaviouralMap, default_bmap_path
+from shared.bmap.artefact import BehaviouralMap, default_bmap_path
 from shared.bmap.route_reference import route_reference
 from shared.guidance.missions import bench_mission, route_mission, route_only_mission, route_plan, straight_mission
-from shared.maps.model import load_map
+from shared.maps.loading import load_map
 from shared.settings import get_settings
 
 START, GOAL = (4.0, 10.0), (10.0, 16.0)  # the cross demo: west arm → north arm

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from shared.maps import model as maps
 from shared.maps.model import DangerZone, FloorMap, MapError, Marker, Place, ring_polygon, validate_map, validate_ring
+from tests.factories import REPO
 
 SQUARE = ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0), (0.0, 0.0))
 PILLAR = ((4.0, 4.0), (6.0, 4.0), (6.0, 6.0), (4.0, 6.0), (4.0, 4.0))
@@ -139,16 +139,6 @@ def test_map_error_message_names_file_and_line() -> None:
     assert isinstance(e, ValueError)
 
 
-def test_load_map_bundled_and_errors(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    m = maps.load_map("cross")
-    assert m.name == "cross" and m.free_area == pytest.approx(144)
-    with pytest.raises(MapError, match="bundled maps: cross, povo2Atrium"):
-        maps.load_map(tmp_path / "missing.txt")
-    p = tmp_path / "room.txt"
-    p.write_text("5\n4 4\n6 4\n6 6\n4 6\n4 4\n5\n0 0\n1 0\n1 1\n0 1\n0 0\n")
-    assert maps.load_map(p).free_area == pytest.approx(6 * 6 - 4 - 1)
-
-
 def test_union_disjoint_groups_matches_unary_union() -> None:
     from shapely.geometry import box
     from shapely.ops import unary_union
@@ -162,3 +152,36 @@ def test_union_disjoint_groups_matches_unary_union() -> None:
     assert fast.is_valid
     assert fast.area == pytest.approx(ref.area)
     assert fast.symmetric_difference(ref).area == pytest.approx(0.0, abs=1e-9)
+
+
+def test_model_imports_no_format_module_and_the_block_has_no_cycle() -> None:
+    from tests.factories import module_imports, package_import_cycle
+
+    assert {m for m in module_imports("shared.maps.model") if m.startswith("shared.maps")} == set()
+    assert package_import_cycle("shared.maps") is None
+    # submodules import each other by full module path, never through the package
+    for p in sorted((REPO / "shared" / "maps").glob("*.py")):
+        if p.stem != "__init__":
+            assert "shared.maps" not in module_imports(f"shared.maps.{p.stem}"), p.name
+
+
+def test_the_import_report_is_not_content() -> None:
+    from shared.maps.model import ImportReport
+
+    rep = ImportReport("polygon-text", rings=2, rings_closed=1, max_closure_gap_m=1e-6, tolerance_m=0.001)
+    m = dataclasses.replace(room(), import_report=rep)
+    assert m == room() and hash(m) == hash(room()) and m.content_hash() == room().content_hash()
+    assert dataclasses.replace(m, name="other").import_report is rep
+    more = rep.merged(ImportReport("sidecar", rings=1, duplicate_vertices=2, tolerance_m=0.001, notes=("z",)))
+    assert (more.source_format, more.rings, more.rings_closed, more.duplicate_vertices, more.notes) == (
+        "polygon-text", 3, 1, 2, ("z",),
+    )  # fmt: skip
+    assert more.as_dict()["max_closure_gap_m"] == 1e-6 and more.repaired
+
+
+def test_validate_ring_not_closed_message_has_full_precision() -> None:
+    """The model's own check is exact (importers apply the closure tolerance first); it prints what it got."""
+    ring = ((0.0, -48.695541), (2.0, -48.695541), (2.0, -46.0), (0.0, -46.0), (0.0, -48.69554))
+    with pytest.raises(MapError) as info:
+        validate_ring(ring)
+    assert "its last vertex (0.0, -48.69554) is 1e-06 m from its first (0.0, -48.695541)" in str(info.value)

@@ -10,7 +10,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pyclothoids import Clothoid
 
-from shared.planning.clothoid_spline import G2Spline, SplineError, fit_collision_free, shortcut
+from shared.planning.clothoid_spline import G2Spline, SplineError
+from shared.planning.fitting import fit_collision_free, shortcut
 from shared.maps.model import FloorMap
 
 
@@ -140,7 +141,7 @@ def test_fit_collision_free_turns_inside_corridor() -> None:
     assert fmap.contains(path.x, path.y).all()
     assert path.theta[-1] - path.theta[0] == pytest.approx(math.pi / 2, abs=0.6)
     # inflated by the margin as well
-    from shared.planning.prm import free_space_checker
+    from shared.planning.free_space import free_space_checker
 
     assert free_space_checker(fmap, 0.1).inside(path.x, path.y).all()
 
@@ -149,7 +150,7 @@ def test_unrepairable_path_is_dropped() -> None:
     fmap = cross_map()
     # straight through the obstacle block: no original waypoints to fall back to
     through_wall = np.array([[10, 2], [2, 2], [2, 10]], float)
-    from shared.planning.clothoid_spline import FitStats
+    from shared.planning.fitting import FitStats
 
     st_ = FitStats()
     assert fit_collision_free(through_wall, fmap, max_repairs=2, stats=st_) is None

@@ -9,7 +9,8 @@ import pytest
 import shapely
 
 from shared.maps.model import FloorMap
-from shared.planning.prm import PRM, PRMError, free_space_checker
+from shared.planning.free_space import free_space_checker
+from shared.planning.prm import PRM, PRMError
 
 
 def _sq(x0: float, y0: float, s: float = 8.0) -> tuple[tuple[float, float], ...]:
