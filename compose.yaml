@@ -14,7 +14,7 @@ services:
     environment:
       RUST_LOG: ${HUMANAV_ZENOH_LOG:-info}
     ports:
-    - ${HUMANAV_BUS_PUBLISH:-127.0.0.1}:7447:7447
+    - ${HUMANAV_BUS_PUBLISH:-127.0.0.1}:${HUMANAV_BUS_PORT:-7447}:7447
     volumes:
     - ./deploy/zenoh:/etc/zenoh:ro
     secrets:
@@ -240,7 +240,7 @@ services:
     - humanav-data:/data
     - humanav-models:/app/models
     ports:
-    - ${HUMANAV_API_PUBLISH:-127.0.0.1}:8000:8000
+    - ${HUMANAV_API_PUBLISH:-127.0.0.1}:${HUMANAV_API_PORT:-8000}:8000
 volumes:
   humanav-data: {}
   humanav-models: {}

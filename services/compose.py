@@ -8,6 +8,8 @@ that the committed files equal what this module generates:
   client mode, each authenticated as its own zenoh user;
 - ``deploy/compose.hardware.yaml``: override for the real motor driver (device mapping);
 - ``deploy/compose.mtls.yaml``: override for the mutual-TLS bus variant;
+- ``deploy/compose.local.yaml``: override where ``eclipse/zenoh`` cannot be pulled: the router is
+  ``humanav router`` from the humanav image (same json5, ACL and users), with a healthcheck;
 - ``deploy/zenoh/router-secure.json5``: router with user/password auth and the ACL;
 - ``deploy/zenoh/router-mtls.json5`` / ``client-mtls.json5``: the mTLS variant (ACL subjects
   by certificate common name).
@@ -312,7 +314,7 @@ def _router_compose(config: str, listen: str) -> dict[str, Any]:
         "restart": "unless-stopped",
         "environment": {"RUST_LOG": "${HUMANAV_ZENOH_LOG:-info}"},
         # loopback of the walker PC only by default; set HUMANAV_BUS_PUBLISH to a LAN address to open it
-        "ports": [f"${{HUMANAV_BUS_PUBLISH:-127.0.0.1}}:{ROUTER_PORT}:{ROUTER_PORT}"],
+        "ports": [f"${{HUMANAV_BUS_PUBLISH:-127.0.0.1}}:${{HUMANAV_BUS_PORT:-{ROUTER_PORT}}}:{ROUTER_PORT}"],
         "volumes": ["./deploy/zenoh:/etc/zenoh:ro"],
         "secrets": [USERS_SECRET],
     }
@@ -328,12 +330,14 @@ def _healthcheck(name: str) -> dict[str, Any]:
     }
 
 
-def _port(mapping: str) -> str:
-    """Registry ``8000:8000`` → ``${HUMANAV_API_PUBLISH:-127.0.0.1}:8000:8000`` (loopback by default)."""
+def _port(mapping: str, service: str) -> str:
+    """Registry ``8000:8000`` of ``api`` → ``${HUMANAV_API_PUBLISH:-127.0.0.1}:${HUMANAV_API_PORT:-8000}:8000``
+    (loopback by default; ``HUMANAV_<SERVICE>_PORT`` moves the host port)."""
     parts = mapping.split(":")
     if len(parts) != 2:
         raise DeployError(f"port mapping {mapping!r} must be HOST_PORT:CONTAINER_PORT")
-    return f"${{HUMANAV_API_PUBLISH:-127.0.0.1}}:{mapping}"
+    host, container = parts
+    return f"${{HUMANAV_API_PUBLISH:-127.0.0.1}}:${{HUMANAV_{env_name(service)}_PORT:-{host}}}:{container}"
 
 
 def _service_compose(spec: ServiceSpec) -> dict[str, Any]:
@@ -362,7 +366,7 @@ def _service_compose(spec: ServiceSpec) -> dict[str, Any]:
         "volumes": [f"humanav-data:{DATA_DIR}", f"humanav-models:{MODELS_DIR}"],
     }
     if spec.ports:
-        svc["ports"] = [_port(p) for p in spec.ports]
+        svc["ports"] = [_port(p, spec.name) for p in spec.ports]
     return svc
 
 
@@ -389,6 +393,36 @@ def hardware_override() -> dict[str, Any]:
                 "devices": ["${HUMANAV_MOTOR_DEVICE:-/dev/ttyUSB0}:/dev/walker-motor"],
                 "group_add": ["dialout"],
                 "volumes": ["${HUMANAV_PLUGINS_DIR:-./plugins}:/app/plugins:ro"],
+            }
+        }
+    }
+
+
+#: the router's healthcheck in the humanav image: an ``ops`` session over loopback sees its liveliness token
+ROUTER_HEALTH_ENV: dict[str, str] = {
+    "HUMANAV_BUS__MODE": "client",
+    "HUMANAV_BUS__CONNECT": json.dumps([f"tcp/127.0.0.1:{ROUTER_PORT}"]),
+    "HUMANAV_BUS__LISTEN": "[]",
+    "HUMANAV_BUS__ROBOT_ID": "${HUMANAV_BUS__ROBOT_ID:-walker1}",
+    "HUMANAV_BUS__USER": OPS_USER,
+    "HUMANAV_BUS__PASSWORD": f"${{{password_var(OPS_USER)}:?run `humanav secrets` to create .env}}",
+    "HUMANAV_LOG_LEVEL": "${HUMANAV_LOG_LEVEL:-INFO}",
+}
+
+
+def local_override() -> dict[str, Any]:
+    """``docker compose -f compose.yaml -f deploy/compose.local.yaml up``: where ``eclipse/zenoh`` cannot be
+    pulled, the router is ``humanav router`` from the humanav image with the same mounted json5 (auth, ACL) and
+    the same users secret. It runs as root like ``eclipse/zenoh``: the compose secret is the host's mode-0600
+    file, bind-mounted as it is. Healthy when an ``ops`` session sees the router's liveliness token."""
+    return {
+        "services": {
+            ROUTER_SERVICE: {
+                "image": IMAGE,
+                "command": ["router", "--config", "/etc/zenoh/router-secure.json5", "--listen", f"tcp/0.0.0.0:{ROUTER_PORT}"],
+                "user": "root",
+                "environment": dict(ROUTER_HEALTH_ENV),
+                "healthcheck": _healthcheck("router"),
             }
         }
     }
@@ -456,6 +490,11 @@ def generated_files() -> dict[str, str]:
         "deploy/compose.hardware.yaml": render_yaml(
             hardware_override(),
             GENERATED_HEADER + "\nReal motor driver: docker compose -f compose.yaml -f deploy/compose.hardware.yaml up -d",
+        ),
+        "deploy/compose.local.yaml": render_yaml(
+            local_override(),
+            GENERATED_HEADER + "\nRouter from the humanav image (no eclipse/zenoh pull): "
+            "docker compose -f compose.yaml -f deploy/compose.local.yaml up -d",
         ),
         "deploy/compose.mtls.yaml": render_yaml(
             mtls_override(),

@@ -37,13 +37,18 @@ def live_services(timeout: float = 1.0) -> dict[str, dict[str, Any]]:
 
 def service_health(service: str, timeout: float = 2.0) -> tuple[bool, bool]:
     """(liveliness token present, a fresh heartbeat not ``stopping`` within 4 × ``bus.heartbeat_timeout_s``
-    (≥ 0.5 s)). Raises BusError when the bus cannot be reached."""
+    (≥ 0.5 s)). ``router`` (``humanav router``, which publishes no heartbeat): (token, token). Raises BusError
+    when the bus cannot be reached."""
+    from services.router import TOKEN_NAME
     from shared.bus.messages import Heartbeat
     from shared.bus.session import open_bus
     from shared.settings import get_settings
 
     fresh = get_settings().bus.heartbeat_timeout_s
     with open_bus(wait_s=timeout) as bus:
+        if service == TOKEN_NAME:
+            alive = bool(bus.alive(bus.keys.alive(service), timeout=timeout))
+            return alive, alive
         got = threading.Event()
 
         def on_hb(m: Heartbeat) -> None:

@@ -11,6 +11,9 @@ import threading
 from shared.settings import REPO_ROOT
 
 DEFAULT_CONFIG = REPO_ROOT / "deploy" / "zenoh" / "router.json5"
+#: the router's liveliness token is ``alive/<TOKEN_NAME>``; it publishes no heartbeat (``humanav health router``
+#: checks the token alone: the router container's healthcheck in deploy/compose.local.yaml)
+TOKEN_NAME = "router"
 
 
 def run_router(config: str | None = None, listen: list[str] | None = None) -> int:
@@ -33,7 +36,7 @@ def run_router(config: str | None = None, listen: list[str] | None = None) -> in
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     keys = Keys(settings.bus.robot_id)
     try:
-        tok = session.liveliness().declare_token(keys.alive("router"))
+        tok = session.liveliness().declare_token(keys.alive(TOKEN_NAME))
         print(f"router up (pid {os.getpid()}), config {config}, listen {listen or 'from file'}", file=sys.stderr, flush=True)
         while not stop.is_set():
             stop.wait(0.5)

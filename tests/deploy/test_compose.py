@@ -4,6 +4,7 @@ valid against the Compose Specification and ``docker-compose config``, secure de
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -21,7 +22,9 @@ from shared.settings import REPO_ROOT
 
 COMPOSE = REPO_ROOT / "compose.yaml"
 SPEC = REPO_ROOT.parent / "shared" / "data" / "compose" / "compose-spec.json"
-OVERRIDES = [REPO_ROOT / "deploy" / "compose.hardware.yaml", REPO_ROOT / "deploy" / "compose.mtls.yaml"]
+OVERRIDES = [REPO_ROOT / "deploy" / "compose.hardware.yaml", REPO_ROOT / "deploy" / "compose.mtls.yaml",
+             REPO_ROOT / "deploy" / "compose.local.yaml"]
+_PORT = re.compile(r"^\$\{(HUMANAV_\w+_PUBLISH):-127\.0\.0\.1\}:\$\{(HUMANAV_\w+_PORT):-(\d+)\}:(\d+)$")
 
 
 def _compose() -> dict:
@@ -79,12 +82,36 @@ def test_router_is_pinned_to_the_python_package_version_and_published_on_loopbac
     assert data["transport"]["auth"]["usrpwd"]["dictionary_file"] == compose.USERS_FILE_IN_ROUTER
 
 
+def test_local_override_runs_the_same_router_config_from_the_humanav_image():
+    """deploy/compose.local.yaml (no eclipse/zenoh pull): ``humanav router`` with the file, listen endpoint,
+    volumes, users secret, port and restart policy of compose.yaml; only image, command, user, health differ."""
+    base = _compose()["services"]["zenoh"]
+    local = yaml.safe_load((REPO_ROOT / "deploy" / "compose.local.yaml").read_text())["services"]
+    assert list(local) == ["zenoh"]
+    router = local["zenoh"]
+    assert set(router) == {"image", "command", "user", "environment", "healthcheck"}
+    assert router["image"] == compose.IMAGE == _compose()["services"]["controller"]["image"]
+    bcmd, lcmd = base["command"], router["command"]
+    assert lcmd[0] == "router"
+    assert lcmd[lcmd.index("--config") + 1] == bcmd[bcmd.index("-c") + 1] == "/etc/zenoh/router-secure.json5"
+    assert lcmd[lcmd.index("--listen") + 1] == bcmd[bcmd.index("-l") + 1]
+    env = router["environment"]
+    assert env["HUMANAV_BUS__USER"] == "ops" and env["HUMANAV_BUS__CONNECT"] == '["tcp/127.0.0.1:7447"]'
+    assert router["healthcheck"]["test"] == ["CMD", "humanav", "health", "router"]
+
+
 def test_every_published_port_binds_loopback_by_default():
+    """``${X_PUBLISH:-127.0.0.1}:${X_PORT:-N}:N``: loopback unless .env says otherwise; the host port movable
+    (HUMANAV_API_PORT / HUMANAV_BUS_PORT, e.g. for a second stack on one machine)."""
+    published = {}
     for name, svc in _compose()["services"].items():
         for p in svc.get("ports", []):
-            host = p.rsplit(":", 2)[0]
-            assert host.startswith("${") and host.endswith(":-127.0.0.1}"), f"{name} publishes {p}"
-    assert "${HUMANAV_API_PUBLISH:-127.0.0.1}:8000:8000" in _compose()["services"]["api"]["ports"]
+            m = _PORT.match(p)
+            assert m, f"{name} publishes {p}: not ${{…_PUBLISH:-127.0.0.1}}:${{…_PORT:-N}}:N"
+            assert m.group(3) == m.group(4)
+            published[name] = m.groups()
+    assert published == {"zenoh": ("HUMANAV_BUS_PUBLISH", "HUMANAV_BUS_PORT", "7447", "7447"),
+                         "api": ("HUMANAV_API_PUBLISH", "HUMANAV_API_PORT", "8000", "8000")}
 
 
 def test_no_secret_is_committed():
@@ -176,6 +203,18 @@ def test_docker_compose_config_accepts_the_files(tmp_path: Path):
     hw = yaml.safe_load(with_overrides.stdout)["services"]["motor-bridge"]
     assert hw["environment"]["HUMANAV_MOTOR__DRIVER"] == "hardware"
     assert any("/dev/ttyUSB0" in str(d) for d in hw["devices"])
+    # the router from the humanav image: same mounted json5 and users secret as eclipse/zenoh
+    local = _docker_compose(["-f", str(COMPOSE), "-f", str(REPO_ROOT / "deploy" / "compose.local.yaml")], env)
+    assert local.returncode == 0, local.stderr
+    router = yaml.safe_load(local.stdout)["services"]["zenoh"]
+    assert router["image"] == "humanav:latest" and router["command"][0] == "router"
+    assert router["environment"]["HUMANAV_BUS__PASSWORD"] == pw["HUMANAV_PASSWORD_OPS"]
+    assert router["healthcheck"]["test"] == ["CMD", "humanav", "health", "router"]
+    assert [s["source"] if isinstance(s, dict) else s for s in router["secrets"]] == ["zenoh-users"]
+    assert any(str(v).endswith("/etc/zenoh:ro") or (isinstance(v, dict) and v.get("target") == "/etc/zenoh")
+               for v in router["volumes"])  # fmt: skip
+    ports = router["ports"]
+    assert len(ports) == 1, ports
 
 
 def test_docker_compose_config_refuses_without_secrets(tmp_path: Path):

@@ -140,6 +140,20 @@ def test_compose_service_starts_and_passes_its_healthcheck(topology: Topology, n
     assert sent <= allowed, f"{name} publishes {sorted(sent - allowed)}, which the ACL denies (services/compose.py PUBLISHES)"
 
 
+def test_local_router_healthcheck(topology: Topology):
+    """deploy/compose.local.yaml's router healthcheck, run with its environment against the router started like
+    that container (``humanav router`` on the secure json5): healthy; unhealthy with a wrong password."""
+    local = yaml.safe_load((REPO_ROOT / "deploy" / "compose.local.yaml").read_text())["services"]["zenoh"]
+    env = {k: interpolate(str(v), topology.dotenv) for k, v in local["environment"].items()}
+    assert env["HUMANAV_BUS__CONNECT"] == json.dumps(["tcp/127.0.0.1:7447"])
+    env["HUMANAV_BUS__CONNECT"] = json.dumps([topology.router.endpoint])  # the container's loopback → the test port
+    topology.router.wait_alive(["router"])  # declared just after the router accepts sessions
+    out = run_healthcheck(local, env, topology.dotenv)
+    assert out.returncode == 0 and "router: healthy" in out.stdout, out.stdout + out.stderr
+    bad = run_healthcheck(local, {**env, "HUMANAV_BUS__PASSWORD": "wrong"}, topology.dotenv)
+    assert bad.returncode == 1, bad.stdout + bad.stderr
+
+
 def test_healthcheck_fails_for_a_service_that_is_not_running(topology: Topology):
     env = topology.env("motor-bridge")
     out = run_healthcheck({"healthcheck": {"test": ["CMD", "humanav", "health", "nonexistent"]}}, env, topology.dotenv)
