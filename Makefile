@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test venv clean
+.PHONY: demo test venv clean base-image image
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -19,6 +19,13 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# Docker image without Docker Hub or the PyTorch index (PyPI + Debian only): deploy/README.md "Offline build"
+base-image:
+	bash deploy/base-image.sh
+
+image:
+	bash deploy/build-image.sh
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info
