@@ -49,22 +49,26 @@ RUN case "$TORCH_SOURCE" in \
     esac \
     && rm -rf /wheels
 WORKDIR /app
+# The dependencies next, from pyproject.toml alone (a layer of its own: a code change re-installs only
+# the package). Runtime only: torch's C++ headers, CMake files, C++ test binaries and tools (protoc,
+# store tests; torch_shm_manager stays) and the test suites of the installed packages are dropped;
+# torch's own libraries lose their static symbol tables (strip --strip-unneeded: -90 MB).
 COPY pyproject.toml README.md ./
+RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
+        > /tmp/requirements.txt \
+    && pip install -r /tmp/requirements.txt \
+    && site=$(python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])') \
+    && rm -rf "$site/torch/include" "$site/torch/share/cmake" "$site/torch/test" /tmp/requirements.txt \
+    && find "$site/torch/bin" -type f ! -name torch_shm_manager -delete \
+    && strip --strip-unneeded "$site"/torch/lib/*.so* \
+    && find "$site" -depth -type d -name tests -prune -exec rm -rf {} +
 COPY shared ./shared
 COPY services ./services
 COPY deploy/zenoh ./deploy/zenoh
 COPY models ./models
-# Runtime only: torch's C++ headers, CMake files, C++ test binaries and tools (protoc, store
-# tests; torch_shm_manager stays) and the test suites of the installed packages are dropped;
-# torch's own libraries lose their static symbol tables (strip --strip-unneeded: -90 MB).
-RUN pip install -e . \
-    && site=$(python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])') \
-    && rm -rf "$site/torch/include" "$site/torch/share/cmake" "$site/torch/test" \
-    && find "$site/torch/bin" -type f ! -name torch_shm_manager -delete \
-    && strip --strip-unneeded "$site"/torch/lib/*.so* \
-    && find "$site" -depth -type d -name tests -prune -exec rm -rf {} + \
+RUN pip install --no-deps -e . \
     && python -m compileall -q shared services \
-    && python -c "import torch, zenoh, scipy, shapely, matplotlib, fastapi; print('torch', torch.__version__, torch.nn.Linear(4, 2)(torch.ones(1, 4)).shape)"
+    && python -c "import torch, zenoh, scipy, shapely, matplotlib, fastapi, services.cli; print('torch', torch.__version__, torch.nn.Linear(4, 2)(torch.ones(1, 4)).shape)"
 
 # ---------------------------------------------------------------- runtime stage
 FROM ${PYTHON_IMAGE} AS runtime
