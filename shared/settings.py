@@ -178,6 +178,8 @@ class ControllerSettings(_Section):
     confidence_timeout_s: float = Field(0.5, gt=0, description="no confidence for this long → safe behaviour")
     epsilon_cell: Literal["window", "walker"] = Field("window", description="ε = confidence in the reference class of the cell where the classified window ends (window) or of the walker's cell")
     accept_modes: bool = Field(True, description="ε = Σ confidence over the classes of the window cell's goal-directed behaviour modes (False: the reference class c* alone, as the paper writes it)")
+    accept_turning: bool = Field(
+        True, description="ε also accepts left (right) while the walker's heading plus (minus) the labels' turn threshold, and straight while the walker's heading, is within bmap.accept_tolerance_rad of a goal-directed mode of any class: a turn that keeps a person on a way to the goal is no deviation (False: only the modes' own classes)")
     ambiguous_band: bool = Field(True, description="a reference turn within the labels' ambiguous band accepts turn and straight (ε = sum)")
     safe_behaviour: Literal["zero", "max_lambda"] = Field("zero", description="on confidence timeout: zero torque, or λ=1")
     pose_timeout_s: float = Field(0.2, gt=0)
@@ -271,6 +273,8 @@ class SimSettings(_Section):
         0.5, ge=0, description="metrics: |τ| above this (max of both wheels) counts as an intervention the person feels"
     )
     mission_timeout_s: float = Field(40.0, gt=0, description="scenario runner: a run ends after this long without reaching the goal")
+    replan_clearance_m: float = Field(
+        0.4, ge=0.0, le=2.0, description="a persuaded simulated person replans to the mission goal on a roadmap with this clearance, so the walker's body (walker.body_radius_m) fits the path (0 = the default roadmap)")
 
 
 class ApiSettings(_Section):

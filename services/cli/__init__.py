@@ -35,6 +35,7 @@ def areas() -> tuple[ModuleType, ...]:
     """The CLI area modules (imported here, not at the top: each imports CLIError from this package)."""
     from services.cli import (
         api_cli,  # bench api
+        assess_cli,  # assess, tracks import
         bmap_cli,  # bmap build/show, route, bench bmap
         classifier_cli,  # train, eval, classify-track, bench infer, pedestrians
         core,  # run, router, up, ps, health, settings
@@ -45,7 +46,7 @@ def areas() -> tuple[ModuleType, ...]:
         sim_cli,  # demo
     )
 
-    return (core, maps_cli, classifier_cli, bmap_cli, online_cli, sim_cli, api_cli, reliability_cli, deploy_cli)
+    return (core, maps_cli, classifier_cli, bmap_cli, assess_cli, online_cli, sim_cli, api_cli, reliability_cli, deploy_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from shared.behaviour.calibration import apply_temperature
 from shared.behaviour.windows import CLASSES, FEATURES
 from shared.common.files import atomic_path, atomic_write_text
 
@@ -208,6 +209,10 @@ class Classifier:
         self.n = int(net.cfg.n)
         self.latent = int(net.cfg.latent)
         self._np = _NumpyForward(net)
+        # temperature scaling of the class probabilities (shared.behaviour.calibration); 1 = as trained
+        self.temperature = float(meta.get("temperature", 1.0))
+        if not (self.temperature > 0 and np.isfinite(self.temperature)):
+            raise ClassifierError(f"model temperature must be a positive number, got {meta.get('temperature')!r}")
         if threads is not None:
             self.set_threads(threads)
 
@@ -242,7 +247,8 @@ class Classifier:
         w = np.asarray(window, dtype=np.float32)
         if w.shape != (5, self.n):
             raise ClassifierError(f"a window must have shape (5, {self.n}), got {w.shape}")
-        return self._np(w.reshape(-1))
+        p, z = self._np(w.reshape(-1))
+        return (p if self.temperature == 1.0 else apply_temperature(p, self.temperature).astype(p.dtype)), z
 
     def classify(self, windows: np.ndarray, batch: int = 8192) -> tuple[np.ndarray, np.ndarray]:
         """Windows (5, n) or (N, 5, n) → (probabilities (N, 3) float32, latents (N, m) float32)."""
@@ -260,6 +266,8 @@ class Classifier:
                 p, z = self._np.batch_torch(torch.from_numpy(flat[i : i + batch]))
                 probs[i : i + batch] = p.numpy()
                 lat[i : i + batch] = z.numpy()
+        if self.temperature != 1.0:
+            probs = apply_temperature(probs, self.temperature).astype(np.float32)
         return probs, lat
 
     def predict(self, windows: np.ndarray) -> np.ndarray:

@@ -55,6 +55,53 @@ def default_root() -> Path:
     return REPO_ROOT.parent / "shared" / "data" / "pedestrians" / "eth_ucy"
 
 
+def thor3_root() -> Path:
+    """The THÖR experiment-3 room of the reference kit (map + tracks), beside the checkout."""
+    from shared.settings import REPO_ROOT
+
+    return REPO_ROOT.parent / "shared" / "data" / "pedestrians" / "thor3"
+
+
+def read_thor_tracks(path: str | Path) -> list[Track]:
+    """A THÖR CSV (CLiFF-LHMP pre-processing: no header, ``time_s, person_id, x_m, y_m, speed_mps,
+    motion_angle_rad``, 2.5 Hz) → one track per person, rows by time; a row repeating its person's
+    previous time is dropped (the pre-processed files have a few)."""
+    p = Path(path)
+    if not p.is_file():
+        raise PedestrianDataError(f"{p}: no such file")
+    rows: list[tuple[float, int, float, float]] = []
+    with p.open(encoding="utf-8") as fh:
+        for ln, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            parts = line.strip().split(",")
+            if len(parts) < 4:
+                raise PedestrianDataError(f"{p}:{ln}: expected 'time,id,x,y[,speed,angle]', got {len(parts)} values")
+            try:
+                ts, pid, x, y = float(parts[0]), int(float(parts[1])), float(parts[2]), float(parts[3])
+            except ValueError as exc:
+                raise PedestrianDataError(f"{p}:{ln}: not a number ({exc})") from exc
+            if not all(math.isfinite(v) for v in (ts, x, y)):
+                raise PedestrianDataError(f"{p}:{ln}: non-finite value")
+            rows.append((ts, pid, x, y))
+    if not rows:
+        return []
+    a = np.array(rows, dtype=np.float64)
+    a = a[np.lexsort((a[:, 0], a[:, 1]))]
+    ids = a[:, 1].astype(np.int64)
+    out: list[Track] = []
+    for chunk in np.split(a, np.flatnonzero(np.diff(ids)) + 1):
+        keep = np.concatenate([[True], np.diff(chunk[:, 0]) > 0])
+        c = chunk[keep]
+        out.append(Track(p.stem, int(c[0, 1]), c[:, 0].copy(), c[:, 2].copy(), c[:, 3].copy()))
+    return out
+
+
+def track_length(tr: Track) -> float:
+    """Path length (m) of a track."""
+    return float(np.hypot(np.diff(tr.x), np.diff(tr.y)).sum()) if len(tr) > 1 else 0.0
+
+
 def dataset_files(root: str | Path | None = None) -> list[Path]:
     r = Path(root) if root is not None else default_root()
     if not r.is_dir():

@@ -38,13 +38,21 @@ class TrackError(ValueError):
 
 def read_track_csv(path: str | Path, *, min_points: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The columns ``t, x, y`` (float64 arrays) of a track file; at least ``min_points`` poses.
+    (:func:`read_track_lines` also gives each pose's line number.)
 
     Raises :class:`TrackError` for a missing/unreadable/non-UTF-8 file, no ``t,x,y`` header, a row
     without exactly 3 values, a value that is not a finite number, a time that does not increase,
     or fewer than ``min_points`` poses."""
+    t, x, y, _ = read_track_lines(path, min_points=min_points)
+    return t, x, y
+
+
+def read_track_lines(path: str | Path, *, min_points: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`read_track_csv` and the file line number (1-based) of every pose."""
     p = Path(path)
     if not p.is_file():
         raise TrackError(path, None, "no such file")
+    lines: list[int] = []
     t: list[float] = []
     x: list[float] = []
     y: list[float] = []
@@ -77,13 +85,29 @@ def read_track_csv(path: str | Path, *, min_points: int = 2) -> tuple[np.ndarray
                 t.append(vals[0])
                 x.append(vals[1])
                 y.append(vals[2])
+                lines.append(ln)
         except UnicodeDecodeError as exc:
             raise TrackError(path, None, f"not a UTF-8 text file ({exc})") from exc
         except csv.Error as exc:
             raise TrackError(path, reader.line_num, f"malformed CSV ({exc})") from exc
         if len(t) < min_points:
             raise TrackError(path, reader.line_num, f"{len(t)} pose(s); a track needs at least {min_points}")
-    return np.asarray(t, dtype=float), np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    return np.asarray(t, dtype=float), np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.asarray(lines, np.int64)
+
+
+def write_track_csv(path: str | Path, t: Any, x: Any, y: Any) -> Path:
+    """Write a ``t,x,y`` track file (atomically); times must increase strictly."""
+    from shared.common.files import atomic_write_text
+
+    t, x, y = (np.asarray(v, dtype=float) for v in (t, x, y))
+    if not (len(t) == len(x) == len(y)):
+        raise TrackError(path, None, f"t, x, y differ in length ({len(t)}, {len(x)}, {len(y)})")
+    if len(t) > 1 and np.any(np.diff(t) <= 0):
+        raise TrackError(path, None, "time does not increase")
+    rows = "".join(f"{a:.3f},{b:.4f},{c:.4f}\n" for a, b, c in zip(t, x, y, strict=True))
+    p = Path(path)
+    atomic_write_text(p, "t,x,y\n" + rows)
+    return p
 
 
 def classify_track(clf: Any, t: Any, x: Any, y: Any) -> list[dict[str, float]]:

@@ -119,8 +119,17 @@ class SimWorld:
         return self._signal
 
     def _replan(self, x: float, y: float, theta: float) -> Any:
-        from shared.planning.paths import plan_path
+        """The persuaded person's new path to the mission goal: on a roadmap whose clearance lets the walker's body
+        through (``sim.replan_clearance_m``), else on the default one."""
+        from shared.planning.paths import PathError, get_prm, plan_path
+        from shared.planning.prm import PRMError
 
+        c = float(self.settings.sim.replan_clearance_m)
+        if c > 0:
+            try:
+                return plan_path(get_prm(self.fmap, clearance=c), (x, y), self.goal, theta0=theta)
+            except (PathError, PRMError, ValueError):
+                pass
         return plan_path(self.fmap, (x, y), self.goal, theta0=theta)
 
     @property

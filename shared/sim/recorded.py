@@ -1,0 +1,103 @@
+"""Recorded people as inputs of the guidance: data sets → ``t,x,y`` track files (and a floor map).
+
+``humanav tracks import`` writes one ``t,x,y`` CSV per person (the format ``humanav assess``,
+``humanav classify-track`` and ``humanav demo --tracks`` read) from
+
+- ``thor`` — a THÖR CSV (``time, id, x, y, speed, angle``), whose room comes as a ROS map
+  (``thor3_map.yaml`` beside it in the reference kit): no map is written;
+- ``eth-ucy`` — an ETH/UCY file (``frame id x y``, 2.5 Hz): open scenes without walls, so an *open
+  floor* map is written beside the tracks: a rectangle around every recorded position plus a
+  margin (``--margin``, default 2 m), no obstacles (GeoJSON).
+
+Tracks shorter than ``min_length_m`` (path length) are skipped and counted.
+:func:`wrong_goals` picks, for every track, "a destination the person did not walk to": the end of
+another track at least 4 m from its own end and at least 60° off its direction (start → end),
+chosen by a seeded random draw among those (None where no track qualifies).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FORMATS = ("thor", "eth-ucy")
+
+
+class RecordedError(ValueError):
+    """A data set cannot be imported (the message names the file)."""
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    tracks: list[Path]
+    skipped_short: int
+    map_path: Path | None
+
+
+def open_floor_map(name: str, xs: np.ndarray, ys: np.ndarray, margin: float = 2.0) -> Any:
+    """A wall-less floor: the bounding rectangle of the points grown by ``margin`` (metres)."""
+    from shared.maps.model import FloorMap, validate_map
+
+    if not len(xs):
+        raise RecordedError(f"{name}: no positions to make a floor from")
+    x0, x1 = float(np.min(xs)) - margin, float(np.max(xs)) + margin
+    y0, y1 = float(np.min(ys)) - margin, float(np.max(ys)) + margin
+    ring = ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0))
+    return validate_map(FloorMap(name=name, boundary=ring, boundary_explicit=True,
+                                 meta=(("source", "open floor: recorded extent + margin"), ("margin_m", f"{margin:g}"))))  # fmt: skip
+
+
+def import_tracks(src: str | Path, fmt: str, out_dir: str | Path, *, min_length_m: float = 4.0,
+                  margin_m: float = 2.0) -> ImportResult:  # fmt: skip
+    """Write ``<out_dir>/<dataset>_<id>.csv`` per track of at least ``min_length_m`` (and, for ``eth-ucy``,
+    ``<out_dir>/<dataset>_open.geojson``)."""
+    from shared.behaviour.pedestrians import PedestrianDataError, read_thor_tracks, read_tracks, track_length
+    from shared.behaviour.tracks import write_track_csv
+    from shared.maps.geojson import write_geojson
+
+    if fmt not in FORMATS:
+        raise RecordedError(f"unknown track format {fmt!r}; known: {', '.join(FORMATS)}")
+    try:
+        tracks = read_thor_tracks(src) if fmt == "thor" else read_tracks(src)
+    except PedestrianDataError as exc:
+        raise RecordedError(str(exc)) from exc
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    short = 0
+    for tr in tracks:
+        if len(tr) < 2 or track_length(tr) < min_length_m:
+            short += 1
+            continue
+        written.append(write_track_csv(out / f"{tr.dataset}_{tr.pid}.csv", tr.t, tr.x, tr.y))
+    map_path = None
+    if fmt == "eth-ucy" and tracks:
+        xs = np.concatenate([tr.x for tr in tracks])
+        ys = np.concatenate([tr.y for tr in tracks])
+        stem = tracks[0].dataset
+        map_path = write_geojson(open_floor_map(f"{stem}_open", xs, ys, margin_m), out / f"{stem}_open.geojson")
+    return ImportResult(written, short, map_path)
+
+
+def _direction(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return math.atan2(b[1] - a[1], b[0] - a[0])
+
+
+def wrong_goals(tracks: Sequence[Any], *, min_distance_m: float = 4.0, min_angle_rad: float = math.radians(60.0),
+                seed: int = 0) -> list[tuple[float, float] | None]:  # fmt: skip
+    """Per track (anything with ``start`` and ``end``), the end of another track ≥ ``min_distance_m`` from its
+    own end and ≥ ``min_angle_rad`` off its direction (start → end), drawn at random (seeded); None if none."""
+    rng = np.random.default_rng(seed)
+    out: list[tuple[float, float] | None] = []
+    for tr in tracks:
+        own = _direction(tr.start, tr.end)
+        cands = [o.end for o in tracks if o is not tr
+                 and math.hypot(o.end[0] - tr.end[0], o.end[1] - tr.end[1]) >= min_distance_m
+                 and abs((_direction(tr.start, o.end) - own + math.pi) % (2 * math.pi) - math.pi) >= min_angle_rad]  # fmt: skip
+        out.append(cands[int(rng.integers(len(cands)))] if cands else None)
+    return out
