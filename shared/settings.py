@@ -247,6 +247,9 @@ class SimScenario(_Section):
     seed: int = Field(0, description="person noise seed")
     yielding: float | None = Field(None, ge=0, le=1, description="override the profile's yielding")
     start_delay_s: float = Field(0.0, ge=0, description="the person stands still this long after the simulator starts (time to send the destination)")
+    track: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = Field(
+        None, max_length=20000, description="a recorded walk [[x, y], …] that a profile with intent 'track' walks as its own path")
+    track_file: str | None = Field(None, max_length=4096, description="where scenario.track came from (reported, not read)")
     start_file: str | None = Field(
         None, description="the person also waits until this file exists (the scenario runner creates it once the controller has the mission; at most 60 s)"
     )

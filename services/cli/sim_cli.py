@@ -27,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profiles", default=None,
                    help=f"comma-separated person profiles (default: {','.join(DEFAULT_PROFILES)}, plus the map's extra "
                    "demo profiles, e.g. reckless on povo2Atrium)")
-    p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS), help="comma-separated: behavioural, baseline")
+    p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
+                   help="comma-separated: behavioural, baseline, fixed-lambda (default behavioural,baseline)")
     p.add_argument("--out", default="demo-out", help="output directory (default: demo-out/)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per run before giving up (default sim.mission_timeout_s)")
     p.add_argument("--parallel", type=int, default=2, help="runs executed at the same time (robots on one router; default 2)")
@@ -37,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", default=None, help="override the start pose 'x,y,theta'")
     p.add_argument("--goal", default=None, help="override the goal: 'x,y' or a place name")
     p.add_argument("--wrong-goal", default=None, help="override the wrong exit: 'x,y' or a place name")
+    p.add_argument("--tracks", nargs="+", default=None, metavar="TRACK.csv",
+                   help="closed loop with recorded people: each t,x,y file is walked by a 'track' person (its own path, "
+                        "yielding to the guidance) from its first to its last point, the mission's goal; one map")
     p.add_argument("--no-api", action="store_true", help="publish the mission on the bus instead of POSTing to the API")
     p.add_argument("--in-process", action="store_true",
                    help="run every scenario in this process without the bus (services/demo/in_process.py: ground-truth pose; "
@@ -63,16 +67,21 @@ def _names(s: str) -> list[str]:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from services.demo.plan import DemoError, plan_specs
+    from services.demo.plan import DemoError, plan_specs, plan_track_specs
     from services.demo.runner import run_demo
     from shared.settings import get_settings
     from shared.sim.metrics import table
 
     settings = get_settings()
     try:
-        specs = plan_specs(_names(args.map), settings, profiles=_names(args.profiles) if args.profiles else None,
-                           controllers=_names(args.controllers), seed=args.seed, people=args.people,
-                           start=_point(args.start), goal=_point(args.goal), wrong_goal=_point(args.wrong_goal))  # fmt: skip
+        if args.tracks:
+            if len(_names(args.map)) != 1 or args.profiles or args.people != 1:
+                raise DemoError("--tracks takes one --map (the one they were recorded in) and no --profiles / --people")
+            specs = plan_track_specs(_names(args.map)[0], args.tracks, settings, controllers=_names(args.controllers))
+        else:
+            specs = plan_specs(_names(args.map), settings, profiles=_names(args.profiles) if args.profiles else None,
+                               controllers=_names(args.controllers), seed=args.seed, people=args.people,
+                               start=_point(args.start), goal=_point(args.goal), wrong_goal=_point(args.wrong_goal))  # fmt: skip
         result = run_demo(specs, settings, Path(args.out), in_process=args.in_process, parallel=args.parallel,
                           no_api=args.no_api, verbose=args.verbose, timeout=args.timeout, plots=not args.no_plots)  # fmt: skip
     except DemoError as exc:

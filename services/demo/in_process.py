@@ -33,8 +33,6 @@ def _clip(v: float, lim: float) -> float:
 
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run (a :class:`services.demo.plan.RunSpec`): returns the same metrics as a real-stack run."""
-    from shared.bmap.artefact import BehaviouralMap, default_bmap_path
-    from shared.behaviour.classifier import load_model
     from shared.sim.metrics import RunRecord, mode_code, run_metrics
     from shared.behaviour.reconstruction import PathReconstructor
     from shared.guidance.missions import route_mission
@@ -47,12 +45,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     for k, v in controller_overrides(spec.controller).items():  # as the real demo's per-run environment
         setattr(s.controller, k, v)
     fmap = ctx["maps"][spec.map]
-    cache = ctx.setdefault("in_process_cache", {})
-    if ("bmap", spec.map) not in cache:
-        cache[("bmap", spec.map)] = BehaviouralMap.load(default_bmap_path(spec.map), fmap=fmap)
-    if "model" not in cache:
-        cache["model"] = load_model(s.classifier.model, threads=s.classifier.torch_threads)
-    bmap, model = cache[("bmap", spec.map)], cache["model"]
+    bmap, model = ctx["bmaps"][spec.map], ctx["model"]
     sc = SimScenario(**spec.scenario)
     world = SimWorld(s, sc, fmap=fmap)
     mission = route_mission(fmap, bmap, (float(sc.start[0]), float(sc.start[1])), sc.goal, mission_id=f"inproc-{spec.index}",
@@ -68,6 +61,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     torque, truth, diag, events = [], [], [], []
     prev: tuple[float, float] | None = None
     t_end: float | None = None
+    t_window: float | None = None  # the first classified window, s after the start
     i = 0
     while True:
         step = world.step(dt, tl, tr)
@@ -83,6 +77,8 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
         if win is not None:
             conf = window_confidence(model, win.features, robot_id=ROBOT, seq=i, x_m=float(win.x), y_m=float(win.y))
             conf_t = t
+            if t_window is None:
+                t_window = t - world.t_start
         out = guidance.step(GuidanceInputs(pose=pose, pose_t=t, wheels=wheels, wheels_t=t, confidence=conf,
                                            confidence_t=conf_t), t)  # fmt: skip
         cl, cr, d = out.torque_left, out.torque_right, out.diag
@@ -111,7 +107,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
                        torque=np.asarray(torque, float).reshape(-1, 3), truth=np.asarray(truth, float).reshape(-1, 4),
                        diag=np.asarray(diag, float).reshape(-1, 5), route=np.column_stack([mission.route_x_m, mission.route_y_m]),
                        goal=(mission.goal_x_m, mission.goal_y_m), events=events, duration_s=float(t_end),
-                       notes=["in-process: ground-truth pose, no bus"])  # fmt: skip
+                       notes=["in-process: ground-truth pose, no bus"], first_window_s=t_window)  # fmt: skip
     out = run_metrics(record, s.sim.perception_threshold_nm, s.controller.goal_tolerance_m)
     out.update(duration_s=round(float(t_end), 2), mission_via="in-process")
     ctx["records"][spec.label] = record

@@ -8,7 +8,9 @@ from typing import Any
 
 DEFAULT_PROFILES = ("diligent", "alternative", "rough", "deviating", "forcing")
 DEFAULT_CONTROLLERS = ("behavioural", "baseline")
+CONTROLLERS = ("behavioural", "baseline", "fixed-lambda")  # shared.guidance.guidance.LAWS
 MAX_PEOPLE = 50
+MAX_TRACK_POINTS = 2000
 
 
 class DemoError(ValueError):
@@ -62,9 +64,7 @@ def plan_specs(maps: Sequence[str], settings: Any, *, profiles: Sequence[str] | 
     for p in profs:
         if p not in known:
             raise DemoError(f"unknown profile {p!r}; known: {', '.join(sorted(known))} (add one in settings.sim.profiles)")
-    for c in ctrls:
-        if c not in DEFAULT_CONTROLLERS:
-            raise DemoError(f"unknown controller {c!r}; choose from {', '.join(DEFAULT_CONTROLLERS)}")
+    _check_controllers(ctrls)
     people = int(people)
     if not 1 <= people <= MAX_PEOPLE:
         raise DemoError(f"--people must be 1 … {MAX_PEOPLE}, got {people}")
@@ -85,4 +85,52 @@ def plan_specs(maps: Sequence[str], settings: Any, *, profiles: Sequence[str] | 
                 for ctrl in ctrls:
                     sc = {"map": map_name, "profile": prof, "seed": seed + k, "start_delay_s": 0.5, **base}
                     specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs), person=k))
+    return specs
+
+
+def _check_controllers(ctrls: Sequence[str]) -> None:
+    for c in ctrls:
+        if c not in CONTROLLERS:
+            raise DemoError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+
+
+def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
+                     controllers: Sequence[str] = DEFAULT_CONTROLLERS) -> list[RunSpec]:  # fmt: skip
+    """Closed loop with recorded people: per track file (``t,x,y``) and controller a run of the ``track`` profile —
+    the person walks the recorded path as their own intention (:func:`shared.sim.people.recorded_path`: smoothed, and
+    moved off the walls by the walker's body where the person came closer) from its first point, heading along it,
+    to its last point, which is also the mission's goal; person k = the k-th file. Raises :class:`DemoError`."""
+    import numpy as np
+
+    from shared.behaviour.tracks import TrackError, read_track_csv
+    from shared.maps.loading import load_map
+    from shared.sim.people import ProfileError, get_profile, recorded_path
+
+    ctrls = list(controllers)
+    _check_controllers(ctrls)
+    try:
+        fmap = load_map(map_name)
+        prof = get_profile("track", settings)
+    except (ProfileError, ValueError) as exc:
+        raise DemoError(str(exc)) from None
+    w = settings.walker
+    free = fmap.inflated_free_space(w.body_radius_m + w.body_offset_m + prof.wall_margin_m)
+    specs: list[RunSpec] = []
+    for k, f in enumerate(files):
+        try:
+            _t, x, y = read_track_csv(f)
+            path = recorded_path(np.column_stack([x, y]), free=free)  # what the track person walks (shared.sim.people)
+        except (TrackError, ProfileError) as exc:
+            raise DemoError(str(exc)) from None
+        pts = np.column_stack([path.x, path.y])
+        if len(pts) > MAX_TRACK_POINTS:
+            pts = pts[np.linspace(0, len(pts) - 1, MAX_TRACK_POINTS).round().astype(int)]
+        j = min(len(path.s) - 1, int(np.searchsorted(path.s, 0.5)))  # heading: towards the path 0.5 m on
+        th0 = float(np.arctan2(path.y[j] - path.y[0], path.x[j] - path.x[0]))
+        sc = {"map": map_name, "profile": "track", "seed": k, "start_delay_s": 0.5,
+              "start": [float(pts[0, 0]), float(pts[0, 1]), th0],
+              "goal": [float(pts[-1, 0]), float(pts[-1, 1])],
+              "track": [[round(float(a), 4), round(float(b), 4)] for a, b in pts], "track_file": str(f)}  # fmt: skip
+        for ctrl in ctrls:
+            specs.append(RunSpec(map_name, "track", ctrl, sc, index=len(specs), person=k))
     return specs

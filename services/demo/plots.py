@@ -7,13 +7,14 @@ from pathlib import Path
 from typing import Any
 
 
-def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
+def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any], bmaps: dict[str, Any] | None = None) -> None:
     """``trajectories_<map>.png``, ``torque_<map>.png`` and ``confidence_<map>.png`` of every map (first person)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from services.demo.records import file_stem
     from shared.maps.plot import plot_map
     from shared.sim.metrics import mode_code
 
@@ -36,13 +37,8 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
         profiles = list(dict.fromkeys(r.profile for r in recs))
         ctrls = list(dict.fromkeys(r.controller for r in recs))
         run = {(r.controller, r.profile): r for r in recs}
-        bmap = None
-        try:
-            from shared.bmap.artefact import BehaviouralMap, default_bmap_path
-
-            bmap = BehaviouralMap.load(default_bmap_path(map_name))
-        except Exception:  # noqa: BLE001 - no shipped behavioural map: the floor map alone
-            bmap = None
+        bmap = (bmaps or {}).get(map_name)
+        stem = file_stem(map_name)
         # ---- trajectories
         fig, axes = plt.subplots(len(ctrls), len(profiles), figsize=(3.6 * len(profiles), 3.6 * len(ctrls)), squeeze=False)
         for i, c in enumerate(ctrls):
@@ -79,7 +75,7 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
                 ax.set_xlabel("")
                 ax.set_ylabel("")
         axes[0][0].legend(fontsize=7, loc="best")
-        save(fig, f"{map_name}: walker trajectories (red) and route (green)", f"trajectories_{map_name}.png")
+        save(fig, f"{fmap.name}: walker trajectories (red) and route (green)", f"trajectories_{stem}.png")
         # ---- torque traces
         fig, axes = traces(len(profiles))
         for j, p in enumerate(profiles):
@@ -93,7 +89,7 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
             ax.set_ylabel(f"{p}\nτ [N·m]", fontsize=8)
             ax.legend(fontsize=7, loc="upper right")
         axes[-1][0].set_xlabel("time since start [s]")
-        save(fig, f"{map_name}: mean front-wheel torque (dotted: perception threshold)", f"torque_{map_name}.png")
+        save(fig, f"{fmap.name}: mean front-wheel torque (dotted: perception threshold)", f"torque_{stem}.png")
         # ---- confidence / λ traces (behavioural law)
         fig, axes = traces(len(profiles))
         for j, p in enumerate(profiles):
@@ -110,5 +106,5 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
             ax.set_ylabel(p, fontsize=8)
             ax.legend(fontsize=7, loc="upper right")
         axes[-1][0].set_xlabel("time since start [s]")
-        save(fig, f"{map_name}: classifier confidence ε of the cell's accepted behaviours (behavioural law)",
-             f"confidence_{map_name}.png")
+        save(fig, f"{fmap.name}: classifier confidence ε of the cell's accepted behaviours (behavioural law)",
+             f"confidence_{stem}.png")

@@ -48,8 +48,19 @@ def run_demo(specs: list[RunSpec], settings: Any, out: Path, *, in_process: bool
                 maps[s.map] = load_map(s.map)
             except Exception as exc:  # noqa: BLE001
                 raise DemoError(f"cannot load map {s.map!r}: {exc}") from None
+    from shared.behaviour.classifier import ClassifierError, load_model
+    from shared.bmap.artefact import BehaviouralMapError
+    from shared.bmap.cache import bmap_with_path
+
+    try:
+        model = load_model(settings.classifier.model, threads=settings.classifier.torch_threads)
+        bmaps = {m: bmap_with_path(fm, model, say=say) for m, fm in maps.items()}  # shipped, else cached or built once
+    except (ClassifierError, BehaviouralMapError) as exc:
+        raise DemoError(str(exc)) from None
     ctx: dict[str, Any] = {"settings": settings, "maps": maps, "records": {}, "no_api": no_api, "out": out,
-                           "timeout": timeout or settings.sim.mission_timeout_s}  # fmt: skip
+                           "timeout": timeout or settings.sim.mission_timeout_s, "model": model,
+                           "bmaps": {m: b for m, (b, _p, _o) in bmaps.items()},
+                           "bmap_paths": {m: p for m, (_b, p, _o) in bmaps.items()}}  # fmt: skip
     t0 = time.monotonic()
     if in_process:
         results = run_all_in_process(specs, ctx, say)
@@ -80,5 +91,5 @@ def run_demo(specs: list[RunSpec], settings: Any, out: Path, *, in_process: bool
     if plots and ctx["records"]:
         from services.demo.plots import plot_all
 
-        plot_all(out, ctx["records"], maps)
+        plot_all(out, ctx["records"], maps, ctx["bmaps"])
     return result

@@ -62,12 +62,13 @@ class Recorder:
     diag: list[tuple[float, str, float, float, bool, str | None]] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)
     missions: list[Any] = field(default_factory=list)
+    windows: list[tuple[float]] = field(default_factory=list)  # confidence stamps: when windows were classified
     lock: threading.Lock = field(default_factory=threading.Lock)
     active: bool = False
 
     def reset(self) -> None:
         with self.lock:
-            for name in ("torque", "truth", "poses", "diag", "events", "missions"):
+            for name in ("torque", "truth", "poses", "diag", "events", "missions", "windows"):
                 getattr(self, name).clear()
             self.active = True
 
@@ -102,6 +103,7 @@ class Recorder:
         raw(k.sim_person, "truth", ("stamp_s", "seq", "x_m", "y_m", "theta_rad"))
         raw(k.pose, "poses", ("stamp_s", "odom_seq", "x_m", "y_m"))
         raw(k.controller_diag, "diag", ("stamp_s", "mode", "lambda", "epsilon", "in_danger_zone", "mission_id"))
+        raw(k.confidence, "windows", ("stamp_s",))
         bus.subscribe(k.sim_event, SimEvent, lambda m: add("events", (m.stamp_s, m.kind, m.detail)))
         bus.subscribe(k.mission, Mission, lambda m: add("missions", m))
 
@@ -124,11 +126,13 @@ class Recorder:
             diag = np.array([(t - t0, mode_code(m), lam, eps, float(dz)) for t, m, lam, eps, dz, mid in self.diag
                              if t >= t0 and (mission_id is None or mid == mission_id)], float).reshape(-1, 5)  # fmt: skip
             events = [(t - t0, k, d) for t, k, d in self.events if t >= t0 - 0.5]
+            first_window = next((w[0] - t0 for w in self.windows if w[0] >= t0), None)
             mission = next((m for m in reversed(self.missions) if mission_id is None or m.mission_id == mission_id), None)
         route = np.column_stack([mission.route_x_m, mission.route_y_m]) if mission is not None else np.zeros((0, 2))
         return RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller, person=spec.person, torque=torque,
                          truth=np.array(truth_rows, float).reshape(-1, 4), loc_err=np.array(errs, float).reshape(-1, 2),
-                         diag=diag, route=route, goal=goal, events=events, duration_s=t_end - t0, notes=notes)  # fmt: skip
+                         diag=diag, route=route, goal=goal, events=events, duration_s=t_end - t0, notes=notes,
+                         first_window_s=first_window)  # fmt: skip
 
 
 def _post_destination(port: int, token: str, robot_id: str, map_id: str, goal: Any) -> tuple[str | None, str]:
@@ -200,7 +204,6 @@ def _run_env(spec: RunSpec, settings: Any) -> dict[str, str]:
 def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run in one slot: (re)start the per-run services, send the destination, record until done."""
     from services.launcher import LaunchError
-    from shared.bmap.artefact import default_bmap_path
     from shared.guidance.missions import bench_mission
     from shared.sim.metrics import run_metrics
     from shared.sim.scenario import resolve_point
@@ -249,7 +252,7 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
         # the Mission a user's destination would produce, built here (no API); else the route alone, noted
         m, fallback = bench_mission(fmap, (float(sc["start"][0]), float(sc["start"][1])), sc["goal"],
                                     mission_id=mission_id, robot_id=slot.robot_id,
-                                    bmap_path=default_bmap_path(spec.map))  # fmt: skip
+                                    bmap_path=ctx["bmap_paths"][spec.map])  # fmt: skip
         if fallback:
             notes.append(f"route-only mission (no behavioural-map route reference: {fallback[:160]})")
         slot.publish(slot.bus.keys.mission, m)

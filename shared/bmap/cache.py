@@ -36,19 +36,27 @@ def cache_key(fmap: FloorMap, model: Any) -> str:
 def bmap_for(fmap: FloorMap, model: Any, *, cache_dir: str | Path | None = None,
              say: Callable[[str], None] | None = None) -> tuple[BehaviouralMap, str]:  # fmt: skip
     """The behavioural map for ``fmap`` and ``model`` and where it came from (``shipped``, ``cache`` or ``built``)."""
+    bmap, _path, origin = bmap_with_path(fmap, model, cache_dir=cache_dir, say=say)
+    return bmap, origin
+
+
+def bmap_with_path(fmap: FloorMap, model: Any, *, cache_dir: str | Path | None = None,
+                   say: Callable[[str], None] | None = None) -> tuple[BehaviouralMap, Path, str]:  # fmt: skip
+    """:func:`bmap_for` and the file it is in (for processes that load it themselves)."""
     from shared.bmap.build import build_behavioural_map
 
+    mid = model_identity(model)
     shipped = default_bmap_path(fmap.name)
     if shipped.is_file():
         try:
-            return BehaviouralMap.load(shipped, fmap=fmap, model_id=model_identity(model)), "shipped"
+            return BehaviouralMap.load(shipped, fmap=fmap, model_id=mid), shipped, "shipped"
         except BehaviouralMapError:
             pass  # another map of the same name, or another model: build one
     d = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = d / f"{cache_key(fmap, model)}.npz"
     if path.is_file():
         try:
-            return BehaviouralMap.load(path, fmap=fmap, model_id=model_identity(model)), "cache"
+            return BehaviouralMap.load(path, fmap=fmap, model_id=mid), path, "cache"
         except BehaviouralMapError:
             pass  # unreadable or stale: rebuild
     if say is not None:
@@ -56,4 +64,4 @@ def bmap_for(fmap: FloorMap, model: Any, *, cache_dir: str | Path | None = None,
     bmap = build_behavioural_map(fmap, model, map_source=fmap.name)
     d.mkdir(parents=True, exist_ok=True)
     bmap.save(path)
-    return bmap, "built"
+    return bmap, path, "built"

@@ -9,10 +9,17 @@ Per-run metrics (:func:`run_metrics`):
 
 - ``goal_reached`` / ``goal_time_s`` — the walker came within the goal tolerance
   (``controller.goal_tolerance_m``, 0.5 m) of the mission goal, and when (s after the person started).
-- ``intervention_fraction`` — share of the run's time with max(|τ_l|, |τ_r|) above the
+- **scored interval** — from the first classified window of the run (``first_window_s``: before it
+  the behavioural law has nothing to go on and outputs zero while the baselines push) to the run's
+  end, for *every* controller, so rivals are compared over the same time; ``pre_window_s`` is the
+  unscored start, ``degraded_s`` that plus the time in mode ``degraded`` within the scored interval.
+- ``intervention_fraction`` — share of the scored time with max(|τ_l|, |τ_r|) above the
   perception threshold ``sim.perception_threshold_nm`` (default 0.5 N·m): the time the
-  person feels the walker steer.
-- ``rms_torque_nm`` — √mean((τ_l² + τ_r²)/2) over the run.
+  person feels the walker steer; ``intervention_at`` the same at 0.25 / 0.5 / 1.0 N·m.
+- ``mean_abs_torque_nm`` — time-mean of max(|τ_l|, |τ_r|) over the scored time; ``rms_torque_nm``
+  — √mean((τ_l² + τ_r²)/2); ``max_torque_step_nm`` — largest change of a wheel's torque between
+  two consecutive samples.
+- ``graded_fraction`` — share of the guiding time with 0.1 < λ < 0.9: how graded the confidence is.
 - ``max_route_distance_m`` — largest distance of the walker (ground truth) from the
   mission's route.
 - ``disengagements`` — entries of the controller into mode ``disengaged``;
@@ -58,9 +65,11 @@ class RunRecord:
     events: list[tuple[float, str, str]] = field(default_factory=list)
     duration_s: float = 0.0
     notes: list[str] = field(default_factory=list)
+    first_window_s: float | None = None  # the first classified window (s after the start); None = none in the run
 
 
 MODES = ("idle", "guiding", "disengaged", "degraded")
+THRESHOLDS_NM = (0.25, 0.5, 1.0)
 
 
 def mode_code(mode: str) -> int:
@@ -101,15 +110,23 @@ def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5,
         goal_t = float(rec.truth[hit[0], 0]) if len(hit) else None
     out["goal_reached"] = goal_t is not None
     out["goal_time_s"] = None if goal_t is None else round(float(goal_t), 2)
+    t_first = rec.first_window_s
+    out["first_window_s"] = None if t_first is None else round(float(t_first), 2)
+    out["pre_window_s"] = round(float(min(t_first, end) if t_first is not None else end), 2)
     tq = rec.torque[rec.torque[:, 0] <= end] if len(rec.torque) else rec.torque
-    if len(tq):
-        w = _time_weights(tq[:, 0])
+    if len(tq) and t_first is not None and np.any(tq[:, 0] >= t_first):
+        w = _time_weights(tq[:, 0]) * (tq[:, 0] >= t_first)
         mag = np.maximum(np.abs(tq[:, 1]), np.abs(tq[:, 2]))
-        out["intervention_fraction"] = round(float((w * (mag > perception_threshold_nm)).sum() / max(w.sum(), 1e-9)), 4)
-        out["rms_torque_nm"] = round(float(np.sqrt((w * (tq[:, 1] ** 2 + tq[:, 2] ** 2) / 2).sum() / max(w.sum(), 1e-9))), 4)
-        out["max_torque_nm"] = round(float(mag.max()), 3)
-    else:
-        out.update(intervention_fraction=None, rms_torque_nm=None, max_torque_nm=None)
+        tot = max(float(w.sum()), 1e-9)
+        out["intervention_fraction"] = round(float((w * (mag > perception_threshold_nm)).sum() / tot), 4)
+        out["intervention_at"] = {f"{thr:g}": round(float((w * (mag > thr)).sum() / tot), 4) for thr in THRESHOLDS_NM}
+        out["mean_abs_torque_nm"] = round(float((w * mag).sum() / tot), 4)
+        out["rms_torque_nm"] = round(float(np.sqrt((w * (tq[:, 1] ** 2 + tq[:, 2] ** 2) / 2).sum() / tot)), 4)
+        out["max_torque_nm"] = round(float(mag[tq[:, 0] >= t_first].max()), 3)
+        out["max_torque_step_nm"] = round(float(np.abs(np.diff(tq[:, 1:], axis=0)).max()), 3) if len(tq) > 1 else 0.0
+    else:  # no classified window in the run: nothing scored (say so; never 0)
+        out.update(intervention_fraction=None, intervention_at=None, mean_abs_torque_nm=None, rms_torque_nm=None,
+                   max_torque_nm=None, max_torque_step_nm=None)
     tr = rec.truth[rec.truth[:, 0] <= end] if len(rec.truth) else rec.truth
     out["max_route_distance_m"] = round(float(_route_distance(rec.route, tr[:, 1:3]).max()), 3) if len(tr) and len(rec.route) >= 2 else None
     dg = rec.diag[rec.diag[:, 0] <= end] if len(rec.diag) else rec.diag
@@ -123,10 +140,15 @@ def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5,
         out["danger_zone_s"] = round(float((w * (dg[:, 4] > 0.5)).sum()), 2)
         guiding = dg[:, 1] == mode_code("guiding")
         out["guiding_fraction"] = round(float((w * guiding).sum() / max(w.sum(), 1e-9)), 3)
-        out["mean_lambda"] = round(float((w * guiding * dg[:, 2]).sum() / max((w * guiding).sum(), 1e-9)), 3)
+        gw = float((w * guiding).sum())
+        out["mean_lambda"] = round(float((w * guiding * dg[:, 2]).sum() / gw), 3) if gw > 0 else None
+        graded = (dg[:, 2] > 0.1) & (dg[:, 2] < 0.9)
+        out["graded_fraction"] = round(float((w * guiding * graded).sum() / gw), 4) if gw > 0 else None
+        scored = dg[:, 0] >= (t_first if t_first is not None else np.inf)
+        out["degraded_s"] = round(out["pre_window_s"] + float((w * scored * (dg[:, 1] == mode_code("degraded"))).sum()), 2)
     else:
         out.update(disengagements=0, disengaged_s=0.0, disengaged_in_danger_s=0.0, danger_zone_s=0.0,
-                   guiding_fraction=0.0, mean_lambda=None)  # fmt: skip
+                   guiding_fraction=0.0, mean_lambda=None, graded_fraction=None, degraded_s=out["pre_window_s"])  # fmt: skip
     out["collisions"] = sum(1 for t, k, _ in rec.events if k == "collision" and t <= end)
     le = rec.loc_err[rec.loc_err[:, 0] <= end] if len(rec.loc_err) else rec.loc_err
     if len(le):
@@ -157,23 +179,32 @@ def _compliant(runs: Sequence[dict[str, Any]]) -> tuple[float | None, float | No
     return ours, base, None if ours is None or not base else round(ours / base, 4)
 
 
-def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
-            loc_sq: Sequence[tuple[float, int]] | None = None) -> dict[str, Any]:
-    """The study's numbers over runs (dicts of :func:`run_metrics`).
+def ratio(num: float | None, den: float | None, nd: int = 4) -> dict[str, Any]:
+    """``{"value", "numerator", "denominator"}`` — no floor: value None where the denominator is 0 or missing."""
+    r = lambda v: None if v is None else round(float(v), nd)  # noqa: E731
+    return {"value": None if num is None or not den else round(num / den, nd), "numerator": r(num), "denominator": r(den)}
+
+
+def summary(runs: Sequence[dict[str, Any]], *, loc_sq: Sequence[tuple[float, int]] | None = None) -> dict[str, Any]:
+    """The study's numbers over runs (dicts of :func:`run_metrics`); every intervention is over each run's scored
+    interval (from its first classified window, for every controller).
 
     - ``intervention_ratio_ours_vs_baseline_compliant``: mean intervention fraction of the
-      behavioural law over the compliant profiles (diligent, alternative) ÷ the baseline's.
+      behavioural law over the compliant profiles (diligent, alternative) ÷ the baseline's
+      (``intervention_ratio_compliant``: the same with its raw numerator and denominator);
+      ``intervention_ratio_rough``: the same for the ``rough`` profile, reported beside the pool.
     - ``deviating_vs_diligent_intervention_ours``: intervention fraction of ``deviating`` ÷
-      that of ``diligent`` with the behavioural law (the denominator floored at
-      ``diligent_floor`` = 1 % of the time, so a zero does not divide).
+      that of ``diligent`` with the behavioural law — no floor: None where diligent is 0
+      (``deviating_vs_diligent``: value, numerator, denominator).
     - ``goal_reached_fraction``: per controller, the share of runs that reached the goal.
     - ``localisation_rms_m``: RMS position error pooled over every run.
+    - ``graded_lambda_by_profile``: ours, mean share of guiding time with 0.1 < λ < 0.9; ``max_torque_step_nm``.
     """
 
-    ours_c, base_c, ratio = _compliant(runs)
+    ours_c, base_c, ratio_c = _compliant(runs)
     dev = _interventions(runs, "behavioural", ["deviating"])
     dil = _interventions(runs, "behavioural", ["diligent"])
-    dev_ratio = None if dev is None or dil is None else round(dev / max(dil, diligent_floor), 3)
+    dvd = ratio(dev, dil, 3)
     ctrls = sorted({r["controller"] for r in runs})
     grf: dict[str, float] = {}
     for ctrl in ctrls:
@@ -186,8 +217,12 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
         vals = [r["localisation_rms_m"] for r in runs if r.get("localisation_rms_m") is not None]
         loc = round(float(np.sqrt(np.mean(np.square(vals)))), 4) if vals else None
     out: dict[str, Any] = {
-        "intervention_ratio_ours_vs_baseline_compliant": ratio,
-        "deviating_vs_diligent_intervention_ours": dev_ratio,
+        "intervention_ratio_ours_vs_baseline_compliant": ratio_c,
+        "intervention_ratio_compliant": ratio(ours_c, base_c),
+        **{f"intervention_ratio_{p}": ratio(_interventions(runs, "behavioural", [p]), _interventions(runs, "baseline", [p]))
+           for p in ("rough", "track") if any(r["profile"] == p for r in runs)},
+        "deviating_vs_diligent_intervention_ours": dvd["value"],
+        "deviating_vs_diligent": dvd,
         "goal_reached_fraction": grf,
         "localisation_rms_m": loc,
         "intervention_compliant": {"behavioural": None if ours_c is None else round(ours_c, 4),
@@ -206,6 +241,12 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
         means = {c: _interventions(runs, c, [p]) for c in ctrls}
         by_profile[p] = {c: round(v, 4) for c, v in means.items() if v is not None}
     out["intervention_by_profile"] = by_profile
+    out["graded_lambda_by_profile"] = {
+        p: None if (v := _mean(r.get("graded_fraction") for r in runs if r["controller"] == "behavioural" and r["profile"] == p))
+        is None else round(v, 4) for p in by_profile}  # fmt: skip
+    out["max_torque_step_nm"] = {c: max((r["max_torque_step_nm"] for r in runs if r["controller"] == c
+                                         and r.get("max_torque_step_nm") is not None), default=None) for c in ctrls}  # fmt: skip
+    out["pre_window_s_mean"] = round(float(np.mean([r["pre_window_s"] for r in runs])), 2) if runs else None
     out["goals"] = goal_checks(runs, out)
     return out
 
@@ -219,10 +260,12 @@ def goal_checks(runs: Sequence[dict[str, Any]], s: dict[str, Any]) -> dict[str, 
         return None if not rs else all(ok(r) for r in rs)
 
     ratio = s["intervention_ratio_ours_vs_baseline_compliant"]
-    dvr = s["deviating_vs_diligent_intervention_ours"]
+    dvd = s["deviating_vs_diligent"]
     return {
         "ratio_le_0.2": None if ratio is None else ratio <= 0.2,
-        "deviating_vs_diligent_ge_3": None if dvr is None else dvr >= 3.0,
+        # deviating ≥ 3 × diligent (with diligent 0: any deviating intervention at all), no floor
+        "deviating_vs_diligent_ge_3": None if dvd["numerator"] is None or dvd["denominator"] is None
+        else dvd["numerator"] > 0 and dvd["numerator"] >= 3.0 * dvd["denominator"],
         "yielding_deviating_reaches_goal": every("behavioural", "deviating", lambda r: bool(r["goal_reached"])),
         "forcing_disengages_outside_danger": every("behavioural", "forcing",
                                                    lambda r: r["disengagements"] > 0 and r["disengaged_in_danger_s"] == 0.0),

@@ -52,8 +52,8 @@ from shared.common.angles import wrap
 from shared.guidance.kinematics import ackermann_angles
 from shared.sim.walker_model import WalkerState
 
-Intent = Literal["route", "alternative", "wrong_exit"]
-INTENTS = ("route", "alternative", "wrong_exit")
+Intent = Literal["route", "alternative", "wrong_exit", "track"]
+INTENTS = ("route", "alternative", "wrong_exit", "track")
 
 
 class ProfileError(ValueError):
@@ -81,6 +81,7 @@ class Profile:
     alt_seed: int = 11
     alt_clearance_m: float = 0.6
     wrong_goal: str | None = None  # a place name: this person's wrong exit (over the scenario's)
+    rejoin_m: float = 1.0  # intent "track": pushed farther than this off their own path, they plan their way back to it
     stop_m: float = 0.8
     wall_margin_m: float = 0.12
     wall_look_m: float = 1.0
@@ -189,13 +190,74 @@ def choose_wrong_goal(fmap: Any, start: Any, goal: Any, min_dist_m: float = 3.0)
     return float(p.x), float(p.y)
 
 
+def _into(free: Any, pts: np.ndarray) -> np.ndarray:
+    """Each point outside the region ``free`` moved to its nearest point in it."""
+    import shapely
+
+    out = pts.copy()
+    inside = shapely.contains_xy(free, pts[:, 0], pts[:, 1])
+    for i in np.flatnonzero(~inside):
+        q = shapely.ops.nearest_points(free, shapely.Point(*pts[i]))[0]
+        out[i] = (q.x, q.y)
+    return out
+
+
+def recorded_path(points: Any, ds: float = 0.1, min_step: float = 0.05, smooth_m: float = 0.6, free: Any = None) -> Any:
+    """A recorded walk (N×2 positions, e.g. a 2.5 Hz track) as the person's own path: points closer than
+    ``min_step`` dropped, resampled every ``ds`` by arc length, smoothed by a moving average over ``smooth_m``
+    (the recording's jitter, not the person's way), heading and curvature from the smoothed curve. With ``free``
+    (a shapely region: the free space shrunk by the walker's body) the path is moved into it before and after the
+    smoothing: the person walked there without a walker; pushing one, they keep its body off the walls."""
+    import shapely.ops  # noqa: F401 - nearest_points
+
+    from shared.planning.sampling import SampledPath
+
+    pts = np.asarray(points, float).reshape(-1, 2)
+    keep = [0]
+    for i in range(1, len(pts)):
+        if math.hypot(*(pts[i] - pts[keep[-1]])) >= min_step:
+            keep.append(i)
+    pts = pts[keep]
+    if len(pts) < 2:
+        raise ProfileError("a recorded path needs at least 2 points more than 5 cm apart")
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+    ss = np.arange(0.0, s[-1] + 1e-9, ds)
+    x, y = np.interp(ss, s, pts[:, 0]), np.interp(ss, s, pts[:, 1])
+    if free is not None and not free.is_empty:
+        q = _into(free, np.column_stack([x, y]))
+        x, y = q[:, 0], q[:, 1]
+    k = max(1, int(round(smooth_m / ds / 2)))
+    if len(ss) > 2 * k + 1:
+        ker = np.ones(2 * k + 1) / (2 * k + 1)
+        xs = np.convolve(np.pad(x, k, mode="edge"), ker, mode="valid")
+        ys = np.convolve(np.pad(y, k, mode="edge"), ker, mode="valid")
+        xs[0], ys[0], xs[-1], ys[-1] = x[0], y[0], x[-1], y[-1]  # the same start and end
+        x, y = xs, ys
+        if free is not None and not free.is_empty:
+            q = _into(free, np.column_stack([x, y]))
+            x, y = q[:, 0], q[:, 1]
+    th = np.unwrap(np.arctan2(np.gradient(y), np.gradient(x)))
+    seg = np.maximum(np.hypot(np.gradient(x), np.gradient(y)), 1e-9)
+    kap = np.gradient(th) / seg
+    return SampledPath(s=ss, x=x, y=y, theta=th, kappa=kap)
+
+
 def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_goal: Any = None,
-                  theta0: float | None = None, person: int = 0) -> tuple[Any, tuple[float, float]]:
-    """The person's own path and the goal they walk to (the wrong one for ``wrong_exit``).
-    ``person`` (the scenario seed) picks one person of the profile: an ``alternative`` person
-    walks on their own roadmap, seed ``alt_seed + person``."""
+                  theta0: float | None = None, person: int = 0, track: Any = None,
+                  body_clearance_m: float = 0.0) -> tuple[Any, tuple[float, float]]:
+    """The person's own path and the goal they walk to (the wrong one for ``wrong_exit``; for ``track`` the
+    recorded walk ``track`` (N×2) and its last point). ``person`` (the scenario seed) picks one person of the
+    profile: an ``alternative`` person walks on their own roadmap, seed ``alt_seed + person``; a ``track`` person
+    walks their recorded path moved ``body_clearance_m`` off the walls where it came closer (they walked it without a
+    walker: the body of one, centred ahead of its rear axle, needs its radius plus that offset plus a margin)."""
     from shared.planning.paths import get_prm, plan_path
 
+    if profile.intent == "track":
+        if track is None or len(track) < 2:
+            raise ProfileError(f"profile {profile.name!r} walks a recorded track: the scenario gives none (scenario.track)")
+        free = fmap.inflated_free_space(body_clearance_m) if body_clearance_m > 0 else None
+        path = recorded_path(track, free=free)
+        return path, (float(path.x[-1]), float(path.y[-1]))
     s = _xy(fmap, start)
     g = _xy(fmap, goal)
     if profile.intent == "route":  # exactly the planned route (route_reference plans without a start heading)
@@ -233,6 +295,7 @@ class Person:
         alpha_limit: float = 1.2,
         seed: int = 0,
         replan: Callable[[float, float, float], Any] | None = None,
+        rejoin: Callable[[float, float, float, tuple[float, float]], Any] | None = None,
         true_goal: tuple[float, float] | None = None,
         clearance: Callable[[float, float], float] | None = None,
         body_offset: float = 0.3,
@@ -244,6 +307,9 @@ class Person:
         self.L, self.T, self.alpha_limit = wheelbase, track, alpha_limit
         self.rng = np.random.default_rng(seed)
         self.replan = replan
+        self.rejoin = rejoin
+        self.own = self.path  # intent "track": the recorded path they come back to
+        self.rejoining = False
         self.clearance = clearance
         self.body_offset = body_offset
         self.avoiding = False
@@ -311,8 +377,28 @@ class Person:
             return
         self.path, self.goal, self.i = IntentPath.of(path), self.true_goal, 0
 
+    def _rejoin_own_path(self, st: WalkerState) -> None:
+        """Intent ``track``: pushed more than ``rejoin_m`` off their own path, the person plans a way back to it (to the
+        point of it ``lookahead_m`` past the nearest one) and walks that, then the rest of their own path."""
+        own = self.own
+        d = np.hypot(own.x - st.x, own.y - st.y)
+        j = int(np.argmin(d))
+        if d[j] <= self.profile.rejoin_m or self.rejoin is None:
+            return
+        k = min(len(own.s) - 1, int(np.searchsorted(own.s, own.s[j] + self.profile.lookahead_m)))
+        try:
+            back = self.rejoin(st.x, st.y, st.theta, (float(own.x[k]), float(own.y[k])))
+        except Exception:  # noqa: BLE001 - no way back planned: keep pursuing the own path
+            return
+        x = np.concatenate([np.asarray(back.x, float), own.x[k + 1:]])
+        y = np.concatenate([np.asarray(back.y, float), own.y[k + 1:]])
+        self.path = IntentPath(x, y, np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))]))
+        self.own, self.i, self.rejoining = self.path, 0, True
+
     def act(self, dt: float, st: WalkerState, torque_l: float = 0.0, torque_r: float = 0.0) -> PersonAct:
         pr = self.profile
+        if pr.intent == "track":
+            self._rejoin_own_path(st)
         p = self.path
         self.i = self._nearest(st.x, st.y)
         # ---- pure pursuit

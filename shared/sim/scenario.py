@@ -86,17 +86,20 @@ class SimWorld:
         wrong = scenario.wrong_goal
         try:
             path, own_goal = intended_path(self.profile, self.fmap, (sx, sy), self.goal, wrong_goal=wrong, theta0=theta0,
-                                           person=scenario.seed)
+                                           person=scenario.seed, track=scenario.track,
+                                           body_clearance_m=settings.walker.body_radius_m + settings.walker.body_offset_m + self.profile.wall_margin_m)
         except Exception as exc:  # noqa: BLE001 - PathError / MapError with a reason
             raise ScenarioError(f"no intended path for profile {self.profile.name!r}: {exc}") from None
         self.intended = path
         th = theta0 if theta0 is not None else float(path.theta[0])
+        if self.profile.intent == "track":  # a recorded walk: the walker starts where the person's own path does
+            sx, sy = float(path.x[0]), float(path.y[0])
         w = settings.walker
         self.walls = Walls.from_map(self.fmap, w.body_radius_m)
         self.walker = Walker.from_settings(settings, state=WalkerState(x=sx, y=sy, theta=th), walls=self.walls,
                                            seed=settings.sim.seed + scenario.seed)  # fmt: skip
         self.person = Person(self.profile, path, own_goal, wheelbase=w.wheelbase_m, track=w.track_m,
-                             alpha_limit=w.alpha_limit_rad, seed=scenario.seed, replan=self._replan,
+                             alpha_limit=w.alpha_limit_rad, seed=scenario.seed, replan=self._replan, rejoin=self._plan_to,
                              true_goal=self.goal, clearance=self.walls.clearance, body_offset=w.body_offset_m)  # fmt: skip
         self.camera = FloorCamera(self.fmap.markers, CameraParams.from_settings(settings.sim), seed=settings.sim.seed + 7919)
         self.t = 0.0
@@ -131,6 +134,13 @@ class SimWorld:
             except (PathError, PRMError, ValueError):
                 pass
         return plan_path(self.fmap, (x, y), self.goal, theta0=theta)
+
+    def _plan_to(self, x: float, y: float, theta: float, target: tuple[float, float]) -> Any:
+        """A path from the walker to ``target`` the walker's body fits (the persuaded person's roadmap)."""
+        from shared.planning.paths import get_prm, plan_path
+
+        c = float(self.settings.sim.replan_clearance_m)
+        return plan_path(get_prm(self.fmap, clearance=c) if c > 0 else self.fmap, (x, y), target, theta0=theta)
 
     @property
     def state(self) -> WalkerState:
