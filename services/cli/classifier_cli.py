@@ -158,6 +158,29 @@ def _cmd_bench_pedestrians(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------- registration
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from shared.behaviour.classifier import ClassifierError
+    from shared.behaviour.pipeline import PipelineError, calibrate_model
+    from shared.maps.model import MapError
+    from shared.planning.paths import PathError
+
+    with _user_errors(ClassifierError, PipelineError, MapError, PathError):
+        rep = calibrate_model(args.model, fit=args.fit, seed=args.seed, paths=args.paths, eval_paths=args.eval_paths,
+                              write=args.write, workers=args.workers)  # fmt: skip
+    if args.json:
+        _print_json(rep)
+        return 0
+    print(f"temperature {rep['temperature']} (fit: {rep['fit']}; previous {rep['previous_temperature']})")
+    for k, s in rep["sets"].items():
+        print(f"  {k:22s} windows {s['windows']:6d} (ambiguous {s['ambiguous_windows']:5d})  ECE {s['ece_raw']} → "
+              f"{s['ece_calibrated']}{'  [fitted on]' if s['fitted_on'] else ''}")
+    for k, why in rep["missing"].items():
+        print(f"  {k}: not scored ({why})")
+    if rep.get("written"):
+        print(f"wrote {rep['written']}")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the behaviour classifier (Net1 autoencoder + Net2) on cross-map paths")
     p.add_argument("--map", default="cross", help="map name or file (default: cross)")
@@ -187,6 +210,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_eval)
+
+    p = sub.add_parser("calibrate", help="expected calibration error on held-out windows (ambiguous band included); "
+                       "temperature scaling")
+    p.add_argument("--model", default=None)
+    p.add_argument("--fit", default="synthetic+pedestrians", choices=("synthetic", "pedestrians", "synthetic+pedestrians", "none"),
+                   help="windows the temperature is fitted on (default: synthetic calibration paths and ETH/UCY, equal weight)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--paths", type=int, default=300, help="synthetic calibration paths (calib seed namespace)")
+    p.add_argument("--eval-paths", type=int, default=600, help="synthetic evaluation paths (eval seed namespace)")
+    p.add_argument("--write", action="store_true", help="store the temperature and the report in the model's metadata.json")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("classify-track", help="classify CSV tracks (header t,x,y) through live reconstruction")
     p.add_argument("files", nargs="+", metavar="FILE.csv")

@@ -220,3 +220,102 @@ def eval_model(
         "rotation": rotation,
         "model": meta.get("name"),
     }
+
+
+# ---------------------------------------------------------------------------- calibrate
+CALIB_NS = "calib"
+
+
+def _synthetic_windows(fmap: Any, ns: str, seed: int, count: int, workers: int | None) -> Any:
+    from shared.behaviour.classifier import derive_seed
+    from shared.behaviour.dataset import DatasetConfig, build_dataset
+
+    ps = cross_paths(fmap, count, derive_seed(ns, seed), workers, False, use_cache=True)
+    dcfg = DatasetConfig.from_settings(label_protocol="geometric", stride=1, split=(0.0, 0.0, 1.0), rotation="random",
+                                       rotation_seed=seed)  # fmt: skip
+    return build_dataset(ps, dcfg, map_hash=fmap.content_hash()).windows
+
+
+def _track_windows(tracks: Any) -> Any:
+    import numpy as np
+
+    from shared.behaviour.pedestrians import segments, track_windows
+    from shared.behaviour.reconstruction import PathReconstructor
+
+    rec = PathReconstructor()
+    out = []
+    for tr in tracks:
+        for t, x, y in segments(tr, rec.max_gap, rec.max_dt):
+            out += [w.features for w in track_windows(t, x, y, rec)]
+    return np.stack(out) if out else np.zeros((0, 5, 12), np.float32)
+
+
+def calibrate_model(model: str | None = None, *, fit: str = "synthetic+pedestrians", seed: int = 1, paths: int = 300,
+                    eval_paths: int = 600, write: bool = False, workers: int | None = None) -> dict[str, Any]:
+    """Expected calibration error of a model's class probabilities on held-out windows — the ambiguous label band
+    included (:mod:`shared.behaviour.calibration`) — before and after temperature scaling.
+
+    Windows: synthetic cross paths from the ``calib`` seed namespace (fitting) and the ``eval`` one (scoring), both
+    disjoint from the training paths and randomly rotated; real people: ETH/UCY (``pedestrians``) and THÖR3 through
+    the live reconstruction, each window's target from its own heading change (the kit beside the checkout; a set
+    that is missing is reported as such). ``fit``: ``synthetic`` (T on the calibration windows), ``pedestrians``
+    (T on ETH/UCY), ``synthetic+pedestrians`` (both, equal weight) or ``none``. THÖR3 is never fitted on. With
+    ``write`` the temperature and this report go into the model's metadata (the weights are unchanged)."""
+    import json
+
+    import numpy as np
+
+    from shared.behaviour.calibration import apply_temperature, expected_calibration_error, fit_temperature, window_targets
+    from shared.behaviour.classifier import METADATA_FILE
+    from shared.behaviour.pedestrians import (PedestrianDataError, dataset_files, read_thor_tracks, read_tracks,
+                                              thor3_root)  # fmt: skip
+    from shared.common.files import atomic_write_text
+
+    if fit not in ("synthetic", "pedestrians", "synthetic+pedestrians", "none"):
+        raise PipelineError(f"unknown calibration fit {fit!r}; choose synthetic, pedestrians, synthetic+pedestrians or none")
+    clf = load_model(model, threads=get_settings().classifier.torch_threads)
+    t_old = clf.temperature
+    clf.temperature = 1.0  # score and fit on the model's own probabilities
+    fmap = load_map("cross")
+    sets: dict[str, Any] = {"synthetic_calibration": _synthetic_windows(fmap, CALIB_NS, seed, paths, workers),
+                            "synthetic_eval": _synthetic_windows(fmap, EVAL_NS, seed, eval_paths, workers)}  # fmt: skip
+    missing: dict[str, str] = {}
+    try:
+        sets["eth_ucy"] = _track_windows([t for f in dataset_files() for t in read_tracks(f)])
+    except PedestrianDataError as exc:
+        missing["eth_ucy"] = str(exc)
+    thor = thor3_root() / "thor3_exp3_run2.csv"
+    if thor.is_file():
+        sets["thor3"] = _track_windows(read_thor_tracks(thor))
+    else:
+        missing["thor3"] = f"{thor}: not found"
+    probs = {k: clf.classify(w)[0] if len(w) else np.zeros((0, 3)) for k, w in sets.items()}
+    targets = {k: window_targets(w) for k, w in sets.items()}
+    temperature = 1.0
+    if fit != "none":
+        parts = [("synthetic_calibration" if f == "synthetic" else "eth_ucy") for f in fit.split("+")]
+        for p in parts:
+            if p not in probs or not len(probs[p]):
+                raise PipelineError(f"cannot fit on {p}: {missing.get(p, 'no windows')}")
+        n = min(len(probs[p]) for p in parts)
+        rng = np.random.default_rng(seed)
+        idx = {p: rng.choice(len(probs[p]), n, replace=False) for p in parts}
+        temperature = fit_temperature(np.concatenate([probs[p][idx[p]] for p in parts]),
+                                      np.concatenate([targets[p][idx[p]] for p in parts]))  # fmt: skip
+    report: dict[str, Any] = {"fit": fit, "temperature": round(float(temperature), 4), "previous_temperature": t_old,
+                              "seed": seed, "missing": missing, "sets": {}}  # fmt: skip
+    for k in sets:
+        amb = (targets[k][:, 2] > 0) & (targets[k][:, 2] < 1)
+        raw = expected_calibration_error(probs[k], targets[k])
+        cal = expected_calibration_error(apply_temperature(probs[k], temperature), targets[k]) if len(probs[k]) else raw
+        report["sets"][k] = {"windows": raw["windows"], "ambiguous_windows": int(amb.sum()), "ece_raw": raw["ece"],
+                             "ece_calibrated": cal["ece"], "fitted_on": k in (
+                                 ["synthetic_calibration"] * ("synthetic" in fit) + ["eth_ucy"] * ("pedestrians" in fit))}  # fmt: skip
+    if write:
+        d = Path(clf.meta["_dir"])
+        meta = json.loads((d / METADATA_FILE).read_text(encoding="utf-8"))
+        meta["temperature"] = report["temperature"]
+        meta["calibration"] = report
+        atomic_write_text(d / METADATA_FILE, json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        report["written"] = str(d / METADATA_FILE)
+    return report

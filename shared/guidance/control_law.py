@@ -16,8 +16,10 @@ ambiguous — ``controller.modulate_beta`` selects it (see README).
 
 The baseline (Andreetto et al. 2019, the paper's comparison): a visco-elastic path
 follower whose stiffness and damping grow with the deviation d from the planned path,
-k = k0 + k1·d, c = d0 + d1·d, steering the wheels towards the heading that rejoins the
-path (look-ahead point), regardless of how human-like the motion is.
+k = k0 + k1·d, c = d0 + d1·d, steering each wheel towards the direction that follows the path
+and rejoins it — the path's heading at the walker's projection plus the wheel's Ackermann angle of
+the path's curvature, plus atan(d_signed / look-ahead) towards the path (:func:`baseline_targets`) —
+regardless of how human-like the motion is. A person exactly on the path feels no torque.
 """
 
 from __future__ import annotations
@@ -156,12 +158,21 @@ class BaselineGains:
     lookahead_m: float = 1.0
 
 
+def baseline_targets(*, route_theta: float, route_kappa: float, signed_deviation: float, v: float, wheelbase: float,
+                     track: float, lookahead: float) -> tuple[float, float]:
+    """The absolute wheel directions (left, right) of the baseline: following the path (its heading and the Ackermann
+    angles of its curvature) and turning back to it by atan(d / look-ahead) (``signed_deviation`` > 0: left of it)."""
+    a_l, a_r = desired_wheel_angles(v, route_kappa, wheelbase, track)
+    back = -math.atan2(signed_deviation, max(lookahead, 1e-6))
+    return route_theta + a_l + back, route_theta + a_r + back
+
+
 def baseline_torque(
     *,
     theta: float,
     alpha_left: float,
     alpha_right: float,
-    heading_to_path: float,
+    heading_to_path: float | tuple[float, float],
     deviation: float,
     gains: BaselineGains,
     rates: tuple[float, float] | None = None,
@@ -169,15 +180,17 @@ def baseline_torque(
     t: float = 0.0,
     limit: float = math.inf,
 ) -> tuple[float, float, float, float]:
-    """Path-following baseline: wheels steered towards ``heading_to_path`` (absolute).
+    """Path-following baseline: wheels steered towards ``heading_to_path`` (absolute; one direction for both
+    wheels or a (left, right) pair, :func:`baseline_targets`).
 
     Returns (τ_l, τ_r, e_l, e_r) with e = wrap(heading_to_path − (θ + α)); rates from ``rates``
     or, with ``diff``, from the differentiator fed this step's errors at time ``t``.
     """
     k = gains.k0 + gains.k1 * deviation
     c = gains.d0 + gains.d1 * deviation
-    e_l = wrap(heading_to_path - (theta + alpha_left))
-    e_r = wrap(heading_to_path - (theta + alpha_right))
+    h_l, h_r = heading_to_path if isinstance(heading_to_path, tuple) else (heading_to_path, heading_to_path)
+    e_l = wrap(h_l - (theta + alpha_left))
+    e_r = wrap(h_r - (theta + alpha_right))
     d = diff.update(t, (e_l, e_r, 0.0, 0.0))[:2] if diff is not None else rates or (0.0, 0.0)
     tl = max(-limit, min(limit, k * e_l + c * d[0]))
     tr = max(-limit, min(limit, k * e_r + c * d[1]))

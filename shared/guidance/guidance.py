@@ -38,7 +38,14 @@ from typing import Any
 from shared.bus.messages import Confidence, DynamicObstacle, Mission, Pose, WheelState
 from shared.common.angles import wrap
 from shared.guidance.confidence import EpsilonRule, accepted_classes, epsilon
-from shared.guidance.control_law import BaselineGains, ErrorDifferentiator, Gains, baseline_torque, behavioural_torque
+from shared.guidance.control_law import (
+    BaselineGains,
+    ErrorDifferentiator,
+    Gains,
+    baseline_targets,
+    baseline_torque,
+    behavioural_torque,
+)
 from shared.guidance.mission_geometry import MissionGeometry, Reference
 
 LAWS = ("behavioural", "baseline", "fixed-lambda")
@@ -225,7 +232,9 @@ class Guidance:
         lim = c.torque_limit_nm
         w = self.settings.walker
         if self.law == "baseline":
-            look = geo.lookahead_heading(x, y, self.bgains.lookahead_m)
+            r_th, r_k = geo.route_heading_at(x, y, th)
+            look = baseline_targets(route_theta=r_th, route_kappa=r_k, signed_deviation=geo.signed_deviation(x, y), v=v,
+                                    wheelbase=w.wheelbase_m, track=w.track_m, lookahead=self.bgains.lookahead_m)
             tl, tr, e_l, e_r = baseline_torque(theta=th, alpha_left=wheels.alpha_left_rad, alpha_right=wheels.alpha_right_rad,
                                                heading_to_path=look, deviation=ref.deviation, gains=self.bgains,
                                                diff=self.bdiff, t=now, limit=lim)  # fmt: skip

@@ -121,6 +121,14 @@ class MissionGeometry:
                 best = (float(self.rs[a] + t * math.sqrt(L2)), d)
         return best
 
+    def signed_deviation(self, x: float, y: float) -> float:
+        """Distance from the route, positive when the walker is left of it (seen along the route)."""
+        s, d = self.project(x, y)
+        th = float(np.interp(s, self.rs, self.rth_unwrapped))
+        px, py = self.point_at(s)
+        side = -math.sin(th) * (x - px) + math.cos(th) * (y - py)
+        return d if side >= 0 else -d
+
     def point_at(self, s: float) -> tuple[float, float]:
         s = min(max(s, 0.0), float(self.rs[-1]))
         return float(np.interp(s, self.rs, self.rx)), float(np.interp(s, self.rs, self.ry))

@@ -104,8 +104,9 @@ class WalkerMotion:
 
 
 def walker_motion(track: RecordedTrack, *, rate_hz: float = 50.0, wheelbase: float = 0.6, track_m: float = 0.5,
-                  alpha_limit: float = 1.2, standing_mps: float = 0.05) -> WalkerMotion:  # fmt: skip
-    """Smoothing spline of the track (GCV-chosen smoothing per axis) sampled at ``rate_hz``."""
+                  alpha_limit: float = 1.2, standing_mps: float = 0.05, kappa_span_m: float = 0.25) -> WalkerMotion:  # fmt: skip
+    """Smoothing spline of the track (GCV-chosen smoothing per axis) sampled at ``rate_hz``: position and heading
+    from the spline, curvature from the heading over ± ``kappa_span_m`` of arc."""
     from scipy.interpolate import make_smoothing_spline
 
     t0, t1 = float(track.t[0]), float(track.t[-1])
@@ -129,7 +130,14 @@ def walker_motion(track: RecordedTrack, *, rate_hz: float = 50.0, wheelbase: flo
         if moving[i]:
             last = raw[i]
         theta[i] = last
-    kappa = np.where(moving, (dx * ddy - dy * ddx) / np.maximum(v, standing_mps) ** 3, 0.0)
+    # curvature as the heading's rate over ± kappa_span_m of arc: a cubic spline's own second derivative wiggles at
+    # the recording's sample rate (2.5 Hz), which the law's damping would feel as steering the person never did
+    s_arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    th_u = np.unwrap(theta)
+    lo = np.interp(s_arc - kappa_span_m, s_arc, th_u)
+    hi = np.interp(s_arc + kappa_span_m, s_arc, th_u)
+    span = np.interp(s_arc + kappa_span_m, s_arc, s_arc) - np.interp(s_arc - kappa_span_m, s_arc, s_arc)
+    kappa = np.where(moving & (span > 1e-6), (hi - lo) / np.maximum(span, 1e-6), 0.0)
     kappa = np.clip(kappa, -1.0 / wheelbase, 1.0 / wheelbase)
     al, ar = np.zeros_like(kappa), np.zeros_like(kappa)
     for i, (k, vi) in enumerate(zip(kappa, v, strict=True)):
