@@ -109,3 +109,21 @@ def test_tiny_train_writes_a_loadable_model(tmp_path: Path, capsys) -> None:
     from shared.behaviour.classifier import load_model
 
     assert load_model(out).classify(np.zeros((2, 5, 12), np.float32))[0].shape == (2, 3)
+
+
+@pytest.mark.slow
+def test_calibrate_reports_ece_with_the_ambiguous_band_and_writes_the_temperature(tmp_path, capsys) -> None:
+    import shutil
+
+    from shared.settings import REPO_ROOT
+
+    model = tmp_path / "m"
+    shutil.copytree(REPO_ROOT / "models" / "default", model)
+    assert main(["calibrate", "--model", str(model), "--fit", "synthetic", "--paths", "60", "--eval-paths", "60",
+                 "--write", "--json"]) == 0  # fmt: skip
+    rep = _last_json(capsys.readouterr().out)
+    ev = rep["sets"]["synthetic_eval"]
+    assert ev["ambiguous_windows"] > 0 and 0 <= ev["ece_calibrated"] <= 1 and ev["fitted_on"] is False
+    assert rep["sets"]["synthetic_calibration"]["fitted_on"] is True
+    meta = json.loads((model / "metadata.json").read_text())
+    assert meta["temperature"] == rep["temperature"] > 0 and meta["calibration"]["fit"] == "synthetic"

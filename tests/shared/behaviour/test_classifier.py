@@ -59,14 +59,17 @@ def test_shipped_model_classifies_arcs(shipped: Classifier, theta0: float) -> No
 
 def test_numpy_fast_path_equals_torch(shipped: Classifier) -> None:
     w = np.concatenate([_w(p) for p in synthetic_turn_paths(9, seed=7).paths])[::7]
+    from shared.behaviour.calibration import apply_temperature
+
     with torch.inference_mode():
         p_t, z_t = shipped.net(torch.from_numpy(w))
+    want = apply_temperature(p_t.numpy(), shipped.temperature)  # the shipped model's calibration
     for i in range(len(w)):
         p, z = shipped.classify_one(w[i])
-        np.testing.assert_allclose(p, p_t[i].numpy(), atol=1e-5)
+        np.testing.assert_allclose(p, want[i], atol=1e-5)
         np.testing.assert_allclose(z, z_t[i].numpy(), atol=1e-4)
     probs, lat = shipped.classify(w)
-    np.testing.assert_allclose(probs, p_t.numpy(), atol=1e-6)
+    np.testing.assert_allclose(probs, want, atol=1e-5)
 
 
 def test_fast_path_without_shortcut_and_other_activation() -> None:

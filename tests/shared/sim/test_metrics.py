@@ -7,7 +7,7 @@ from shared.sim.metrics import RunRecord, mode_code, run_metrics, summary, table
 
 
 def record(profile="diligent", controller="behavioural", torque_on=(2.0, 4.0), dis=(), danger=(), coll=0, goal=True,
-           person=0):
+           person=0, first_window=0.0, lam=0.2):
     t = np.arange(0.0, 10.0, 0.01)
     tau = np.where((t >= torque_on[0]) & (t < torque_on[1]), 1.0, 0.1)
     torque = np.column_stack([t, tau, -tau])
@@ -20,13 +20,13 @@ def record(profile="diligent", controller="behavioural", torque_on=(2.0, 4.0), d
     dz = np.zeros(len(t))
     for a, b in danger:
         dz[(t >= a) & (t < b)] = 1.0
-    diag = np.column_stack([t, modes, np.full(len(t), 0.2), np.full(len(t), 0.8), dz])
+    diag = np.column_stack([t, modes, np.full(len(t), lam), np.full(len(t), 1 - lam), dz])
     loc = np.column_stack([t, np.full(len(t), 0.05)])
     events = [(8.0, "goal", "")] if goal else []
     events += [(3.0 + i, "collision", "") for i in range(coll)]
     return RunRecord(map="cross", profile=profile, controller=controller, person=person, torque=torque, truth=truth, loc_err=loc,
                      diag=diag, route=np.array([[0.0, 0.0], [20.0, 0.0]]), goal=(8.0, 0.0), events=events,
-                     duration_s=10.0)  # fmt: skip
+                     duration_s=10.0, first_window_s=first_window)  # fmt: skip
 
 
 def test_run_metrics():
@@ -94,3 +94,33 @@ def test_a_population_pools_its_people_and_every_person_must_meet_the_run_goals(
     assert summary(person(0, 0.3) + person(1, 0.3, forcing_dis=()))["goals"]["forcing_disengages_outside_danger"] is False
     one = summary(person(0, 0.3))
     assert "people" not in one and "person" not in table(person(0, 0.3)).splitlines()[0]
+
+
+def test_the_time_before_the_first_window_is_scored_for_no_controller():
+    # torque above the threshold during 2-4 s; the first window at 4 s: nothing of it is scored, for any law
+    for ctrl in ("behavioural", "baseline"):
+        m = run_metrics(record("diligent", ctrl, torque_on=(2.0, 4.0), first_window=4.0))
+        assert m["intervention_fraction"] == 0.0 and m["pre_window_s"] == 4.0 and m["degraded_s"] == 4.0
+        whole = run_metrics(record("diligent", ctrl, torque_on=(2.0, 4.0), first_window=0.0))
+        assert whole["intervention_fraction"] == pytest.approx(0.2, abs=0.002)  # would be this if it were scored
+    none = run_metrics(record(first_window=None))
+    assert none["intervention_fraction"] is None and none["pre_window_s"] == 10.0  # no window at all: not 0
+
+
+def test_thresholds_mean_torque_graded_lambda_and_torque_steps():
+    m = run_metrics(record(torque_on=(2.0, 4.0), lam=0.5))
+    assert m["intervention_at"] == {"0.25": pytest.approx(0.2, abs=0.002), "0.5": pytest.approx(0.2, abs=0.002), "1": 0.0}
+    assert m["mean_abs_torque_nm"] == pytest.approx(0.2 * 1.0 + 0.8 * 0.1, abs=2e-3)
+    assert m["graded_fraction"] == 1.0 and run_metrics(record(lam=0.0))["graded_fraction"] == 0.0
+    assert m["max_torque_step_nm"] == pytest.approx(0.9)
+
+
+def test_ratios_have_no_floor_and_keep_numerator_and_denominator():
+    runs = [run_metrics(record("diligent", "behavioural", (0, 0))), run_metrics(record("deviating", "behavioural", (0, 3.0))),
+            run_metrics(record("diligent", "baseline", (0, 4.0))), run_metrics(record("rough", "behavioural", (0, 1.0))),
+            run_metrics(record("rough", "baseline", (0, 5.0)))]  # fmt: skip
+    s = summary(runs)
+    assert s["deviating_vs_diligent"] == {"value": None, "numerator": pytest.approx(0.3, abs=0.005), "denominator": 0.0}
+    assert s["goals"]["deviating_vs_diligent_ge_3"] is True  # 0.3 ≥ 3 × 0
+    assert s["intervention_ratio_rough"]["value"] == pytest.approx(0.2, abs=0.01)
+    assert s["intervention_ratio_compliant"]["numerator"] == 0.0

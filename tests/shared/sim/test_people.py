@@ -177,3 +177,61 @@ def test_reckless_heads_through_the_danger_zone_to_its_own_place():
     assert w.person.arrived and w.collisions == 0
     # a profile's own wrong exit is kept over the scenario's
     assert make_world("reckless", "povo2Atrium", wrong_goal="south_corridor").person.goal == w.person.goal
+
+
+def _curve(n=60):
+    """A recorded-like walk on the cross map from the west arm into the north arm: a wide curve, 2.5 Hz jitter."""
+    a = np.linspace(0.0, 1.0, n)
+    x = 4.0 + 6.0 * np.sin(a * np.pi / 2)
+    y = 10.0 + 6.0 * (1 - np.cos(a * np.pi / 2))
+    rng = np.random.default_rng(0)
+    return np.column_stack([x + rng.normal(0, 0.02, n), y + rng.normal(0, 0.02, n)])
+
+
+def test_a_recorded_path_is_smoothed_and_kept_off_the_walls():
+    from shared.maps.loading import load_map
+    from shared.sim.people import recorded_path
+
+    fmap = load_map("cross")
+    pts = _curve()
+    pts[10] = (9.5, 13.0)  # one sample far inside the wall corner's clearance
+    free = fmap.inflated_free_space(0.75)
+    p = recorded_path(pts, free=free)
+    assert p.s[-1] > 8 and np.allclose(np.diff(p.s), 0.1)
+    import shapely
+
+    assert shapely.contains_xy(free.buffer(1e-6), p.x, p.y).all()
+
+
+def test_a_track_person_walks_their_recorded_path_to_its_end():
+    from shared.settings import SimScenario
+    from shared.sim.scenario import SimWorld
+
+    pts = _curve()
+    sc = SimScenario(map="cross", profile="track", start=[*pts[0], 0.0], goal=list(pts[-1]), track=pts.tolist())
+    w = SimWorld(load_settings(), sc)
+    tr = run_offline(w, 40.0, stop_at_goal=False)
+    assert w.person.arrived and w.collisions == 0
+    assert math.hypot(tr.x[-1] - w.intended.x[-1], tr.y[-1] - w.intended.y[-1]) < 0.5
+
+
+def test_a_track_person_pushed_off_their_path_plans_their_way_back():
+    from shared.settings import SimScenario
+    from shared.sim.scenario import SimWorld
+
+    pts = _curve()
+    sc = SimScenario(map="cross", profile="track", start=[*pts[0], 0.0], goal=list(pts[-1]), track=pts.tolist())
+    w = SimWorld(load_settings(), sc)
+    p = w.person
+    st = WalkerState(x=8.0, y=10.0, theta=0.0)  # 2 m east of where their path turns north
+    p.act(0.01, st)
+    assert p.rejoining and math.hypot(p.path.x[0] - 8.0, p.path.y[0] - 10.0) < 0.3
+    assert math.hypot(p.path.x[-1] - w.intended.x[-1], p.path.y[-1] - w.intended.y[-1]) < 1e-6
+
+
+def test_track_profile_needs_a_track():
+    from shared.maps.loading import load_map
+    from shared.sim.people import intended_path
+
+    with pytest.raises(ProfileError, match="scenario gives none"):
+        intended_path(get_profile("track"), load_map("cross"), (4, 10), (10, 16))

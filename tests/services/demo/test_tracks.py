@@ -1,0 +1,47 @@
+"""Closed loop with recorded people: ``humanav demo --tracks`` planning and an in-process run on the cross map."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from services.demo.plan import DemoError, plan_track_specs
+from shared.behaviour.tracks import write_track_csv
+from shared.settings import load_settings
+
+
+def _track(tmp_path, name="walk.csv"):
+    a = np.linspace(0.0, 1.0, 50)
+    x, y = 4.0 + 6.0 * np.sin(a * np.pi / 2), 10.0 + 6.0 * (1 - np.cos(a * np.pi / 2))
+    return str(write_track_csv(tmp_path / name, a * 20.0, x, y))
+
+
+def test_each_track_file_is_one_person_per_controller(tmp_path) -> None:
+    files = [_track(tmp_path, "a.csv"), _track(tmp_path, "b.csv")]
+    specs = plan_track_specs("cross", files, load_settings(), controllers=["behavioural", "fixed-lambda"])
+    assert [(s.person, s.controller) for s in specs] == [(0, "behavioural"), (0, "fixed-lambda"), (1, "behavioural"),
+                                                          (1, "fixed-lambda")]  # fmt: skip
+    sc = specs[0].scenario
+    assert sc["profile"] == "track" and len(sc["track"]) > 50 and sc["goal"] == pytest.approx(sc["track"][-1], abs=1e-3)
+    assert sc["start"][2] == pytest.approx(0.0, abs=0.2)  # heading along the walk: east
+
+
+def test_bad_track_files_and_controllers_are_demo_errors(tmp_path) -> None:
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x,y\n0,4,10\n")
+    with pytest.raises(DemoError, match="bad.csv"):
+        plan_track_specs("cross", [str(bad)], load_settings())
+    with pytest.raises(DemoError, match="unknown controller"):
+        plan_track_specs("cross", [_track(tmp_path)], load_settings(), controllers=["magic"])
+
+
+@pytest.mark.slow
+def test_a_track_person_reaches_their_goal_with_our_guidance_in_process(tmp_path) -> None:
+    from services.demo.runner import run_demo
+
+    specs = plan_track_specs("cross", [_track(tmp_path)], load_settings(), controllers=["behavioural", "baseline"])
+    res = run_demo(specs, load_settings(), tmp_path / "out", in_process=True, plots=False, say=lambda m: None)
+    assert res is not None and res["summary"]["runs_failed"] == 0
+    ours = next(r for r in res["runs"] if r["controller"] == "behavioural")
+    assert ours["goal_reached"] and ours["collisions"] == 0 and ours["intervention_fraction"] < 0.2
+    assert "intervention_ratio_track" in res["summary"]
