@@ -22,6 +22,7 @@ from collections import deque
 
 from services.base import Service
 from services.motor_bridge.drivers import Driver, make_driver
+from shared.common.angles import wrap
 from shared.bus.messages import (
     MarkerObservation,
     MotorState,
@@ -210,7 +211,6 @@ class MotorBridge(Service):
             if len(self._odom_sent_map) > 2048:
                 for k in sorted(self._odom_sent_map)[:1024]:
                     self._odom_sent_map.pop(k, None)
-        wrap = lambda a: (a + math.pi) % (2 * math.pi) - math.pi  # noqa: E731
         self.pub_wheels.put(
             WheelState(robot_id=rid, seq=seq, alpha_left_rad=wrap(r.alpha_left_rad), alpha_right_rad=wrap(r.alpha_right_rad),
                        alpha_rate_left_rps=r.rate_left_rps, alpha_rate_right_rps=r.rate_right_rps,

@@ -29,6 +29,7 @@ from typing import Literal
 
 import numpy as np
 
+from shared.common.angles import wrap_array
 from shared.behaviour.windows import CLASSES
 
 LEFT, RIGHT, STRAIGHT = 0, 1, 2
@@ -64,7 +65,7 @@ def heading_change(windows: np.ndarray) -> np.ndarray:
         raise LabelError(f"windows must have shape (N, 5, n), got {np.shape(windows)}")
     th = np.arctan2(w[:, 3].astype(np.float64), w[:, 2].astype(np.float64))
     d = np.diff(th, axis=1)
-    d = (d + np.pi) % (2 * np.pi) - np.pi
+    d = wrap_array(d)
     return d.sum(axis=1)
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from shared.behaviour.labels import AMBIGUOUS, class_counts, labels_from_heading_change
 from shared.behaviour.reconstruction import PathReconstructor, Window
 from shared.behaviour.windows import CLASSES
+from shared.common.angles import wrap_array
 
 FPS = 25.0
 
@@ -186,7 +187,7 @@ class RawPolyline:
 
 def raw_heading_change(poly: RawPolyline, s0: np.ndarray, s1: np.ndarray, half: float) -> np.ndarray:
     d = poly.heading(s1, half) - poly.heading(s0, half)
-    return (d + np.pi) % (2 * np.pi) - np.pi
+    return wrap_array(d)
 
 
 def track_windows(

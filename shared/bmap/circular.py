@@ -14,14 +14,16 @@ from typing import Any
 
 import numpy as np
 
+from shared.common.angles import wrap_upper
+
 __all__ = ["TWO_PI", "angle_diff", "circular_mean", "circular_modes", "circular_spread", "wrap_angle"]
 
 TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(a: Any) -> Any:
-    """Angle(s) wrapped to (−π, π]."""
-    return np.pi - np.mod(np.pi - np.asarray(a, float), TWO_PI)
+    """Angle(s) wrapped to (−π, π] (:func:`shared.common.angles.wrap_upper`)."""
+    return wrap_upper(a)
 
 
 def circular_mean(theta: np.ndarray, weights: np.ndarray | None = None) -> tuple[float, float]:

@@ -1,4 +1,5 @@
-"""Angle wrapping: one definition for scalars and arrays (radians, result in [−π, π))."""
+"""Angle wrapping, written once: scalars and arrays to [−π, π) (:func:`wrap`, :func:`wrap_array`), or to (−π, π]
+(:func:`wrap_upper`)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,11 @@ def wrap(a: float) -> float:
 def wrap_array(a: Any) -> np.ndarray:
     """Element-wise :func:`wrap` of an array (or anything ``np.asarray`` takes)."""
     return (np.asarray(a, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+
+
+def wrap_upper(a: Any) -> np.ndarray:
+    """Element-wise wrap to (−π, π] (the circular statistics' convention: +π stays +π)."""
+    return np.pi - np.mod(np.pi - np.asarray(a, float), 2 * np.pi)
 
 
 def angle_diff(a: Any, b: Any) -> Any:

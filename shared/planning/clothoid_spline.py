@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from pyclothoids._clothoids_cpp import ClothoidCurve
 
+from shared.common.angles import wrap_array
 from shared.planning.sampling import SampledPath
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(6)
@@ -42,10 +43,6 @@ _G1_TOL = 1e-12
 
 class SplineError(ValueError):
     """The waypoints cannot be fitted (too few, non-finite, or Newton did not converge)."""
-
-
-def _wrap(a: np.ndarray | float) -> Any:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def _spans(
@@ -194,9 +191,9 @@ class G2Spline:
         if n > 2:
             th[1:-1] = 0.5 * (chord[:-1] + chord[1:])
         if theta0 is not None:
-            th[0] = chord[0] + _wrap(theta0 - chord[0])
+            th[0] = chord[0] + wrap_array(theta0 - chord[0])
         if theta1 is not None:
-            th[-1] = chord[-1] + _wrap(theta1 - chord[-1])
+            th[-1] = chord[-1] + wrap_array(theta1 - chord[-1])
         free = np.ones(n, dtype=bool)
         if theta0 is not None:
             free[0] = False

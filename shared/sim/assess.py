@@ -115,11 +115,9 @@ def walker_motion(track: RecordedTrack, *, rate_hz: float = 50.0, wheelbase: flo
         sx, sy = make_smoothing_spline(track.t, track.x), make_smoothing_spline(track.t, track.y)
         x, y = sx(ts), sy(ts)
         dx, dy = sx.derivative(1)(ts), sy.derivative(1)(ts)
-        ddx, ddy = sx.derivative(2)(ts), sy.derivative(2)(ts)
     else:  # too few points for a smoothing spline: piecewise linear
         x, y = np.interp(ts, track.t, track.x), np.interp(ts, track.t, track.y)
         dx, dy = np.gradient(x, ts) if len(ts) > 1 else np.zeros(1), np.gradient(y, ts) if len(ts) > 1 else np.zeros(1)
-        ddx, ddy = np.zeros_like(dx), np.zeros_like(dy)
     v = np.hypot(dx, dy)
     moving = v > standing_mps
     raw = np.arctan2(dy, dx)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.common.angles import wrap
+from shared.common.angles import wrap, wrap_array
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ class FloorCamera:
         d = self.xy - (cx, cy)
         dist = np.hypot(d[:, 0], d[:, 1])
         bearing = np.arctan2(d[:, 1], d[:, 0]) - theta
-        bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+        bearing = wrap_array(bearing)
         ok = (dist <= self.p.range_m) & ((np.abs(bearing) <= self.p.fov_rad / 2) | (dist < 0.05))
         return np.nonzero(ok)[0]
 

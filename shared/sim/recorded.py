@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from shared.common.angles import wrap
+
 FORMATS = ("thor", "eth-ucy")
 
 
@@ -98,6 +100,6 @@ def wrong_goals(tracks: Sequence[Any], *, min_distance_m: float = 4.0, min_angle
         own = _direction(tr.start, tr.end)
         cands = [o.end for o in tracks if o is not tr
                  and math.hypot(o.end[0] - tr.end[0], o.end[1] - tr.end[1]) >= min_distance_m
-                 and abs((_direction(tr.start, o.end) - own + math.pi) % (2 * math.pi) - math.pi) >= min_angle_rad]  # fmt: skip
+                 and abs(wrap(_direction(tr.start, o.end) - own)) >= min_angle_rad]  # fmt: skip
         out.append(cands[int(rng.integers(len(cands)))] if cands else None)
     return out

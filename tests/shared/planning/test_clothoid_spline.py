@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from pyclothoids import Clothoid
 
+from shared.common.angles import wrap
 from shared.planning.clothoid_spline import G2Spline, SplineError
 from shared.planning.fitting import fit_collision_free, shortcut
 from shared.maps.model import FloorMap
@@ -58,7 +59,6 @@ def test_spline_interpolates_with_continuous_curvature(P: np.ndarray, ends: str,
     assert len(jumps) == len(P) - 2
     if len(jumps):
         assert jumps.max() < 1e-6
-    wrap = lambda a: (a + math.pi) % (2 * math.pi) - math.pi  # noqa: E731
     if t0 is not None:
         assert abs(wrap(sp.theta[0] - t0)) < 1e-9
     else:
