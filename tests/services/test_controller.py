@@ -1,21 +1,13 @@
 """Controller in isolation: real process through the harness, inputs published by the test."""
 
-import threading
-import time
 
 import pytest
 
 from shared.bus.messages import (
-    AcceptedMode,
-    CellReference,
-    Confidence,
     ControllerDiagnostics,
     DynamicObstacle,
-    Mission,
     MissionCancel,
-    Pose,
     SteeringCommand,
-    WheelState,
 )
 
 from tests.factories import Feeder, steps_after, wait_subscribed
@@ -73,14 +65,16 @@ def test_unlike_reference_gets_torque_towards_it(harness):
 
 
 @pytest.mark.parametrize(
-    ("accept_modes", "left_heading", "want_lambda"),
-    [("true", 0.0, 0.4), ("true", 1.2, 0.8), ("false", 0.0, 0.8)],
+    ("accept_modes", "turning", "left_heading", "want_lambda"),
+    [("true", "false", 0.0, 0.4), ("true", "false", 1.2, 0.8), ("false", "false", 0.0, 0.8), ("true", "true", 1.2, 0.0)],
 )
-def test_epsilon_sums_the_accepted_modes_matching_the_walkers_heading(harness, accept_modes, left_heading, want_lambda):
+def test_epsilon_sums_the_accepted_modes_matching_the_walkers_heading(harness, accept_modes, turning, left_heading,
+                                                                      want_lambda):  # fmt: skip
     """A cell whose goal-directed modes are (straight, 0) and (left, θ_l): a walker heading 0 has
     ε = p_left + p_straight when θ_l is near 0 (λ = p_right), ε = p_straight when the left mode
-    heads elsewhere; with accept_modes off only the reference class counts."""
-    cmds, diags = start(harness, HUMANAV_CONTROLLER__ACCEPT_MODES=accept_modes)
+    heads elsewhere; with accept_modes off only the reference class counts; with accept_turning a gentle turn
+    either way keeps the heading goal-directed (straight, 0), so every class is accepted (λ = 0)."""
+    cmds, diags = start(harness, HUMANAV_CONTROLLER__ACCEPT_MODES=accept_modes, HUMANAV_CONTROLLER__ACCEPT_TURNING=turning)
     harness.publish(harness.keys.mission, straight_mission(accepted=(("straight", 0.0), ("left", left_heading))))
     with Feeder(harness, theta=0.0, p_straight=0.2):  # p_left = p_right = 0.4
         d = settle(diags, lambda m: m.mode == "guiding")
@@ -92,13 +86,13 @@ def test_opposition_disengages_then_reengages(harness):
     cmds, diags = start(harness)
     harness.publish(harness.keys.mission, straight_mission())
     with Feeder(harness, theta=-0.5, p_straight=0.1, effort=-5.0) as f:  # pushes against the left turn
-        settle(diags, lambda m: m.mode == "disengaged", timeout=5)
+        first = settle(diags, lambda m: m.mode == "disengaged", timeout=5)
         c = settle(cmds, lambda m: m.mode == "disengaged")
         assert c.torque_left_nm == 0.0 and c.torque_right_nm == 0.0
         f.effort = 0.0
-        t0 = time.monotonic()
-        settle(diags, lambda m: m.mode == "guiding", timeout=5)
-        assert 1.0 < time.monotonic() - t0 < 3.5
+        back = settle(diags, lambda m: m.mode == "guiding" and m.seq > first.seq, timeout=10)
+        # the controller's own stamps: it stayed disengaged for disengage_s (1.5 s here), whatever the machine's load
+        assert back.stamp_s - first.stamp_s >= 1.5 - 0.05
 
 
 def test_no_disengagement_inside_a_danger_zone(harness):
