@@ -165,6 +165,42 @@ services:
     volumes:
     - humanav-data:/data
     - humanav-models:/app/models
+  perception:
+    image: ${HUMANAV_IMAGE:-humanav:latest}
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+    command:
+    - run
+    - perception
+    environment:
+      HUMANAV_SERVICE: perception
+      HUMANAV_BUS__MODE: client
+      HUMANAV_BUS__CONNECT: '["tcp/zenoh:7447"]'
+      HUMANAV_BUS__LISTEN: '[]'
+      HUMANAV_BUS__ROBOT_ID: ${HUMANAV_BUS__ROBOT_ID:-walker1}
+      HUMANAV_BUS__USER: perception
+      HUMANAV_BUS__PASSWORD: ${HUMANAV_PASSWORD_PERCEPTION:?run `humanav secrets` to create .env}
+      HUMANAV_API__DATA_DIR: /data
+      HUMANAV_LOG_LEVEL: ${HUMANAV_LOG_LEVEL:-INFO}
+    depends_on:
+      zenoh:
+        condition: service_started
+    restart: unless-stopped
+    stop_grace_period: 10s
+    healthcheck:
+      test:
+      - CMD
+      - humanav
+      - health
+      - perception
+      interval: 10s
+      timeout: 10s
+      retries: 3
+      start_period: 60s
+    volumes:
+    - humanav-data:/data
+    - humanav-models:/app/models
   controller:
     image: ${HUMANAV_IMAGE:-humanav:latest}
     build:

@@ -54,6 +54,16 @@ services:
     - ./deploy/certs/out/ca.pem:/run/humanav/certs/ca.pem:ro
     - ./deploy/certs/out/classifier.key:/run/humanav/certs/client.key:ro
     - ./deploy/certs/out/classifier.pem:/run/humanav/certs/client.pem:ro
+  perception:
+    environment:
+      HUMANAV_BUS__CONFIG_FILE: deploy/zenoh/client-mtls.json5
+      HUMANAV_BUS__CONNECT: '["tls/zenoh:7447"]'
+      HUMANAV_BUS__USER: ''
+      HUMANAV_BUS__PASSWORD: ''
+    volumes:
+    - ./deploy/certs/out/ca.pem:/run/humanav/certs/ca.pem:ro
+    - ./deploy/certs/out/perception.key:/run/humanav/certs/client.key:ro
+    - ./deploy/certs/out/perception.pem:/run/humanav/certs/client.pem:ro
   controller:
     environment:
       HUMANAV_BUS__CONFIG_FILE: deploy/zenoh/client-mtls.json5

@@ -43,17 +43,18 @@ from shared.settings import REPO_ROOT
 # ---------------------------------------------------------------------- who may do what
 #: service → Keys attribute names of the topics it (and only it) may put.
 PUBLISHES: dict[str, tuple[str, ...]] = {
-    "motor-bridge": ("odometry", "wheels", "motor_state", "markers", "sim_person", "sim_event"),
+    "motor-bridge": ("odometry", "wheels", "motor_state", "markers", "scan", "sim_person", "sim_pedestrians", "sim_event"),
     "localiser": ("pose",),
     "reconstructor": ("window",),
     "classifier": ("confidence",),
+    "perception": ("obstacles",),
     "controller": ("steering", "controller_diag"),
     "api": ("mission", "mission_cancel"),
 }
 #: service → Keys attribute names of the queryables it may declare (and reply on).
 QUERYABLES: dict[str, tuple[str, ...]] = {"classifier": ("classify",), "localiser": ("pose_history",)}
-#: topics no deployed service publishes (perception / test tools): nobody may put them here.
-UNOWNED: tuple[str, ...] = ("obstacles",)
+#: topics no deployed service publishes (test tools): nobody may put them here.
+UNOWNED: tuple[str, ...] = ()
 #: read-only user: ``humanav ps`` / ``health`` from the host, a router-to-router peer.
 OPS_USER = "ops"
 
@@ -439,9 +440,9 @@ def render_compose(services: Sequence[ServiceSpec] = SERVICES) -> str:
 _ACL_NOTE = (
     "\nUser/password auth (dictionary file = the compose secret, made by `humanav secrets`) and\n"
     "ACL: only the controller puts steering, only the motor bridge odometry/wheels/motor state,\n"
-    "only the api missions; everyone subscribes; each service puts its own heartbeat/status and\n"
-    "declares its own liveliness token. Listens on loopback; compose adds -l tcp/0.0.0.0:7447\n"
-    "(the compose network) and publishes the port on 127.0.0.1 only."
+    "only the api missions, only perception obstacles; everyone subscribes; each service puts\n"
+    "its own heartbeat/status and declares its own liveliness token. Listens on loopback;\n"
+    "compose adds -l tcp/0.0.0.0:7447 (the compose network) and publishes the port on 127.0.0.1 only."
 )
 _MTLS_NOTE = (
     "\nMutual TLS variant: certificates from deploy/certs/gen-certs.sh; ACL subjects are the\n"

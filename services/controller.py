@@ -1,11 +1,13 @@
 """controller: the guidance state machine (:class:`shared.guidance.guidance.Guidance`) on the bus.
 
 Inputs: ``pose`` (localiser), ``wheels`` (motor bridge), ``confidence`` (classifier),
-``mission`` / ``mission/cancel`` (API), ``obstacles``. Output: ``steering`` (SteeringCommand)
+``mission`` / ``mission/cancel`` (API), ``obstacles`` (perception; stale ones rejected, the others
+kept or refused by the guidance, every outcome counted). Output: ``steering`` (SteeringCommand)
 and ``controller/diag`` (ControllerDiagnostics), computed on every pose
 (``controller.trigger = pose``, lowest latency) or at ``controller.rate_hz`` (``timer``).
 This process only keeps the latest inputs with their receive times, drops stale ones (counted),
-steps the guidance and publishes; the modes and laws are the guidance's (see its module).
+steps the guidance and publishes; the modes and laws are the guidance's (see its module). The floor
+map ``maps.active`` is loaded once: detours are checked against its walls for missions on it.
 """
 
 from __future__ import annotations
@@ -36,12 +38,21 @@ class Controller(Service):
         c = self.settings.controller
         self.tick_hz_value = c.rate_hz if c.trigger == "timer" else 5.0
         self._lock = threading.RLock()
-        self.guidance = Guidance(self.settings)
+        self.guidance = Guidance(self.settings, fmap=self._load_map())
         self.inputs = GuidanceInputs()
         self.seq = 0
 
     def period(self) -> float:
         return 1.0 / self.tick_hz_value
+
+    def _load_map(self):  # type: ignore[no-untyped-def]
+        from shared.maps.loading import load_map
+
+        try:
+            return load_map(self.settings.maps.active)
+        except Exception as exc:  # noqa: BLE001 - without a map no detour is known to be safe (the guidance says so)
+            self.log.warning("no floor map %r (%s): detours cannot be checked against walls", self.settings.maps.active, exc)
+            return None
 
     @property
     def mode(self) -> str:
@@ -78,8 +89,16 @@ class Controller(Service):
                 self.log.info("mission %s cancelled", m.mission_id)
 
     def on_obstacle(self, o: DynamicObstacle) -> None:
+        age = time.time() - o.stamp_s
+        if age > self.settings.controller.obstacle_max_age_s:
+            self.counters.inc("rejected.obstacles.stale")
+            return
+        if age < -1.0:
+            self.counters.inc("rejected.obstacles.future")
+            return
         with self._lock:
-            self.guidance.set_obstacle(o, time.monotonic())
+            outcome = self.guidance.set_obstacle(o, time.monotonic() - max(0.0, age))
+        self.counters.inc(f"obstacles.{outcome}" if not outcome.startswith("rejected") else outcome.replace("rejected.", "rejected.obstacles."))
 
     def _update(self, **kw: object) -> None:
         with self._lock:
@@ -137,5 +156,7 @@ class Controller(Service):
 
     def info(self) -> dict[str, str]:
         m = self.guidance.mission
-        return {"mode": self.mode, "mission": m.mission_id if m else "", "law": self.guidance.law}
+        walls = self.guidance.geo is not None and self.guidance.geo.walls is not None
+        return {"mode": self.mode, "mission": m.mission_id if m else "", "law": self.guidance.law,
+                "obstacles": str(len(self.guidance.state.obstacles)), "detour_walls": "checked" if walls else "no map"}
 

@@ -20,7 +20,8 @@ class ServiceSpec:
     env: dict[str, str] = field(default_factory=dict)
     # what the service reads from the bus: (attribute of shared.bus.keys.Keys, shared.bus.messages model name);
     # "heartbeat:controller" = Keys.heartbeat("controller"), "status:*" = any Keys.status(<name>);
-    # the "classify" key is a queryable. Used by the fuzzer (services/reliability.py).
+    # the "classify" key is a queryable. Used by the fuzzer (services/reliability.py). The perception entry lists
+    # what its default source (perception.source = sim) reads; the scan source reads scan and pose.
     subscribes: tuple[tuple[str, str], ...] = ()
 
     @property
@@ -38,6 +39,8 @@ SERVICES: tuple[ServiceSpec, ...] = (
                 subscribes=(("pose", "Pose"), ("mission", "Mission"), ("mission_cancel", "MissionCancel"))),
     ServiceSpec("classifier", "services.classifier:ClassifierService", "window → confidences (ε_L, ε_R, ε_S) and latent z",
                 subscribes=(("window", "PathWindow"), ("classify", "ClassifyRequest"))),
+    ServiceSpec("perception", "services.perception:Perception", "people around the walker → tracked obstacles",
+                subscribes=(("sim_pedestrians", "SimPedestrians"), ("sim_person", "PersonState"), ("pose", "Pose"))),
     ServiceSpec("controller", "services.controller:Controller", "behavioural guidance law → steering torque",
                 subscribes=(("pose", "Pose"), ("wheels", "WheelState"), ("confidence", "Confidence"), ("mission", "Mission"),
                             ("mission_cancel", "MissionCancel"), ("obstacles", "DynamicObstacle"))),

@@ -187,7 +187,26 @@ class ControllerSettings(_Section):
         description="the goal counts as reached within this distance: every mission's goal tolerance (shared.guidance.missions), "
         "the simulator's goal event and the demo metrics",
     )
-    obstacle_margin_m: float = Field(0.5, ge=0)
+    obstacle_margin_m: float = Field(
+        0.5, ge=0, description="detour: gap kept between the walker's footprint and an obstacle's disc (at its predicted position)"
+    )
+    detour_wall_margin_m: float = Field(
+        0.1, ge=0, description="detour: gap kept between the walker's footprint and the walls (or the route's own, where the route is closer)"
+    )
+    detour_horizon_m: float = Field(6.0, gt=0, description="detour: obstacles conflicting with the route farther ahead than this get none (yet)")
+    detour_prediction_s: float = Field(6.0, gt=0, description="detour: obstacles are predicted at constant velocity up to this far ahead")
+    detour_late_s: float = Field(
+        1.0, ge=0, description="detour: the walker may arrive this much later than at its current speed (people slow near others): "
+        "clearance is checked against the obstacle over that time band"
+    )
+    detour_early_s: float = Field(0.3, ge=0, description="detour: … and this much earlier")
+    detour_min_speed_mps: float = Field(0.3, gt=0, description="detour: the walker's speed used for the prediction is at least this")
+    detour_max_kappa_1pm: float = Field(1.5, gt=0, description="detour: curvature limit of a detour")
+    detour_replan_s: float = Field(0.1, ge=0, description="detour: replanned at most this often while obstacles are tracked")
+    obstacle_max_range_m: float = Field(15.0, gt=0, description="obstacles farther than this from the walker are rejected (counted)")
+    max_obstacles: int = Field(32, ge=1, le=1000, description="obstacles kept at once; beyond, the farthest is dropped (counted)")
+    obstacle_max_ttl_s: float = Field(2.0, gt=0, description="an obstacle's ttl_s is capped to this")
+    obstacle_max_age_s: float = Field(0.5, gt=0, description="obstacle messages older than this (stamp) are rejected as stale (counted)")
     baseline_k0: float = Field(10.0, description="baseline law stiffness at zero deviation")
     baseline_k1: float = Field(40.0, description="baseline stiffness gain per metre of deviation")
     baseline_d0: float = Field(8.0)
@@ -234,6 +253,24 @@ class LocaliserSettings(_Section):
     use_ticks: bool = Field(True, description="dead-reckon from cumulative encoder ticks (a dropped odometry message loses no travel)")
 
 
+class PedestrianSpec(_Section):
+    """Another person in the simulated world (``sim.scenario.pedestrians``; see shared/sim/crowd.py)."""
+
+    kind: Literal["scripted", "recorded"] = Field("scripted", description="scripted: a straight walk; recorded: a real track replayed")
+    id: str | None = Field(None, pattern=r"^[A-Za-z0-9_\-]+$", max_length=32, description="name (None = p1, p2 …)")
+    at: list[float] | None = Field(None, min_length=2, max_length=2, description="[x, y] where it crosses (None: route_s_m)")
+    route_s_m: float = Field(4.0, ge=0, description="… else the point this far along the person's own path")
+    lateral_m: float = Field(0.0, description="the crossing point moved this far to the left of the person's path (negative: right)")
+    t_s: float = Field(6.0, description="when it passes that point (s after the person starts walking)")
+    heading_rad: float | None = Field(None, description="walking direction (None = across the person's path, from side)")
+    side: Literal["left", "right"] = Field("left", description="the side of the person's path it comes from (heading None)")
+    speed_mps: float = Field(1.2, gt=0, le=3.0, description="scripted walking speed")
+    radius_m: float = Field(0.25, gt=0, le=1.0, description="body radius")
+    length_m: float | None = Field(None, gt=0, description="scripted: walk this far, centred on the crossing point (None = wall to wall)")
+    dataset: str = Field("thor3", description="recorded: thor3, eth_ucy/<file stem> (e.g. eth_ucy/students003) or a file path")
+    track: int | None = Field(None, description="recorded: the person id in the dataset (None = chosen by the scenario seed)")
+
+
 class SimScenario(_Section):
     """One simulated run (HUMANAV_SIM__SCENARIO as JSON): where the person starts, where they go, who they are."""
 
@@ -248,6 +285,7 @@ class SimScenario(_Section):
     start_file: str | None = Field(
         None, description="the person also waits until this file exists (the scenario runner creates it once the controller has the mission; at most 60 s)"
     )
+    pedestrians: list[PedestrianSpec] = Field(default_factory=list, max_length=64, description="other people in the world")
 
 
 class SimSettings(_Section):
@@ -271,6 +309,40 @@ class SimSettings(_Section):
         0.5, ge=0, description="metrics: |τ| above this (max of both wheels) counts as an intervention the person feels"
     )
     mission_timeout_s: float = Field(40.0, gt=0, description="scenario runner: a run ends after this long without reaching the goal")
+    pedestrian_rate_hz: float = Field(20.0, gt=0, description="the sim driver publishes the pedestrians' ground truth (sim/pedestrians) this often")
+    laser_rate_hz: float = Field(0.0, ge=0, description="simulated planar laser scans on `scan` (0 = off; perception.source = scan reads them)")
+    laser_beams: int = Field(360, ge=2, le=8192, description="simulated laser: beams per scan over laser_fov_rad")
+    laser_fov_rad: float = Field(4.71, gt=0, le=6.2832, description="simulated laser: field of view")
+    laser_range_m: float = Field(10.0, gt=0, description="simulated laser: maximum range")
+    laser_sigma_m: float = Field(0.02, ge=0, description="simulated laser: range noise")
+    laser_offset_m: float = Field(0.35, description="simulated laser: position ahead of the rear axle")
+
+
+class PerceptionSettings(_Section):
+    """The perception service: a source of detections (plug-in), a tracker, obstacles on the bus (services/perception)."""
+
+    source: str = Field("sim", pattern=r"^[A-Za-z0-9_\-]+$", description="detection source: sim (simulated range sensor), scan (laser scans on `scan`), none, or a registered plug-in")
+    rate_hz: float = Field(10.0, gt=0, le=100.0, description="tracker update and obstacle publication rate")
+    range_m: float = Field(8.0, gt=0, description="sim sensor: people farther than this are not seen")
+    fov_rad: float = Field(4.71, gt=0, le=6.2832, description="sim sensor: full field of view (forward)")
+    sigma_m: float = Field(0.05, ge=0, description="sim sensor: position noise per axis")
+    dropout: float = Field(0.1, ge=0, le=1, description="sim sensor: probability that a visible person is missed in a frame")
+    offset_m: float = Field(0.35, description="sim sensor: position ahead of the rear axle")
+    occlusion: bool = Field(True, description="sim sensor: walls and nearer people hide people behind them")
+    seed: int = Field(0, description="sim sensor noise seed")
+    gate_m: float = Field(1.0, gt=0, description="tracker: a detection farther than this from a track's prediction starts a new track")
+    confirm_hits: int = Field(2, ge=1, description="tracker: detections before a track is published")
+    track_timeout_s: float = Field(0.6, gt=0, description="tracker: a track without a detection for this long expires")
+    accel_sigma_mps2: float = Field(1.0, gt=0, description="tracker: process noise of the constant-velocity model")
+    meas_sigma_m: float = Field(0.08, gt=0, description="tracker: measurement noise of a detection")
+    max_tracks: int = Field(64, ge=1, le=1000, description="tracker: tracks kept at once (the farthest are dropped, counted)")
+    max_detections: int = Field(200, ge=1, description="detections per frame beyond this are dropped (counted)")
+    obstacle_ttl_s: float = Field(0.5, gt=0, description="ttl_s of the published obstacles")
+    person_radius_m: float = Field(0.3, gt=0, description="radius given to a detected person (a scan cluster: at least this)")
+    cluster_gap_m: float = Field(0.25, gt=0, description="scan: consecutive points farther apart than this start a new cluster")
+    cluster_min_points: int = Field(2, ge=1, description="scan: clusters with fewer points are noise")
+    cluster_max_width_m: float = Field(1.2, gt=0, description="scan: wider clusters are not a person (a wall, a table) and are ignored")
+    wall_filter_m: float = Field(0.2, ge=0, description="scan: points this close to a wall of the map are the wall (needs the map)")
 
 
 class ApiSettings(_Section):
@@ -304,6 +376,7 @@ class Settings(BaseSettings):
     motor: MotorSettings = MotorSettings()
     localiser: LocaliserSettings = LocaliserSettings()
     sim: SimSettings = SimSettings()
+    perception: PerceptionSettings = PerceptionSettings()
     api: ApiSettings = ApiSettings()
 
     @classmethod

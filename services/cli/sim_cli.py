@@ -13,10 +13,11 @@ from pathlib import Path
 from typing import Any
 
 from services.cli import CLIError
-from services.demo.plan import DEFAULT_CONTROLLERS, DEFAULT_PROFILES
+from services.demo.plan import DEFAULT_CONTROLLERS, DEFAULT_PROFILES, SCENARIO_CONTROLLERS, SCENARIO_PROFILES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    SCENARIOS = ("crossing", "crowd")  # shared.sim.scenario.SCENARIOS (not imported here: `humanav --help` stays fast)
     p = sub.add_parser(
         "demo",
         help="run every person profile × controller through the whole stack in simulation; metrics + plots",
@@ -27,7 +28,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profiles", default=None,
                    help=f"comma-separated person profiles (default: {','.join(DEFAULT_PROFILES)}, plus the map's extra "
                    "demo profiles, e.g. reckless on povo2Atrium)")
-    p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS), help="comma-separated: behavioural, baseline")
+    p.add_argument("--controllers", default=None,
+                   help=f"comma-separated: behavioural, baseline (default: {','.join(DEFAULT_CONTROLLERS)}; "
+                   f"with --scenario: {','.join(SCENARIO_CONTROLLERS)})")
+    p.add_argument("--scenario", default=None, choices=SCENARIOS,
+                   help="other people in the world: crossing (one crosses the walker's path as it gets there), crowd "
+                   "(that one, a real THÖR3 person crossing, a real ETH/UCY person coming the other way); profiles "
+                   f"default to {','.join(SCENARIO_PROFILES)}; with --people N each person meets them at other times "
+                   "and places")
     p.add_argument("--out", default="demo-out", help="output directory (default: demo-out/)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per run before giving up (default sim.mission_timeout_s)")
     p.add_argument("--parallel", type=int, default=2, help="runs executed at the same time (robots on one router; default 2)")
@@ -71,8 +79,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     settings = get_settings()
     try:
         specs = plan_specs(_names(args.map), settings, profiles=_names(args.profiles) if args.profiles else None,
-                           controllers=_names(args.controllers), seed=args.seed, people=args.people,
-                           start=_point(args.start), goal=_point(args.goal), wrong_goal=_point(args.wrong_goal))  # fmt: skip
+                           controllers=_names(args.controllers) if args.controllers else None, seed=args.seed,
+                           people=args.people, start=_point(args.start), goal=_point(args.goal),
+                           wrong_goal=_point(args.wrong_goal), scenario=args.scenario)  # fmt: skip
         result = run_demo(specs, settings, Path(args.out), in_process=args.in_process, parallel=args.parallel,
                           no_api=args.no_api, verbose=args.verbose, timeout=args.timeout, plots=not args.no_plots)  # fmt: skip
     except DemoError as exc:

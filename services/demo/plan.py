@@ -8,6 +8,9 @@ from typing import Any
 
 DEFAULT_PROFILES = ("diligent", "alternative", "rough", "deviating", "forcing")
 DEFAULT_CONTROLLERS = ("behavioural", "baseline")
+#: ``--scenario crossing|crowd``: the people who follow the route, the paper's law
+SCENARIO_PROFILES = ("diligent", "rough")
+SCENARIO_CONTROLLERS = ("behavioural",)
 MAX_PEOPLE = 50
 
 
@@ -44,20 +47,24 @@ def controller_overrides(controller: str) -> dict[str, str]:
 
 
 def plan_specs(maps: Sequence[str], settings: Any, *, profiles: Sequence[str] | None = None,
-               controllers: Sequence[str] = DEFAULT_CONTROLLERS, seed: int = 0, people: int = 1, start: Any = None,
-               goal: Any = None, wrong_goal: Any = None) -> list[RunSpec]:  # fmt: skip
+               controllers: Sequence[str] | None = None, seed: int = 0, people: int = 1, start: Any = None,
+               goal: Any = None, wrong_goal: Any = None, scenario: str | None = None) -> list[RunSpec]:  # fmt: skip
     """The runs of a demo, in order: per map, per person k (seed + k), per profile, per controller.
 
     ``profiles`` None = the five defaults plus the map's extra demo profiles
     (:data:`shared.sim.scenario.DEMO_EXTRA_PROFILES`); given = exactly those. ``start`` ([x, y, θ]),
     ``goal`` and ``wrong_goal`` ([x, y] or a place name) override the map's demo scenario
-    (:data:`shared.sim.scenario.DEMO_SCENARIOS`). Raises :class:`DemoError`."""
+    (:data:`shared.sim.scenario.DEMO_SCENARIOS`). ``scenario`` (``crossing``, ``crowd``) puts other people in
+    the world (:func:`shared.sim.scenario.scenario_pedestrians`); its defaults are :data:`SCENARIO_PROFILES`
+    × :data:`SCENARIO_CONTROLLERS`. Raises :class:`DemoError`."""
     from shared.sim.people import load_profiles
-    from shared.sim.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS
+    from shared.sim.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS, ScenarioError, scenario_pedestrians
 
     chosen = list(profiles) if profiles is not None else None
+    if scenario is not None and chosen is None:
+        chosen = list(SCENARIO_PROFILES)
     profs = chosen or list(DEFAULT_PROFILES)
-    ctrls = list(controllers)
+    ctrls = list(controllers) if controllers is not None else list(SCENARIO_CONTROLLERS if scenario else DEFAULT_CONTROLLERS)
     known = load_profiles(settings)
     for p in profs:
         if p not in known:
@@ -81,8 +88,16 @@ def plan_specs(maps: Sequence[str], settings: Any, *, profiles: Sequence[str] | 
             if p not in known:
                 raise DemoError(f"map {map_name!r}: demo profile {p!r} is not defined; known: {', '.join(sorted(known))}")
         for k in range(people):
+            peds: list[dict[str, Any]] = []
+            if scenario is not None:
+                try:
+                    peds = scenario_pedestrians(scenario, map_name, k, seed)
+                except ScenarioError as exc:
+                    raise DemoError(str(exc)) from None
             for prof in profs + extra:
                 for ctrl in ctrls:
                     sc = {"map": map_name, "profile": prof, "seed": seed + k, "start_delay_s": 0.5, **base}
+                    if peds:
+                        sc["pedestrians"] = peds
                     specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs), person=k))
     return specs

@@ -112,3 +112,82 @@ def plot_all(out: Path, records: dict[str, Any], maps: dict[str, Any]) -> None:
         axes[-1][0].set_xlabel("time since start [s]")
         save(fig, f"{map_name}: classifier confidence ε of the cell's accepted behaviours (behavioural law)",
              f"confidence_{map_name}.png")
+
+
+def plot_crowd(out: Path, records: dict[str, Any], maps: dict[str, Any], *, body_radius_m: float = 0.33,
+               body_offset_m: float = 0.3) -> list[Path]:  # fmt: skip
+    """``crossing_<map>.png`` for runs among other people (first person of each profile): top, the walker's
+    trajectory (red), its route (green), each other person's walk (blue) with both positions every 2 s
+    (numbered) and the walker's footprint and the person's disc at their closest approach (gap in metres);
+    bottom, that gap and the walker's speed over time (grey: a detour in force; orange: no safe detour)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.patches import Circle
+
+    from shared.maps.plot import plot_map
+    from shared.sim.metrics import mode_code
+
+    written = []
+    for map_name, fmap in maps.items():
+        recs = [r for r in records.values() if r.map == map_name and r.person == 0 and r.ped_ids]
+        if not recs:
+            continue
+        fig, axes = plt.subplots(2, len(recs), figsize=(5.2 * len(recs), 8.4), squeeze=False,
+                                 gridspec_kw={"height_ratios": [2.2, 1]})  # fmt: skip
+        for j, r in enumerate(recs):
+            ax = axes[0][j]
+            plot_map(fmap, ax, labels=False, markers=False)
+            ax.set_title(f"{r.profile} — {r.controller}", fontsize=9)
+            tr = r.truth
+            if len(r.route):
+                ax.plot(r.route[:, 0], r.route[:, 1], "--", color="tab:green", lw=1.2, label="route")
+            if len(tr):
+                ax.plot(tr[:, 1], tr[:, 2], color="tab:red", lw=1.6, label="walker")
+            body = np.column_stack([tr[:, 1] + body_offset_m * np.cos(tr[:, 3]), tr[:, 2] + body_offset_m * np.sin(tr[:, 3])])
+            gax = axes[1][j]
+            for k, pid in enumerate(r.ped_ids):
+                rows = r.peds[r.peds[:, 1] == k]
+                if not len(rows) or len(tr) < 2:
+                    continue
+                ax.plot(rows[:, 2], rows[:, 3], color="tab:blue", lw=1.2, label="other people" if k == 0 else None)
+                ax.annotate("", xy=rows[-1, 2:4], xytext=rows[max(0, len(rows) - 8), 2:4],
+                            arrowprops={"arrowstyle": "->", "color": "tab:blue"})  # fmt: skip
+                bx, by = np.interp(rows[:, 0], tr[:, 0], body[:, 0]), np.interp(rows[:, 0], tr[:, 0], body[:, 1])
+                gap = np.hypot(rows[:, 2] - bx, rows[:, 3] - by) - rows[:, 4] - body_radius_m
+                i = int(np.argmin(gap))
+                ax.add_patch(Circle((bx[i], by[i]), body_radius_m, fill=False, color="tab:red", lw=1.0))
+                ax.add_patch(Circle((rows[i, 2], rows[i, 3]), rows[i, 4], fill=False, color="tab:blue", lw=1.0))
+                ax.text(rows[i, 2], rows[i, 3] + rows[i, 4] + 0.1, f"{gap[i]:.2f} m", color="tab:blue", fontsize=7)
+                for tm in np.arange(np.ceil(rows[0, 0] / 2) * 2, rows[-1, 0], 2.0):
+                    q = int(np.argmin(abs(rows[:, 0] - tm)))
+                    w = int(np.argmin(abs(tr[:, 0] - tm)))
+                    ax.plot(rows[q, 2], rows[q, 3], ".", color="tab:blue", ms=4)
+                    ax.plot(tr[w, 1], tr[w, 2], ".", color="tab:red", ms=4)
+                    ax.text(rows[q, 2] + 0.1, rows[q, 3], f"{tm:.0f}", color="tab:blue", fontsize=6)
+                    ax.text(tr[w, 1] + 0.1, tr[w, 2] - 0.25, f"{tm:.0f}", color="tab:red", fontsize=6)
+                gax.plot(rows[:, 0], gap, lw=1.0, label=f"gap to {pid} [m]")
+            if len(tr) > 1:
+                v = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2])) / np.maximum(np.diff(tr[:, 0]), 1e-6)
+                gax.plot(tr[1:, 0], v, color="tab:red", lw=0.8, label="walker speed [m/s]")
+            ob = r.obstacles
+            if len(ob):
+                gax.fill_between(ob[:, 0], 0, 3, where=ob[:, 2] > 0.5, color="grey", alpha=0.25, label="detour")
+            if len(r.diag):
+                blocked = r.diag[:, 1] == mode_code("blocked")
+                if blocked.any():
+                    gax.fill_between(r.diag[:, 0], 0, 3, where=blocked, color="orange", alpha=0.3, label="no safe detour")
+            gax.axhline(0.5, color="grey", lw=0.5, ls=":")
+            gax.set_ylim(0, 3)
+            gax.set_xlabel("time since start [s]")
+            gax.legend(fontsize=6, loc="upper right")
+        axes[0][0].legend(fontsize=7, loc="best")
+        fig.suptitle(f"{map_name}: the walker (red) among other people (blue); dotted: 0.5 m gap")
+        fig.tight_layout()
+        path = out / f"crossing_{map_name}.png"
+        fig.savefig(path, dpi=80)
+        plt.close(fig)
+        written.append(path)
+    return written

@@ -78,7 +78,9 @@ def run_demo(specs: list[RunSpec], settings: Any, out: Path, *, in_process: bool
     save_metrics(out, result)
     save_records(out, ctx["records"])
     if plots and ctx["records"]:
-        from services.demo.plots import plot_all
+        from services.demo.plots import plot_all, plot_crowd
 
         plot_all(out, ctx["records"], maps)
+        plot_crowd(out, ctx["records"], maps, body_radius_m=settings.walker.body_radius_m,
+                   body_offset_m=settings.walker.body_offset_m)  # fmt: skip
     return result

@@ -35,6 +35,8 @@ SERVICES_PER_RUN = ("localiser", "motor-bridge")
 # restarted when the controller law changes
 SERVICES_PER_SLOT: tuple[str, ...] = tuple(s.name for s in SERVICES
                                            if s.name not in (*SERVICES_PER_RUN, "classifier", "api"))  # fmt: skip
+# diagnostics fields a controller of before the obstacle handling did not send (recorded as None then)
+OPTIONAL_FIELDS = ("obstacles", "detour_id", "roles")
 
 Results = list[tuple[int, dict[str, Any]]]  # (RunSpec.index, run metrics or {"error": …})
 
@@ -62,12 +64,14 @@ class Recorder:
     diag: list[tuple[float, str, float, float, bool, str | None]] = field(default_factory=list)
     events: list[tuple[float, str, str]] = field(default_factory=list)
     missions: list[Any] = field(default_factory=list)
+    peds: list[tuple[float, list[str], list[float], list[float], list[float], list[str]]] = field(default_factory=list)
+    obstacles: list[tuple[float, int, Any, str | None]] = field(default_factory=list)  # (t, kept, detour id, mission)
     lock: threading.Lock = field(default_factory=threading.Lock)
     active: bool = False
 
     def reset(self) -> None:
         with self.lock:
-            for name in ("torque", "truth", "poses", "diag", "events", "missions"):
+            for name in ("torque", "truth", "poses", "diag", "events", "missions", "peds", "obstacles"):
                 getattr(self, name).clear()
             self.active = True
 
@@ -92,7 +96,7 @@ class Recorder:
                     d = msgpack.unpackb(sample.payload.to_bytes(), raw=False)
                     if d.get("robot_id") != k.robot_id:
                         return
-                    add(name, tuple(d[f] for f in fields))
+                    add(name, tuple(d.get(f) if f in OPTIONAL_FIELDS else d[f] for f in fields))
                 except Exception:  # noqa: BLE001 - a malformed sample is not recorded
                     return
 
@@ -102,6 +106,8 @@ class Recorder:
         raw(k.sim_person, "truth", ("stamp_s", "seq", "x_m", "y_m", "theta_rad"))
         raw(k.pose, "poses", ("stamp_s", "odom_seq", "x_m", "y_m"))
         raw(k.controller_diag, "diag", ("stamp_s", "mode", "lambda", "epsilon", "in_danger_zone", "mission_id"))
+        raw(k.controller_diag, "obstacles", ("stamp_s", "obstacles", "detour_id", "mission_id"))
+        raw(k.sim_pedestrians, "peds", ("stamp_s", "ids", "x_m", "y_m", "radius_m", "roles"))
         bus.subscribe(k.sim_event, SimEvent, lambda m: add("events", (m.stamp_s, m.kind, m.detail)))
         bus.subscribe(k.mission, Mission, lambda m: add("missions", m))
 
@@ -125,10 +131,25 @@ class Recorder:
                              if t >= t0 and (mission_id is None or mid == mission_id)], float).reshape(-1, 5)  # fmt: skip
             events = [(t - t0, k, d) for t, k, d in self.events if t >= t0 - 0.5]
             mission = next((m for m in reversed(self.missions) if mission_id is None or m.mission_id == mission_id), None)
+            ped_ids: list[str] = []
+            roles: dict[str, str] = {}
+            ped_rows = []
+            for t, ids, xs, ys, rs, rl in self.peds:
+                if t < t0:
+                    continue
+                for j, pid in enumerate(ids):
+                    if pid not in roles:
+                        ped_ids.append(pid)
+                        roles[pid] = rl[j] if rl and j < len(rl) else "crossing"
+                    ped_rows.append((t - t0, ped_ids.index(pid), xs[j], ys[j], rs[j]))
+            obstacles = np.array([(t - t0, n or 0, float(det is not None)) for t, n, det, mid in self.obstacles
+                                  if t >= t0 and (mission_id is None or mid == mission_id)], float).reshape(-1, 3)  # fmt: skip
         route = np.column_stack([mission.route_x_m, mission.route_y_m]) if mission is not None else np.zeros((0, 2))
         return RunRecord(map=spec.map, profile=spec.profile, controller=spec.controller, person=spec.person, torque=torque,
                          truth=np.array(truth_rows, float).reshape(-1, 4), loc_err=np.array(errs, float).reshape(-1, 2),
-                         diag=diag, route=route, goal=goal, events=events, duration_s=t_end - t0, notes=notes)  # fmt: skip
+                         diag=diag, route=route, goal=goal, events=events, duration_s=t_end - t0, notes=notes,
+                         peds=np.array(ped_rows, float).reshape(-1, 5), ped_ids=ped_ids,
+                         ped_roles=[roles[p] for p in ped_ids], obstacles=obstacles)  # fmt: skip
 
 
 def _post_destination(port: int, token: str, robot_id: str, map_id: str, goal: Any) -> tuple[str | None, str]:
@@ -299,7 +320,9 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     for n in reversed(SERVICES_PER_RUN):
         slot.stack.stop(n)
     rec = slot.rec.to_record(spec, t_start, t_end, goal, mission_id, notes)
-    out = run_metrics(rec, settings.sim.perception_threshold_nm, settings.controller.goal_tolerance_m)
+    out = run_metrics(rec, settings.sim.perception_threshold_nm, settings.controller.goal_tolerance_m,
+                      pedestrian_kw={"body_radius_m": settings.walker.body_radius_m,
+                                     "body_offset_m": settings.walker.body_offset_m})  # fmt: skip
     out["mission_via"] = via
     timing["person_start_s"] = round(t_start - t_launch, 2)
     out["timing"] = timing

@@ -2,7 +2,7 @@
 
 Subscribes to ``steering`` (SteeringCommand); at ``motor.rate_hz`` it steps the driver with
 the torque it may apply and publishes ``odometry``, ``wheels``, ``motor/state`` (and, from
-the simulator, ``markers``, ``sim/person``, ``sim/event``).
+the simulator, ``markers``, ``scan``, ``sim/person``, ``sim/pedestrians``, ``sim/event``).
 
 Safety rules (never bypassed):
 - a command is rejected and counted when it has the wrong robot id, NaN/inf or
@@ -23,11 +23,13 @@ from collections import deque
 from services.base import Service
 from services.motor_bridge.drivers import Driver, make_driver
 from shared.bus.messages import (
+    LaserScan,
     MarkerObservation,
     MotorState,
     Odometry,
     PersonState,
     SimEvent,
+    SimPedestrians,
     SteeringCommand,
     WheelState,
 )
@@ -75,6 +77,8 @@ class MotorBridge(Service):
         self.pub_markers = self.bus.publisher(k.markers, MarkerObservation)
         self.pub_person = self.bus.publisher(k.sim_person, PersonState)
         self.pub_event = self.bus.publisher(k.sim_event, SimEvent, drop=False)
+        self.pub_peds = self.bus.publisher(k.sim_pedestrians, SimPedestrians)
+        self.pub_scan = self.bus.publisher(k.scan, LaserScan)
         from shared.bus.messages import Heartbeat
 
         self._wd_stop = threading.Event()
@@ -229,6 +233,17 @@ class MotorBridge(Service):
                             theta_rad=t.theta, speed_mps=t.v, effort_left_nm=r.effort_left_nm or 0.0,
                             effort_right_nm=r.effort_right_nm or 0.0, alpha_left_rad=t.alpha_l, alpha_right_rad=t.alpha_r)
             )  # fmt: skip
+        if r.pedestrians is not None:
+            ps = r.pedestrians[:256]
+            self.pub_peds.put(
+                SimPedestrians(robot_id=rid, seq=seq, t_s=r.sim_t, ids=[p[0] for p in ps], x_m=[p[1] for p in ps],
+                               y_m=[p[2] for p in ps], vx_mps=[max(-9.9, min(9.9, p[3])) for p in ps],
+                               vy_mps=[max(-9.9, min(9.9, p[4])) for p in ps], radius_m=[p[5] for p in ps],
+                               roles=[p[6] for p in ps])
+            )  # fmt: skip
+        if r.scan is not None:
+            ang, rng, rmax, off = r.scan
+            self.pub_scan.put(LaserScan(robot_id=rid, seq=seq, angles_rad=ang, ranges_m=rng, range_max_m=rmax, sensor_x_m=off))
         for kind, detail in r.events:
             self.pub_event.put(SimEvent(robot_id=rid, kind=kind, x_m=r.truth.x if r.truth else 0.0,  # type: ignore[arg-type]
                                         y_m=r.truth.y if r.truth else 0.0, detail=detail[:200]))

@@ -52,6 +52,10 @@ class Reading:
     markers: list[MarkerSighting] = field(default_factory=list)
     truth: WalkerState | None = None  # ground truth, simulation only
     events: list[tuple[str, str]] = field(default_factory=list)  # (kind, detail), simulation only
+    # the world's other people now (id, x, y, vx, vy, radius, role) and its time since the person started; simulation only
+    pedestrians: list[tuple[str, float, float, float, float, float, str]] | None = None
+    sim_t: float = 0.0
+    scan: tuple[list[float], list[float], float, float] | None = None  # (angles, ranges, range max, offset) of a laser
 
 
 class Driver(Protocol):

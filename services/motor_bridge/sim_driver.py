@@ -11,8 +11,10 @@ Each bridge tick (``dt`` of wall time, typically 10 ms) is integrated in sub-ste
 most ``1 / sim.rate_hz``; the applied torque is held over the tick. The reading carries the
 rear-wheel odometry of the tick, the front wheels, the person's steering effort (what the
 handle sensors would measure), the camera's marker sightings, the ground truth (published
-on ``sim/person``) and the events of :class:`shared.sim.scenario.SimWorld` (``start``,
-``collision``, ``goal``, ``stop`` on ``sim/event``).
+on ``sim/person``), the world's other people (``sim/pedestrians``, every ``1 / sim.pedestrian_rate_hz``),
+a simulated laser scan when ``sim.laser_rate_hz`` > 0 (``scan``) and the events of
+:class:`shared.sim.scenario.SimWorld` (``start``, ``collision``, ``pedestrian``, ``goal``, ``stop`` on
+``sim/event``).
 """
 
 from __future__ import annotations
@@ -71,6 +73,20 @@ class SimDriver:
         self.world = SimWorld(settings, sc)
         self.profile = self.world.profile.name
         self.sub_dt = 1.0 / settings.sim.rate_hz
+        sim = settings.sim
+        self.ped_period = 1.0 / sim.pedestrian_rate_hz
+        self.laser_period = 1.0 / sim.laser_rate_hz if sim.laser_rate_hz > 0 else None
+        self._next_ped = 0.0
+        self._next_laser = 0.0
+        self._laser_segments = None
+        self._laser_rng = None
+        if self.laser_period is not None:
+            import numpy as np
+
+            from shared.planning.free_space import free_space_checker
+
+            self._laser_segments = free_space_checker(self.world.fmap, 0.0).segments
+            self._laser_rng = np.random.default_rng(sim.seed + 4242)
         s = self.world.state
         log.info("sim scenario: map %s, profile %s, start (%.2f, %.2f, %.2f), goal (%.2f, %.2f), person's goal (%.2f, %.2f)",
                  self.world.fmap.name, self.profile, s.x, s.y, s.theta, *self.world.goal, *self.world.person.goal)  # fmt: skip
@@ -91,11 +107,27 @@ class SimDriver:
             events.extend(r.events)
         assert r is not None
         s = self.world.state
+        w = self.world
+        peds = None
+        if len(w.crowd) and w.t >= self._next_ped:
+            self._next_ped = w.t + self.ped_period
+            roles = {p.id: p.role for p in w.crowd.pedestrians}
+            peds = [(q.id, q.x, q.y, q.vx, q.vy, q.radius, roles.get(q.id, "crossing")) for q in w.peds]
+        scan = None
+        if self.laser_period is not None and w.t >= self._next_laser:
+            from shared.sim.range_sensor import simulate_scan
+
+            self._next_laser = w.t + self.laser_period
+            sim = w.settings.sim
+            ang, rng = simulate_scan(self._laser_segments, w.peds, (s.x, s.y, s.theta), beams=sim.laser_beams,
+                                     fov_rad=sim.laser_fov_rad, range_m=sim.laser_range_m, sigma_m=sim.laser_sigma_m,
+                                     offset_m=sim.laser_offset_m, rng=self._laser_rng)  # fmt: skip
+            scan = ([float(a) for a in ang], [float(v) for v in rng], sim.laser_range_m, sim.laser_offset_m)
         return Reading(
             d_left_m=dl, d_right_m=dr, ticks_left=r.walker.ticks_left, ticks_right=r.walker.ticks_right,
             alpha_left_rad=s.alpha_l, alpha_right_rad=s.alpha_r, rate_left_rps=s.rate_l, rate_right_rps=s.rate_r,
             effort_left_nm=r.act.effort_l, effort_right_nm=r.act.effort_r, markers=markers,
-            truth=WalkerState(**vars(s)), events=events,
+            truth=WalkerState(**vars(s)), events=events, pedestrians=peds, sim_t=w.t - w.t_start, scan=scan,
         )  # fmt: skip
 
     def close(self) -> None:

@@ -19,8 +19,10 @@ Keys are shaped ``humanav/<robot_id>/<topic>``; liveliness tokens are
 | ``controller/diag`` | ControllerDiagnostics | controller |
 | ``mission`` | Mission | api (or tests) |
 | ``mission/cancel`` | MissionCancel | api (or tests) |
-| ``obstacles`` | DynamicObstacle | perception / tests |
+| ``obstacles`` | DynamicObstacle | perception |
+| ``scan`` | LaserScan | motor-bridge (sim laser) / LiDAR driver |
 | ``sim/person`` | PersonState | sim driver |
+| ``sim/pedestrians`` | SimPedestrians | sim driver |
 | ``sim/event`` | SimEvent | sim driver |
 | ``heartbeat/<service>`` | Heartbeat | every service |
 | ``status/<service>`` | ServiceStatus | every service |
@@ -119,8 +121,16 @@ class Keys:
         return self._k("obstacles")
 
     @property
+    def scan(self) -> str:
+        return self._k("scan")
+
+    @property
     def sim_person(self) -> str:
         return self._k("sim/person")
+
+    @property
+    def sim_pedestrians(self) -> str:
+        return self._k("sim/pedestrians")
 
     @property
     def sim_event(self) -> str:
@@ -157,7 +167,8 @@ class Keys:
         """topic name → key-expression for every data topic (ACL generation, fuzzing)."""
         names = [
             "odometry", "wheels", "motor_state", "markers", "pose", "pose_history", "window", "confidence",
-            "classify", "steering", "controller_diag", "mission", "mission_cancel", "obstacles", "sim_person", "sim_event",
+            "classify", "steering", "controller_diag", "mission", "mission_cancel", "obstacles", "scan", "sim_person",
+            "sim_pedestrians", "sim_event",
         ]  # fmt: skip
         return {n: getattr(self, n) for n in names}
 

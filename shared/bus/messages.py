@@ -35,7 +35,7 @@ Torque = Annotated[float, Field(ge=-1000.0, le=1000.0, allow_inf_nan=False)]
 Seq = Annotated[int, Field(ge=0, lt=2**63)]
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
 ClassName = Literal["left", "right", "straight"]
-GuidanceMode = Literal["guiding", "disengaged", "idle", "degraded"]
+GuidanceMode = Literal["guiding", "disengaged", "idle", "degraded", "blocked"]
 
 
 class DecodeError(ValueError):
@@ -290,12 +290,58 @@ class MissionCancel(Message):
     mission_id: str = Field(min_length=1, max_length=64)
 
 
+Speed = Annotated[float, Field(ge=-10.0, le=10.0, allow_inf_nan=False)]
+
+
 class DynamicObstacle(Message):
+    """A moving obstacle (a tracked person) in the map frame: position, velocity and their covariance.
+
+    ``cov`` is the 4×4 covariance of (x, y, vx, vy), row-major (16 values), or empty when unknown. The
+    controller keeps it for ``ttl_s`` (capped by ``controller.obstacle_max_ttl_s``) unless updated."""
+
     obstacle_id: str = Field(min_length=1, max_length=64)
     x_m: Finite
     y_m: Finite
     radius_m: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)]
     ttl_s: Annotated[float, Field(ge=0.0, le=3600.0, allow_inf_nan=False)] = 2.0
+    vx_mps: Speed = 0.0
+    vy_mps: Speed = 0.0
+    cov: list[Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]] = Field(default_factory=list, max_length=16)
+    source: str = Field("", max_length=32)
+
+    @model_validator(mode="after")
+    def _cov(self) -> DynamicObstacle:
+        if len(self.cov) not in (0, 16):
+            raise ValueError(f"cov has {len(self.cov)} values, expected 16 (4×4 of x, y, vx, vy) or none")
+        if self.cov and min(self.cov[0], self.cov[5], self.cov[10], self.cov[15]) < 0:
+            raise ValueError("cov has a negative variance on its diagonal")
+        return self
+
+
+class LaserScan(Message):
+    """A planar range scan (a LiDAR driver, or the simulator's laser): one range per beam angle.
+
+    Angles are in the sensor frame (0 = the sensor's forward axis, CCW positive); the sensor sits at
+    (``sensor_x_m``, ``sensor_y_m``, ``sensor_theta_rad``) in the robot frame (rear-axle midpoint, x
+    forward). A range outside [``range_min_m``, ``range_max_m``) is no return."""
+
+    MAX_BYTES: ClassVar[int] = DEFAULT_MAX_BYTES
+    seq: Seq
+    angles_rad: list[Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi, allow_inf_nan=False)]] = Field(max_length=8192)
+    ranges_m: list[Annotated[float, Field(ge=0.0, le=1000.0, allow_inf_nan=False)]] = Field(max_length=8192)
+    range_min_m: Annotated[float, Field(ge=0.0, le=100.0, allow_inf_nan=False)] = 0.05
+    range_max_m: Annotated[float, Field(gt=0.0, le=1000.0, allow_inf_nan=False)] = 30.0
+    sensor_x_m: Annotated[float, Field(ge=-5.0, le=5.0, allow_inf_nan=False)] = 0.0
+    sensor_y_m: Annotated[float, Field(ge=-5.0, le=5.0, allow_inf_nan=False)] = 0.0
+    sensor_theta_rad: Annotated[float, Field(ge=-2 * math.pi, le=2 * math.pi, allow_inf_nan=False)] = 0.0
+
+    @model_validator(mode="after")
+    def _shape(self) -> LaserScan:
+        if len(self.angles_rad) != len(self.ranges_m):
+            raise ValueError(f"{len(self.angles_rad)} angles but {len(self.ranges_m)} ranges")
+        if self.range_min_m >= self.range_max_m:
+            raise ValueError("range_min_m must be below range_max_m")
+        return self
 
 
 # ----------------------------------------------------------------------------- controller
@@ -332,6 +378,9 @@ class ControllerDiagnostics(Message):
     x_m: Finite = 0.0
     y_m: Finite = 0.0
     theta_rad: Finite = 0.0
+    obstacles: int = Field(0, ge=0, description="dynamic obstacles the guidance keeps")
+    detour_id: str | None = Field(None, max_length=200, description="the obstacles the reference's detour avoids (comma-separated)")
+    obstacle_distance_m: Finite = Field(-1.0, description="walker (rear axle) to the nearest obstacle's centre; -1 = none")
 
 
 # ----------------------------------------------------------------------------- simulation
@@ -350,8 +399,32 @@ class PersonState(Message):
     alpha_right_rad: Finite = 0.0
 
 
+class SimPedestrians(Message):
+    """Ground truth of the simulated world's other people (evaluation and the simulated range sensor only)."""
+
+    seq: Seq
+    t_s: Finite = Field(0.0, description="simulated time since the person started walking")
+    ids: list[Name] = Field(default_factory=list, max_length=256)
+    x_m: list[Finite] = Field(default_factory=list, max_length=256)
+    y_m: list[Finite] = Field(default_factory=list, max_length=256)
+    vx_mps: list[Speed] = Field(default_factory=list, max_length=256)
+    vy_mps: list[Speed] = Field(default_factory=list, max_length=256)
+    radius_m: list[Annotated[float, Field(gt=0.0, le=5.0, allow_inf_nan=False)]] = Field(default_factory=list, max_length=256)
+    roles: list[Literal["crossing", "oncoming", "along"]] = Field(default_factory=list, max_length=256,
+                                                                  description="their walk relative to the person's path")
+
+    @model_validator(mode="after")
+    def _lengths(self) -> SimPedestrians:
+        n = len(self.ids)
+        if not all(len(getattr(self, f)) == n for f in ("x_m", "y_m", "vx_mps", "vy_mps", "radius_m")):
+            raise ValueError("ids, x_m, y_m, vx_mps, vy_mps and radius_m differ in length")
+        if self.roles and len(self.roles) != n:
+            raise ValueError("roles differ in length from ids")
+        return self
+
+
 class SimEvent(Message):
-    kind: Literal["collision", "goal", "start", "stop", "reset"]
+    kind: Literal["collision", "goal", "start", "stop", "reset", "pedestrian"]
     x_m: Finite = 0.0
     y_m: Finite = 0.0
     detail: str = Field("", max_length=200)
@@ -359,8 +432,8 @@ class SimEvent(Message):
 
 ALL_MESSAGES: tuple[type[Message], ...] = (
     Heartbeat, ServiceStatus, Odometry, WheelState, MotorState, MarkerObservation, Pose, PoseHistory, PathWindow,
-    Confidence, ClassifyRequest, ClassifyReply, Mission, MissionCancel, DynamicObstacle,
-    SteeringCommand, ControllerDiagnostics, PersonState, SimEvent,
+    Confidence, ClassifyRequest, ClassifyReply, Mission, MissionCancel, DynamicObstacle, LaserScan,
+    SteeringCommand, ControllerDiagnostics, PersonState, SimPedestrians, SimEvent,
 )  # fmt: skip
 
 # ----------------------------------------------------------------------------- codec

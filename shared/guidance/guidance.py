@@ -14,6 +14,9 @@ Modes (``GuidanceOutput.mode``):
 - ``degraded`` — no fresh pose or wheel state (``pose_timeout_s``): zero torque; no fresh
   confidence (``confidence_timeout_s``) for a law that needs it: ``safe_behaviour`` (zero torque,
   or guidance with λ = 1 — never a stale λ); a non-finite torque: zero.
+- ``blocked`` — an obstacle is in the way and no safe detour exists (see below): zero torque and
+  the reason; the person, who sees the obstacle, is left in charge (inside a danger zone guidance
+  goes on along the route instead).
 
 Laws (``controller.law``):
 
@@ -25,8 +28,16 @@ Laws (``controller.law``):
 - ``baseline`` — Andreetto et al. 2019: path following with stiffness and damping growing with the
   deviation from the route (:func:`~shared.guidance.control_law.baseline_torque`).
 
-A goal change blends from the last torque over ``goal_blend_s`` (no torque jump). A dynamic
-obstacle near the route adds a detour (:class:`~shared.guidance.mission_geometry.MissionGeometry`).
+A goal change blends from the last torque over ``goal_blend_s`` (no torque jump).
+
+Dynamic obstacles (:meth:`Guidance.set_obstacle`, from the perception service): non-finite ones never
+decode; one farther than ``obstacle_max_range_m`` from the walker is rejected, beyond
+``max_obstacles`` the farthest is dropped, ``ttl_s`` is capped to ``obstacle_max_ttl_s`` — each
+outcome is returned for the caller to count. While obstacles are kept the step replans (at most every
+``detour_replan_s``) a detour around those in the way (:mod:`shared.guidance.detour`: a G2 clothoid
+clear of the obstacles' predicted positions and of the walls of the mission's map, ``fmap``); the
+reference follows the detour, ε is still taken against the behavioural map's cell. The diagnostics
+carry ``obstacles``, ``detour_id`` and ``obstacle_distance_m``.
 """
 
 from __future__ import annotations
@@ -39,10 +50,11 @@ from shared.bus.messages import Confidence, DynamicObstacle, Mission, Pose, Whee
 from shared.common.angles import wrap
 from shared.guidance.confidence import EpsilonRule, accepted_classes, epsilon
 from shared.guidance.control_law import BaselineGains, ErrorDifferentiator, Gains, baseline_torque, behavioural_torque
+from shared.guidance.detour import DetourParams, DetourPlan, ObstacleTrack, WallCheck
 from shared.guidance.mission_geometry import MissionGeometry, Reference
 
 LAWS = ("behavioural", "baseline", "fixed-lambda")
-MODES = ("idle", "guiding", "disengaged", "degraded")
+MODES = ("idle", "guiding", "disengaged", "degraded", "blocked")
 
 
 class MissionRejected(ValueError):
@@ -97,16 +109,23 @@ class GuidanceState:
     blend: Blend | None = None
     last_ref_key: tuple[Any, ...] | None = None
     disengagements: int = 0
-    obstacles: dict[str, tuple[DynamicObstacle, float]] = field(default_factory=dict)
+    obstacles: dict[str, tuple[DynamicObstacle, float]] = field(default_factory=dict)  # id → (obstacle, expiry)
+    obstacle_t: dict[str, float] = field(default_factory=dict)  # id → when it was last set
+    obstacles_changed: bool = False
+    plan: DetourPlan | None = None
+    plan_t: float = -math.inf
+    last_xy: tuple[float, float] | None = None  # the walker's position at the last step (obstacle range check)
 
 
 class Guidance:
     """The online guidance for one walker (see module docstring).
 
-    ``settings`` is a :class:`shared.settings.Settings`; ``law`` overrides ``settings.controller.law``.
+    ``settings`` is a :class:`shared.settings.Settings`; ``law`` overrides ``settings.controller.law``;
+    ``fmap`` is the floor map the walker is on (detours are checked against its walls when a mission's
+    ``map_hash`` is its content hash; otherwise no detour is known to be safe).
     """
 
-    def __init__(self, settings: Any, *, law: str | None = None) -> None:
+    def __init__(self, settings: Any, *, law: str | None = None, fmap: Any = None) -> None:
         c = settings.controller
         self.settings = settings
         self.law = law or c.law
@@ -120,6 +139,8 @@ class Guidance:
         self.state = GuidanceState()
         self.diff = ErrorDifferentiator()
         self.bdiff = ErrorDifferentiator()
+        self.walls: WallCheck | None = WallCheck(fmap) if fmap is not None else None
+        self.detour_params = DetourParams.from_settings(settings)
 
     # ------------------------------------------------------------------ mission and obstacles
     def set_mission(self, m: Mission, now: float) -> bool:
@@ -127,8 +148,9 @@ class Guidance:
         Raises :class:`MissionRejected` if its geometry is unusable."""
         if self.mission is not None and m.mission_id == self.mission.mission_id and m == self.mission:
             return False
+        walls = self.walls if self.walls is not None and self.walls.map_hash == m.map_hash else None
         try:
-            geo = MissionGeometry(m)
+            geo = MissionGeometry(m, walls, self.detour_params)
         except ValueError as exc:
             raise MissionRejected(str(exc)) from exc
         st = self.state
@@ -138,8 +160,7 @@ class Guidance:
         st.goal_reached = False
         st.disengaged_until = -math.inf
         st.oppose_s = 0.0
-        for oid, (ob, _exp) in st.obstacles.items():
-            geo.add_obstacle(oid, ob.x_m, ob.y_m, ob.radius_m, self.settings.controller.obstacle_margin_m)
+        st.plan, st.obstacles_changed = None, True
         return True
 
     def cancel(self, mission_id: str) -> bool:
@@ -149,18 +170,68 @@ class Guidance:
         self.mission, self.geo, self.state.blend = None, None, None
         return True
 
-    def set_obstacle(self, o: DynamicObstacle, now: float) -> None:
-        self.state.obstacles[o.obstacle_id] = (o, now + o.ttl_s)
+    def set_obstacle(self, o: DynamicObstacle, now: float) -> str:
+        """Keep (or update) an obstacle until ``now + ttl_s``. Returns the outcome for the caller to count:
+        ``accepted``, ``rejected.far`` (farther than ``obstacle_max_range_m`` from the walker, or from the
+        route before any pose), ``rejected.cap`` (``max_obstacles`` kept, all nearer) or ``evicted``
+        (accepted, the farthest kept one dropped)."""
+        c = self.settings.controller
+        st = self.state
+        d = self._obstacle_distance(o)
+        if not math.isfinite(d) or d > c.obstacle_max_range_m:
+            return "rejected.far"
+        outcome = "accepted"
+        if o.obstacle_id not in st.obstacles and len(st.obstacles) >= c.max_obstacles:
+            far_id, far_d = max(((k, self._obstacle_distance(v[0])) for k, v in st.obstacles.items()), key=lambda kv: kv[1])
+            if far_d <= d:
+                return "rejected.cap"
+            st.obstacles.pop(far_id)
+            st.obstacle_t.pop(far_id, None)
+            outcome = "evicted"
+        st.obstacles[o.obstacle_id] = (o, now + min(o.ttl_s, c.obstacle_max_ttl_s))
+        st.obstacle_t[o.obstacle_id] = now
+        st.obstacles_changed = True
+        return outcome
+
+    def _obstacle_distance(self, o: DynamicObstacle) -> float:
+        st = self.state
+        if st.last_xy is not None:
+            return math.hypot(o.x_m - st.last_xy[0], o.y_m - st.last_xy[1])
         if self.geo is not None:
-            self.geo.add_obstacle(o.obstacle_id, o.x_m, o.y_m, o.radius_m, self.settings.controller.obstacle_margin_m)
+            return self.geo.nearest(o.x_m, o.y_m)[1]
+        return 0.0  # no pose and no mission yet: kept (it expires with its ttl)
 
     def expire_obstacles(self, now: float) -> list[str]:
         gone = [k for k, (_o, exp) in self.state.obstacles.items() if exp < now]
         for oid in gone:
             self.state.obstacles.pop(oid)
-            if self.geo is not None:
-                self.geo.remove_obstacle(oid)
+            self.state.obstacle_t.pop(oid, None)
+        if gone:
+            self.state.obstacles_changed = True
         return gone
+
+    def _update_detour(self, x: float, y: float, v: float, now: float) -> DetourPlan | None:
+        """Replan the detour when obstacles changed, at most every ``detour_replan_s``; None = no obstacle."""
+        st, geo = self.state, self.geo
+        assert geo is not None
+        self.expire_obstacles(now)
+        if not st.obstacles:
+            if geo.detours or st.plan is not None:
+                geo.clear_detour()
+                st.plan = None
+            return None
+        if st.plan is None or (st.obstacles_changed and now - st.plan_t >= self.settings.controller.detour_replan_s):
+            tracks = []
+            for k, (o, _e) in st.obstacles.items():
+                age = max(0.0, min(1.0, now - st.obstacle_t.get(k, now)))  # it moved on since its message
+                tracks.append(ObstacleTrack(k, o.x_m + o.vx_mps * age, o.y_m + o.vy_mps * age, o.vx_mps, o.vy_mps, o.radius_m))
+            plan = geo.plan_detour(x, y, v, tracks)
+            if plan.status == "detour" and st.plan is not None and st.plan.status == "blocked" and not st.plan.reason.startswith("confirming"):
+                # out of "no safe detour": steer only once a second plan in a row finds one (no torque flicker)
+                plan = DetourPlan("blocked", plan.detour, f"confirming the {plan.reason}", plan.conflicts)
+            st.plan = plan
+            st.plan_t, st.obstacles_changed = now, False
+        return st.plan
 
     # ------------------------------------------------------------------ the step
     def step(self, inputs: GuidanceInputs, now: float) -> GuidanceOutput:
@@ -187,10 +258,14 @@ class Guidance:
         if pose is None or now - inp.pose_t > c.pose_timeout_s or wheels is None or now - inp.wheels_t > c.pose_timeout_s:
             return self._zero(diag, "degraded", "no fresh pose or wheel state")
         x, y, th, v = pose.x_m, pose.y_m, pose.theta_rad, pose.v_mps
+        st.last_xy = (x, y)
+        plan = self._update_detour(x, y, v, now)
+        diag.update(self._obstacle_diag(x, y, plan))
         if st.goal_reached or geo.goal_distance(x, y) < self.mission.goal_tolerance_m:
             st.goal_reached = True
             return 0.0, 0.0, {**diag, "reason": "goal reached"}, ()
-        ref = geo.reference(x, y, th)
+        ref = geo.reference(x, y, th)  # on a detour in force: the detour's heading and curvature
+        bref = geo.reference(x, y, th, detour=False) if ref.source == "detour" else ref  # the behavioural map's (ε)
         in_danger = geo.in_danger_zone(x, y)
         diag.update(cell_ix=ref.ix, cell_iy=ref.iy, ref_class=ref.cls, theta_ref_rad=wrap(ref.theta),
                     kappa_ref_1pm=max(-100.0, min(100.0, ref.kappa)), deviation_m=ref.deviation, in_danger_zone=in_danger)  # fmt: skip
@@ -209,13 +284,16 @@ class Guidance:
             st.disengaged_until = now + c.disengage_s
             st.oppose_s = 0.0
             return self._zero(diag, "disengaged", "person opposed guidance", ("disengaged",))
+        # ---- an obstacle in the way and no safe detour: say so, steer nobody (inside a danger zone: the route)
+        if plan is not None and plan.status == "blocked" and not in_danger:
+            return self._zero(diag, "blocked", plan.reason[:200])
         # ---- confidence (never stale)
         conf = inp.confidence
         conf_fresh = conf is not None and now - inp.confidence_t <= c.confidence_timeout_s
         mode = "guiding"
         if conf_fresh:
             assert conf is not None
-            eps = epsilon(conf, self.window_classes(ref, pose, conf))
+            eps = epsilon(conf, self.window_classes(bref, pose, conf))
         elif self.law != "behavioural":  # the baselines do not use the classifier
             eps = 0.0
         elif c.safe_behaviour == "max_lambda":
@@ -261,10 +339,16 @@ class Guidance:
             return 0.0, 0.0, {**diag, "mode": "degraded", "reason": "non-finite torque"}, ()
         return max(-lim, min(lim, float(tl))), max(-lim, min(lim, float(tr))), {**diag, "mode": mode}, ()
 
+    def _obstacle_diag(self, x: float, y: float, plan: DetourPlan | None) -> dict[str, Any]:
+        obs = self.state.obstacles
+        near = min((math.hypot(o.x_m - x, o.y_m - y) for o, _e in obs.values()), default=-1.0)
+        det = plan.detour.label[:200] if plan is not None and plan.detour is not None else None
+        return {"obstacles": len(obs), "detour_id": det, "obstacle_distance_m": near}
+
     def window_classes(self, ref: Reference, pose: Pose, conf: Confidence) -> tuple[str, ...]:
         """The classes ε sums over, for the classified window ``conf`` (see :mod:`shared.guidance.confidence`)."""
         wref = ref
         if self.rule.epsilon_cell == "window" and self.geo is not None:
-            wref = self.geo.reference(conf.x_m, conf.y_m, ref.theta)
+            wref = self.geo.reference(conf.x_m, conf.y_m, ref.theta, detour=False)
         heading = pose.theta_rad if self.rule.accept_modes else ref.theta
         return accepted_classes(wref, heading, self.rule)

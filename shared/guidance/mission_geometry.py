@@ -2,15 +2,15 @@
 
 ``reference(x, y, θ)`` returns the reference (c*, θ*, κ*) for the walker's position:
 the reference of its cell when the mission has one (route cells and the cells near the
-route), otherwise that of the nearest route sample's cell. A dynamic obstacle near the
-route adds a detour: a G2 clothoid from a route point before the obstacle, past its side
-away from the route, to a route point after it (fixed end headings = the route's); while
-the walker is on that stretch the detour's own heading and curvature are the reference.
+route), otherwise that of the nearest route sample's cell. Dynamic obstacles in the way
+get a detour (:mod:`shared.guidance.detour`: a G2 clothoid that keeps clear of the obstacles
+and of the walls, planned by :meth:`MissionGeometry.plan_detour`); while the walker is on it,
+the detour's own heading and curvature are the reference (``reference(..., detour=False)``
+is the behavioural map's, which ε is taken against).
 """
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass
 
@@ -21,8 +21,7 @@ from shapely.geometry import Polygon
 
 from shared.bus.messages import CellReference, Mission
 from shared.common.angles import wrap
-
-log = logging.getLogger("humanav.mission")
+from shared.guidance.detour import Detour, DetourParams, DetourPlan, ObstacleTrack, RouteArrays, WallCheck, plan_detour
 
 
 @dataclass(frozen=True)
@@ -44,23 +43,14 @@ class Reference:
         return {k for k, t in self.modes if abs(wrap(t - heading)) <= tol}
 
 
-@dataclass
-class Detour:
-    i_in: int
-    i_out: int
-    x: np.ndarray
-    y: np.ndarray
-    theta: np.ndarray
-    kappa: np.ndarray
-    tree: cKDTree
-
-
 def _class_of_turn(dtheta: float, thr: float = 0.12) -> str:
     return "left" if dtheta > thr else "right" if dtheta < -thr else "straight"
 
 
 class MissionGeometry:
-    def __init__(self, m: Mission) -> None:
+    """``walls``: the map's free space for checking detours (None: no detour is known to be safe)."""
+
+    def __init__(self, m: Mission, walls: WallCheck | None = None, params: DetourParams | None = None) -> None:
         if len(m.route_x_m) < 2:
             raise ValueError("mission route has fewer than 2 points")
         self.m = m
@@ -86,7 +76,16 @@ class MissionGeometry:
         self.danger = [Polygon(r) for r in m.danger_zones if len(r) >= 3]
         for p in self.danger:
             shapely.prepare(p)
-        self.detours: dict[str, Detour] = {}
+        self.walls = walls
+        self.params = params or DetourParams()
+        self.detours: dict[str, Detour] = {}  # at most one: the detour in force, by the ids of its obstacles
+        self.conflicts: tuple[str, ...] = ()  # the obstacles in the way at the last plan
+        clearance = None
+        if walls is not None:
+            bx = self.rx + self.params.body_offset * np.cos(self.rth)
+            by = self.ry + self.params.body_offset * np.sin(self.rth)
+            clearance = walls.clearance(bx, by)
+        self.route = RouteArrays(self.rx, self.ry, self.rs, self.rth_unwrapped, self.rk, clearance)
 
     # ------------------------------------------------------------------ queries
     def cell_of(self, x: float, y: float) -> tuple[int, int]:
@@ -125,9 +124,24 @@ class MissionGeometry:
         s = min(max(s, 0.0), float(self.rs[-1]))
         return float(np.interp(s, self.rs, self.rx)), float(np.interp(s, self.rs, self.ry))
 
+    def detour_at(self, x: float, y: float) -> Detour | None:
+        """The detour in force when the walker's nearest route sample lies on its stretch."""
+        if not self.detours:
+            return None
+        i, _ = self.nearest(x, y)
+        return next((d for d in self.detours.values() if d.i_in <= i <= d.i_out), None)
+
     def lookahead_heading(self, x: float, y: float, lookahead: float) -> float:
         """Heading from the walker to the route point ``lookahead`` metres past its projection
-        (interpolated along the route, so it varies smoothly as the walker moves)."""
+        (interpolated along the route, so it varies smoothly as the walker moves; on a detour,
+        the detour's point)."""
+        d = self.detour_at(x, y)
+        if d is not None:
+            _dd, j = d.tree.query((x, y))
+            sd = float(d.s[int(j)]) + lookahead
+            if sd <= float(d.s[-1]):
+                px, py = float(np.interp(sd, d.s, d.x)), float(np.interp(sd, d.s, d.y))
+                return math.atan2(py - y, px - x)
         s, _ = self.project(x, y)
         px, py = self.point_at(s + lookahead)
         if math.hypot(px - x, py - y) < 1e-6:
@@ -138,25 +152,26 @@ class MissionGeometry:
     def route_heading_at(self, x: float, y: float, theta: float) -> tuple[float, float]:
         """The route's own heading and curvature at the walker's projection on it (on a detour
         around an obstacle: the detour's), the heading on the branch nearest ``theta``."""
-        i, _ = self.nearest(x, y)
-        for d in self.detours.values():
-            if d.i_in <= i <= d.i_out:
-                _dd, j = d.tree.query((x, y))
-                return theta + wrap(float(d.theta[int(j)]) - theta), float(d.kappa[int(j)])
+        d = self.detour_at(x, y)
+        if d is not None:
+            _dd, j = d.tree.query((x, y))
+            return theta + wrap(float(d.theta[int(j)]) - theta), float(d.kappa[int(j)])
         s, _ = self.project(x, y)
         th = float(np.interp(s, self.rs, self.rth_unwrapped))
         return theta + wrap(th - theta), float(np.interp(s, self.rs, self.rk))
 
-    def reference(self, x: float, y: float, theta: float) -> Reference:
+    def reference(self, x: float, y: float, theta: float, *, detour: bool = True) -> Reference:
+        """The reference at the walker's position: on a detour in force the detour's (``detour=False``: the
+        behavioural map's cell reference regardless)."""
         i, dev = self.nearest(x, y)
-        for d in self.detours.values():
-            if d.i_in <= i <= d.i_out:
-                dd, j = d.tree.query((x, y))
-                j = int(j)
-                lo, hi = max(0, j - 6), min(len(d.theta) - 1, j + 6)
-                ix, iy = self.cell_of(x, y)
-                return Reference(ix, iy, _class_of_turn(float(d.theta[hi] - d.theta[lo])), float(d.theta[j]),
-                                 float(d.kappa[j]), float(dd), "detour")  # fmt: skip
+        d = self.detour_at(x, y) if detour else None
+        if d is not None:
+            dd, j = d.tree.query((x, y))
+            j = int(j)
+            lo, hi = max(0, j - 6), min(len(d.theta) - 1, j + 6)
+            ix, iy = self.cell_of(x, y)
+            return Reference(ix, iy, _class_of_turn(float(d.theta[hi] - d.theta[lo])), theta + wrap(float(d.theta[j]) - theta),
+                             float(d.kappa[j]), float(dd), "detour")  # fmt: skip
         ix, iy = self.cell_of(x, y)
         c = self.cells.get((ix, iy))
         src = "cell"
@@ -172,42 +187,16 @@ class MissionGeometry:
         return Reference(ix, iy, c.cls, th_ref, c.kappa_1pm, dev, src, self.modes[(c.ix, c.iy)])
 
     # ------------------------------------------------------------------ obstacles
-    def remove_obstacle(self, oid: str) -> None:
-        self.detours.pop(oid, None)
+    def plan_detour(self, x: float, y: float, v: float, obstacles: list[ObstacleTrack]) -> DetourPlan:
+        """Plan (or keep, or drop) the detour for the walker at (x, y) moving at ``v`` among ``obstacles``,
+        and put it in force (:func:`shared.guidance.detour.plan_detour`)."""
+        s, _ = self.project(x, y)
+        current = next(iter(self.detours.values()), None)
+        plan = plan_detour(self.route, s_walker=s, x=x, y=y, v=v, obstacles=obstacles, params=self.params,
+                           walls=self.walls, current=current, previous=self.conflicts)  # fmt: skip
+        self.detours = {plan.detour.label: plan.detour} if plan.detour is not None else {}
+        self.conflicts = plan.conflicts
+        return plan
 
-    def add_obstacle(self, oid: str, ox: float, oy: float, radius: float, margin: float) -> bool:
-        """Plan a detour around an obstacle near the route. Returns True if one was needed."""
-        self.detours.pop(oid, None)
-        clear = radius + margin
-        dist = np.hypot(self.rx - ox, self.ry - oy)
-        close = np.nonzero(dist < clear + 0.2)[0]
-        if len(close) == 0:
-            return False
-        k = int(close[np.argmin(dist[close])])
-        lead = clear + 1.5
-        s_in = max(0.0, self.rs[close[0]] - lead)
-        s_out = min(self.rs[-1], self.rs[close[-1]] + lead)
-        i_in = int(np.searchsorted(self.rs, s_in))
-        i_out = min(len(self.rs) - 1, int(np.searchsorted(self.rs, s_out)))
-        if i_out - i_in < 2:
-            return False
-        t = self.rth[k]
-        nx, ny = -math.sin(t), math.cos(t)  # left normal of the route at the closest point
-        side = (ox - self.rx[k]) * nx + (oy - self.ry[k]) * ny  # > 0: obstacle left of the route
-        sgn = -1.0 if side >= 0 else 1.0
-        apex = (ox + sgn * nx * (clear + 0.25), oy + sgn * ny * (clear + 0.25))
-        wp = np.array([[self.rx[i_in], self.ry[i_in]], apex, [self.rx[i_out], self.ry[i_out]]])
-        try:
-            from shared.planning.clothoid_spline import G2Spline
-
-            sp = G2Spline.fit(wp, theta0=float(self.rth[i_in]), theta1=float(self.rth[i_out])).sample(0.1)
-            x, y, th, kap = sp.x, sp.y, sp.theta, sp.kappa
-        except Exception as exc:  # noqa: BLE001 - fall back to a smoothed polyline detour
-            log.warning("clothoid detour failed (%s); using a smoothed polyline", exc)
-            seg = np.linspace(0, 1, 20)
-            x = np.concatenate([wp[0, 0] + (wp[1, 0] - wp[0, 0]) * seg, wp[1, 0] + (wp[2, 0] - wp[1, 0]) * seg])
-            y = np.concatenate([wp[0, 1] + (wp[1, 1] - wp[0, 1]) * seg, wp[1, 1] + (wp[2, 1] - wp[1, 1]) * seg])
-            th = np.unwrap(np.arctan2(np.gradient(y), np.gradient(x)))
-            kap = np.gradient(th) / np.maximum(np.hypot(np.gradient(x), np.gradient(y)), 1e-6)
-        self.detours[oid] = Detour(i_in, i_out, x, y, th, kap, cKDTree(np.column_stack([x, y])))
-        return True
+    def clear_detour(self) -> None:
+        self.detours, self.conflicts = {}, ()

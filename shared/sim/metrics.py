@@ -21,6 +21,20 @@ Per-run metrics (:func:`run_metrics`):
 - ``localisation_rms_m`` / ``localisation_max_m`` — position error of the localiser's pose
   against the ground truth sample of the same odometry sequence number.
 
+With other people in the world (:func:`pedestrian_metrics`, runs of ``humanav demo --scenario``):
+
+- ``pedestrians`` — per person: ``min_gap_m``, the smallest gap between the walker's footprint (the
+  circle of ``walker.body_radius_m`` centred ``walker.body_offset_m`` ahead of the rear axle, from the
+  ground truth) and the person's disc, and when (``t_min_s``); ``contacts`` (the simulator's
+  ``pedestrian`` events: gap ≤ 0); ``rejoin_m`` / ``rejoin_s`` — after the closest approach (for a person
+  who came within 1.5 m), the distance the walker travelled (and the time) until it was back within
+  ``rejoin_tolerance_m`` (0.3 m) of the route and stayed there for 1 s (or to the run's end); 0 if it never
+  left; None if it never came back.
+- ``min_pedestrian_gap_m`` (``min_crossing_gap_m``: of the people whose walk crosses the route, 45°–135° to it;
+  :func:`shared.sim.crowd.role_of`), ``pedestrian_collisions``, ``max_rejoin_m`` (None when some person's is None),
+  ``detour_s`` (time a detour was the reference), ``blocked_s`` (time in mode ``blocked``: an obstacle in
+  the way, no safe detour), ``obstacles_max`` (obstacles the controller kept at once).
+
 The run ends at the goal (plus a short settle), when the person stops at their own goal,
 or at ``sim.mission_timeout_s``; only samples up to that end are counted.
 """
@@ -58,9 +72,15 @@ class RunRecord:
     events: list[tuple[float, str, str]] = field(default_factory=list)
     duration_s: float = 0.0
     notes: list[str] = field(default_factory=list)
+    # the world's other people: (t, index into ped_ids, x, y, radius)
+    peds: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    ped_ids: list[str] = field(default_factory=list)
+    ped_roles: list[str] = field(default_factory=list)  # per ped_ids: crossing, oncoming or along the route
+    # the controller's obstacle diagnostics: (t, obstacles kept, detour in force 0/1)
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
-MODES = ("idle", "guiding", "disengaged", "degraded")
+MODES = ("idle", "guiding", "disengaged", "degraded", "blocked")
 
 
 def mode_code(mode: str) -> int:
@@ -90,7 +110,8 @@ def _time_weights(t: np.ndarray) -> np.ndarray:
 
 
 def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5,
-                goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M) -> dict[str, Any]:  # fmt: skip
+                goal_tolerance_m: float = DEFAULT_GOAL_TOLERANCE_M, *,
+                pedestrian_kw: dict[str, float] | None = None) -> dict[str, Any]:  # fmt: skip
     """The metrics of one run (see module docstring)."""
     out: dict[str, Any] = {"map": rec.map, "profile": rec.profile, "controller": rec.controller, "person": rec.person}
     end = rec.duration_s
@@ -135,8 +156,70 @@ def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5,
     else:
         out["localisation_rms_m"] = out["localisation_max_m"] = None
     out["duration_s"] = round(float(end), 2)
+    if len(rec.peds) or rec.ped_ids:
+        out.update(pedestrian_metrics(rec, **(pedestrian_kw or {})))
     if rec.notes:
         out["notes"] = list(rec.notes)
+    return out
+
+
+def _body(truth: np.ndarray, offset: float) -> np.ndarray:
+    return np.column_stack([truth[:, 1] + offset * np.cos(truth[:, 3]), truth[:, 2] + offset * np.sin(truth[:, 3])])
+
+
+def pedestrian_metrics(rec: RunRecord, *, body_radius_m: float = 0.33, body_offset_m: float = 0.3,
+                       rejoin_tolerance_m: float = 0.3, interaction_m: float = 1.5, settle_s: float = 1.0) -> dict[str, Any]:  # fmt: skip
+    """The walker among other people (see module docstring), up to the run's end."""
+    end = rec.duration_s
+    tr = rec.truth[rec.truth[:, 0] <= end] if len(rec.truth) else rec.truth
+    peds = rec.peds[rec.peds[:, 0] <= end] if len(rec.peds) else rec.peds
+    out: dict[str, Any] = {}
+    per: list[dict[str, Any]] = []
+    dev = _route_distance(rec.route, tr[:, 1:3]) if len(tr) and len(rec.route) >= 2 else np.zeros(len(tr))
+    step = np.concatenate([[0.0], np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))]) if len(tr) else np.zeros(0)
+    travelled = np.cumsum(step)
+    for k, pid in enumerate(rec.ped_ids):
+        rows = peds[peds[:, 1] == k]
+        role = rec.ped_roles[k] if k < len(rec.ped_roles) else ""
+        item: dict[str, Any] = {"id": pid, "role": role, "min_gap_m": None, "t_min_s": None, "rejoin_m": None, "rejoin_s": None,
+                                "contacts": sum(1 for t, kind, d in rec.events if kind == "pedestrian" and t <= end
+                                                and f"pedestrian {pid} " in d)}  # fmt: skip
+        if len(rows) and len(tr) >= 2:
+            bx = np.interp(rows[:, 0], tr[:, 0], _body(tr, body_offset_m)[:, 0])
+            by = np.interp(rows[:, 0], tr[:, 0], _body(tr, body_offset_m)[:, 1])
+            gap = np.hypot(rows[:, 2] - bx, rows[:, 3] - by) - rows[:, 4] - body_radius_m
+            j = int(np.argmin(gap))
+            item["min_gap_m"], item["t_min_s"] = round(float(gap[j]), 3), round(float(rows[j, 0]), 2)
+            if gap[j] < interaction_m:
+                i0 = int(np.searchsorted(tr[:, 0], rows[j, 0]))
+                i0 = min(i0, len(tr) - 1)
+                ok = dev[i0:] <= rejoin_tolerance_m
+                rej = None
+                for i in np.flatnonzero(ok):
+                    t_i = tr[i0 + i, 0]
+                    win = (tr[i0:, 0] >= t_i) & (tr[i0:, 0] <= t_i + settle_s)
+                    if ok[win].all():
+                        rej = i0 + int(i)
+                        break
+                if rej is not None:
+                    item["rejoin_m"] = round(float(travelled[rej] - travelled[i0]), 2)
+                    item["rejoin_s"] = round(float(tr[rej, 0] - tr[i0, 0]), 2)
+            else:
+                item["rejoin_m"], item["rejoin_s"] = 0.0, 0.0  # never near: nothing to rejoin after
+        per.append(item)
+    gaps = [p["min_gap_m"] for p in per if p["min_gap_m"] is not None]
+    out["pedestrians"] = per
+    out["min_pedestrian_gap_m"] = round(min(gaps), 3) if gaps else None
+    cg = [p["min_gap_m"] for p in per if p["min_gap_m"] is not None and p["role"] == "crossing"]
+    out["min_crossing_gap_m"] = round(min(cg), 3) if cg else None
+    out["pedestrian_collisions"] = int(sum(p["contacts"] for p in per))
+    rj = [p["rejoin_m"] for p in per]
+    out["max_rejoin_m"] = None if any(r is None for r in rj) or not rj else round(max(rj), 2)
+    dg = rec.diag[rec.diag[:, 0] <= end] if len(rec.diag) else rec.diag
+    out["blocked_s"] = round(float((_time_weights(dg[:, 0]) * (dg[:, 1] == mode_code("blocked"))).sum()), 2) if len(dg) else 0.0
+    ob = rec.obstacles[rec.obstacles[:, 0] <= end] if len(rec.obstacles) else rec.obstacles
+    out["detour_s"] = round(float((_time_weights(ob[:, 0]) * (ob[:, 2] > 0.5)).sum()), 2) if len(ob) else 0.0
+    out["obstacles_max"] = int(ob[:, 1].max()) if len(ob) else 0
     return out
 
 
@@ -206,6 +289,25 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
         means = {c: _interventions(runs, c, [p]) for c in ctrls}
         by_profile[p] = {c: round(v, 4) for c, v in means.items() if v is not None}
     out["intervention_by_profile"] = by_profile
+    crowd = [r for r in runs if "pedestrians" in r]
+    if crowd:  # runs among other people (``humanav demo --scenario``)
+        gaps = [r["min_pedestrian_gap_m"] for r in crowd if r["min_pedestrian_gap_m"] is not None]
+        rj = [r["max_rejoin_m"] for r in crowd]
+        out["pedestrian"] = {
+            "runs": len(crowd),
+            "pedestrian_collisions": int(sum(r["pedestrian_collisions"] for r in crowd)),
+            "wall_collisions": int(sum(r["collisions"] for r in crowd)),
+            "min_gap_m": round(min(gaps), 3) if gaps else None,
+            "min_crossing_gap_m": min((r["min_crossing_gap_m"] for r in crowd if r.get("min_crossing_gap_m") is not None),
+                                      default=None),
+            "max_rejoin_m": None if not rj or any(v is None for v in rj) else round(max(rj), 2),
+            "runs_never_rejoined": sum(1 for v in rj if v is None),
+            "goal_reached": sum(bool(r["goal_reached"]) for r in crowd),
+            "runs_with_detour": sum(1 for r in crowd if r.get("detour_s", 0) > 0),
+            "runs_blocked": sum(1 for r in crowd if r.get("blocked_s", 0) > 0),
+            "intervention_fraction_mean": None if not crowd else round(float(np.mean(
+                [r["intervention_fraction"] or 0.0 for r in crowd])), 4),
+        }  # fmt: skip
     out["goals"] = goal_checks(runs, out)
     return out
 
@@ -220,7 +322,14 @@ def goal_checks(runs: Sequence[dict[str, Any]], s: dict[str, Any]) -> dict[str, 
 
     ratio = s["intervention_ratio_ours_vs_baseline_compliant"]
     dvr = s["deviating_vs_diligent_intervention_ours"]
-    return {
+    ped = s.get("pedestrian")
+    crowd = {} if not ped else {
+        "no_pedestrian_collisions": ped["pedestrian_collisions"] == 0,
+        "no_wall_collisions_among_people": ped["wall_collisions"] == 0,
+        "min_crossing_gap_ge_0.5": None if ped["min_crossing_gap_m"] is None else ped["min_crossing_gap_m"] >= 0.5,
+        "rejoin_within_3m": ped["max_rejoin_m"] is not None and ped["max_rejoin_m"] <= 3.0,
+    }  # fmt: skip
+    return {**crowd, 
         "ratio_le_0.2": None if ratio is None else ratio <= 0.2,
         "deviating_vs_diligent_ge_3": None if dvr is None else dvr >= 3.0,
         "yielding_deviating_reaches_goal": every("behavioural", "deviating", lambda r: bool(r["goal_reached"])),
@@ -239,13 +348,19 @@ TABLE_COLUMNS = (
     ("rms τ[Nm]", "rms_torque_nm", "{:.2f}"), ("max dev[m]", "max_route_distance_m", "{:.2f}"),
     ("diseng", "disengagements", "{}"), ("coll", "collisions", "{}"), ("loc rms[m]", "localisation_rms_m", "{:.3f}"),
 )  # fmt: skip
+PEDESTRIAN_COLUMNS = (
+    ("min gap[m]", "min_pedestrian_gap_m", "{:.2f}"), ("ped coll", "pedestrian_collisions", "{}"),
+    ("rejoin[m]", "max_rejoin_m", "{:.2f}"), ("detour[s]", "detour_s", "{:.1f}"), ("blocked[s]", "blocked_s", "{:.1f}"),
+)  # fmt: skip
 
 
 def table(runs: Sequence[dict[str, Any]]) -> str:
     """A fixed-width table of the runs (stdout summary)."""
     cols = TABLE_COLUMNS
+    if any("pedestrians" in r for r in runs):  # among other people
+        cols = (*cols, *PEDESTRIAN_COLUMNS)
     if any(r.get("person", 0) for r in runs):  # a population: which person
-        cols = (("person", "person", "{}"), *TABLE_COLUMNS)
+        cols = (("person", "person", "{}"), *cols)
     rows = [[h for h, _, _ in cols]]
     for r in runs:
         row = []

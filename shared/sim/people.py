@@ -26,6 +26,15 @@ forward speed. Per control step (:meth:`Person.act`):
 5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
    ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
    follows the straight distance to the path's end, so a walker beside it still gets there).
+6. **Other people** (:meth:`Person.react_to_pedestrians`, when the world has any) — people see
+   the others walk and make room as people do: for each one ahead within ``look_m`` whose
+   predicted closest approach (both at constant velocity, within ``horizon_s``) leaves less than
+   ``comfort_m`` between the walker's footprint and them, the person slows (to a stop when the
+   approach is less than ``stop_s`` away, full speed again when it is ``stop_s + tau_s`` away or
+   more; at half speed at least for someone coming the other way; and in proportion to the gap left
+   when someone is already that close) and steps aside,
+   away from the side where the other will pass (up to ``max_aside_rad`` of steering) — before
+   the walls are considered (4.), so nobody steps aside into a wall (:class:`Reaction`).
 
 Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_file``, then
 ``settings.sim.profiles`` (name → parameters, merged over a same-named profile). The five
@@ -210,6 +219,19 @@ def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_g
 
 
 # ---------------------------------------------------------------------- the person model
+@dataclass(frozen=True)
+class Reaction:
+    """How a person makes room for other people (step 6 of the module docstring)."""
+
+    look_m: float = 5.0
+    horizon_s: float = 4.0
+    comfort_m: float = 0.6
+    stop_s: float = 0.8
+    tau_s: float = 2.0
+    max_aside_rad: float = 0.35
+    body_radius_m: float = 0.33
+
+
 @dataclass
 class PersonAct:
     v: float
@@ -253,6 +275,9 @@ class Person:
         self.conviction = 0.0
         self.convinced = False
         self.arrived = False
+        self.pedestrians: Callable[[], Any] | None = None  # the world's other people now (PedState-like), if any
+        self.reaction = Reaction()
+        self.yielding_to: str | None = None  # the id of the person being made room for, if any
 
     @property
     def remaining_m(self) -> float:
@@ -327,6 +352,7 @@ class Person:
             self.noise += -a * self.noise + pr.heading_noise_rad * math.sqrt(2 * a) * float(self.rng.normal())
         alpha_c = math.atan(self.L * kappa) + self.noise + pr.drift_rad
         alpha_c = max(-self.alpha_limit, min(self.alpha_limit, alpha_c))
+        alpha_c, slow = self.react_to_pedestrians(st, alpha_c)
         if self.clearance is not None:
             alpha_c = self._avoid_walls(st, alpha_c)
         k_c = math.tan(alpha_c) / self.L
@@ -353,7 +379,7 @@ class Person:
         # ---- speed
         rem = self.remaining_m
         end_d = math.hypot(p.x[-1] - st.x, p.y[-1] - st.y)
-        v_des = pr.speed_mps / (1.0 + 0.5 * abs(k_c))
+        v_des = slow * pr.speed_mps / (1.0 + 0.5 * abs(k_c))
         if rem < pr.stop_m or (j == len(p.s) - 1 and end_d < pr.stop_m):
             # the straight-line distance: a walker that ended up beside the end of its path still walks there
             v_des *= max(0.0, min(end_d, pr.stop_m) - 0.15) / pr.stop_m
@@ -364,6 +390,46 @@ class Person:
         dv = max(-pr.accel_mps2 * 2 * dt, min(pr.accel_mps2 * dt, v_des - self.v))
         self.v = max(0.0, self.v + dv)
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
+
+
+    def react_to_pedestrians(self, st: WalkerState, alpha_c: float) -> tuple[float, float]:
+        """Step 6: (the steering angle stepped aside, the speed factor in [0, 1]) for the people around."""
+        self.yielding_to = None
+        if self.pedestrians is None:
+            return alpha_c, 1.0
+        people = self.pedestrians()
+        if not people:
+            return alpha_c, 1.0
+        r = self.reaction
+        c, s = math.cos(st.theta), math.sin(st.theta)
+        bx, by = st.x + self.body_offset * c, st.y + self.body_offset * s
+        v = max(self.v, 0.3)
+        factor, aside, worst = 1.0, 0.0, math.inf
+        for q in people:
+            rx, ry = q.x - bx, q.y - by
+            if math.hypot(rx, ry) > r.look_m or rx * c + ry * s < -0.3:  # far, or behind the walker
+                continue
+            wx, wy = q.vx - v * c, q.vy - v * s  # their velocity relative to the walker
+            w2 = wx * wx + wy * wy
+            tca = 0.0 if w2 < 1e-9 else max(0.0, min(r.horizon_s, -(rx * wx + ry * wy) / w2))
+            mx, my = rx + wx * tca, ry + wy * tca
+            miss = math.hypot(mx, my) - q.radius - r.body_radius_m
+            gap = math.hypot(rx, ry) - q.radius - r.body_radius_m
+            if miss >= r.comfort_m and gap >= r.comfort_m:
+                continue
+            urgency = min(1.0, max(0.0, 1.0 - miss / r.comfort_m))
+            f = min(1.0, max(0.0, (tca - r.stop_s) / r.tau_s)) if miss < r.comfort_m else 1.0
+            if (q.vx * c + q.vy * s) < -0.5 * math.hypot(q.vx, q.vy):  # coming the other way: make room, keep going
+                f = max(f, 0.5)
+            if gap < r.comfort_m and rx * c + ry * s > 0:  # already this close, in front: in proportion to the gap
+                f = min(f, max(0.0, gap / r.comfort_m))
+            lat = -s * mx + c * my  # where they pass: left (> 0) or right of the walker
+            aside += -math.copysign(r.max_aside_rad * urgency, lat if abs(lat) > 1e-6 else 1.0)
+            if f < factor or miss < worst:
+                self.yielding_to = q.id
+            factor, worst = min(factor, f), min(worst, miss)
+        aside = max(-r.max_aside_rad, min(r.max_aside_rad, aside))
+        return max(-self.alpha_limit, min(self.alpha_limit, alpha_c + aside)), factor
 
 
 def with_yielding(profile: Profile, yielding: float | None) -> Profile:

@@ -2,11 +2,14 @@
 
 :class:`SimWorld` is what the motor bridge's ``sim`` driver steps (services/motor_bridge/
 sim_driver.py) and what the library tests run without any bus: ``world.step(dt, τ_l, τ_r)``
-advances the person (who reacts to the torque they feel), the walker dynamics (with wall
+advances the other people of the scenario (:mod:`shared.sim.crowd`, ``world.peds``), the person
+(who reacts to the torque they feel and makes room for the others), the walker dynamics (with wall
 collisions), the encoders and the floor camera, and returns a :class:`WorldStep` with the
-events of that step (``start``, ``collision`` — once per contact —, ``goal`` when the walker
+events of that step (``start``, ``collision`` — once per wall contact —, ``pedestrian`` — once per
+contact of the walker's footprint with another person's disc —, ``goal`` when the walker
 first comes within ``controller.goal_tolerance_m`` of the mission goal, ``stop`` when the person arrives
-at their own goal).
+at their own goal). The walker passes through people (only walls stop it): a contact is counted, not
+prevented.
 
 :func:`run_offline` closes the loop in-process with an optional torque function (guidance
 off when None) — used by the tests and for tuning; the demo (``humanav demo``) runs the
@@ -22,12 +25,13 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from shared.sim.camera import CameraParams, FloorCamera, Sighting
+from shared.sim.crowd import Crowd, CrowdError, PedState, build_crowd
 from shared.sim.people import Person, PersonAct, Profile, get_profile, intended_path, with_yielding
 from shared.sim.walker_model import Walker, WalkerState, WalkerStep, Walls
 
@@ -42,6 +46,49 @@ DEMO_SCENARIOS: dict[str, dict[str, Any]] = {
 # per map, the demo's profiles besides the bundled five: on the atrium ``reckless`` walks past the
 # bay up the stairs (a danger zone) to the north passage
 DEMO_EXTRA_PROFILES: dict[str, list[str]] = {"povo2Atrium": ["reckless"]}
+
+# ``humanav demo --scenario NAME``: other people on each map's demo run (shared.settings.PedestrianSpec fields).
+# crossing: one person crosses the walker's path just when the walker gets there (without anyone making room
+# they would touch): on the cross from the south arm through the intersection, on the atrium out of the south
+# corridor across the hall. crowd: the crossing person, a real THÖR3 person crossing further on and a real
+# ETH/UCY (students003) person (on the cross: coming the other way, 0.9 m to the walker's left; on the
+# atrium: crossing early). Person k > 0 of ``--people`` gets the same people at
+# other times, places and speeds (see :func:`scenario_pedestrians`).
+CROSSING: dict[str, dict[str, Any]] = {
+    "cross": {"id": "p1", "route_s_m": 5.0, "heading_rad": math.pi / 2, "t_s": 8.5, "length_m": 10.0, "speed_mps": 1.2},
+    "povo2Atrium": {"id": "p1", "route_s_m": 7.0, "heading_rad": math.pi / 2, "t_s": 11.5, "length_m": 10.0, "speed_mps": 1.2},
+}
+CROWD_EXTRA: dict[str, list[dict[str, Any]]] = {
+    "cross": [
+        {"id": "thor", "kind": "recorded", "dataset": "thor3", "route_s_m": 7.5, "side": "left", "t_s": 13.0},
+        {"id": "ethucy", "kind": "recorded", "dataset": "eth_ucy/students003", "route_s_m": 3.0, "lateral_m": 0.9,
+         "heading_rad": math.pi, "t_s": 5.0},
+    ],
+    "povo2Atrium": [
+        {"id": "thor", "kind": "recorded", "dataset": "thor3", "route_s_m": 9.0, "side": "left", "t_s": 16.0},
+        {"id": "ethucy", "kind": "recorded", "dataset": "eth_ucy/students003", "route_s_m": 3.5, "side": "left", "t_s": 6.0},
+    ],
+}
+SCENARIOS = ("crossing", "crowd")
+
+
+def scenario_pedestrians(name: str, map_name: str, person: int = 0, seed: int = 0) -> list[dict[str, Any]]:
+    """The other people of demo scenario ``name`` on ``map_name`` for person ``person`` of a population: person 0
+    meets them as listed above; person k > 0 with each one's time shifted by U(−1.5, 1.5) s, crossing point by
+    U(−1, 1) m along the path and (scripted) speed U(0.9, 1.5) m/s, seeded by (seed, k)."""
+    if name not in SCENARIOS:
+        raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
+    if map_name not in CROSSING:
+        raise ScenarioError(f"scenario {name!r} has no people for map {map_name!r}; maps: {', '.join(CROSSING)}")
+    peds = [dict(CROSSING[map_name])] + ([dict(p) for p in CROWD_EXTRA[map_name]] if name == "crowd" else [])
+    if person > 0:
+        rng = np.random.default_rng([seed, person])
+        for p in peds:
+            p["t_s"] = p["t_s"] + float(rng.uniform(-1.5, 1.5))
+            p["route_s_m"] = max(0.5, p["route_s_m"] + float(rng.uniform(-1.0, 1.0)))
+            if p.get("kind", "scripted") == "scripted":
+                p["speed_mps"] = float(rng.uniform(0.9, 1.5))
+    return peds
 
 
 class ScenarioError(ValueError):
@@ -99,6 +146,15 @@ class SimWorld:
                              alpha_limit=w.alpha_limit_rad, seed=scenario.seed, replan=self._replan,
                              true_goal=self.goal, clearance=self.walls.clearance, body_offset=w.body_offset_m)  # fmt: skip
         self.camera = FloorCamera(self.fmap.markers, CameraParams.from_settings(settings.sim), seed=settings.sim.seed + 7919)
+        try:
+            self.crowd: Crowd = build_crowd(scenario.pedestrians, self.fmap, path, seed=scenario.seed)
+        except CrowdError as exc:
+            raise ScenarioError(f"scenario pedestrians: {exc}") from None
+        self.peds: list[PedState] = []
+        self.person.pedestrians = lambda: self.peds
+        self.person.reaction = replace(self.person.reaction, body_radius_m=w.body_radius_m)
+        self.pedestrian_contacts = 0
+        self._ped_contact: set[str] = set()
         self.t = 0.0
         self.t_start = 0.0
         self.started = False
@@ -145,6 +201,7 @@ class SimWorld:
             s = self.walker.state
             events.append(("start", f"profile={self.profile.name} start=({s.x:.2f},{s.y:.2f},{s.theta:.2f}) "
                                     f"goal=({self.goal[0]:.2f},{self.goal[1]:.2f})"))  # fmt: skip
+        self.peds = self.crowd.states(self.t - self.t_start) if len(self.crowd) else []
         act = self.person.act(dt, self.walker.state, torque_l, torque_r)
         self.last_act = act
         ws = self.walker.step(dt, act.v, torque_l, torque_r, act.effort_l, act.effort_r)
@@ -156,6 +213,8 @@ class SimWorld:
                 events.append(("collision", f"wall contact at ({s.x:.2f},{s.y:.2f}) t={self.t - self.t_start:.2f}s"))
         self._in_contact = ws.collided
         s = self.walker.state
+        if self.peds:
+            events.extend(self._pedestrian_contacts())
         sightings = self.camera.step(dt, s.x, s.y, s.theta)
         self.t += dt
         self.steps += 1
@@ -166,6 +225,27 @@ class SimWorld:
             self._stopped = True
             events.append(("stop", f"person arrived at own goal ({self.person.goal[0]:.2f},{self.person.goal[1]:.2f})"))
         return WorldStep(ws, act, sightings, events)
+
+
+    def pedestrian_gaps(self) -> list[tuple[str, float]]:
+        """(id, gap) between the walker's footprint and each person present now (≤ 0: contact)."""
+        bx, by = self.walker.body_centre()
+        r = self.walker.params.body_radius_m
+        return [(q.id, math.hypot(q.x - bx, q.y - by) - q.radius - r) for q in self.peds]
+
+    def _pedestrian_contacts(self) -> list[tuple[str, str]]:
+        out = []
+        now = set()
+        for pid, gap in self.pedestrian_gaps():
+            if gap <= 0.0:
+                now.add(pid)
+                if pid not in self._ped_contact:
+                    self.pedestrian_contacts += 1
+                    s = self.walker.state
+                    out.append(("pedestrian", f"contact with pedestrian {pid} at ({s.x:.2f},{s.y:.2f}) "
+                                              f"t={self.t - self.t_start:.2f}s"))  # fmt: skip
+        self._ped_contact = now
+        return out
 
 
 # ---------------------------------------------------------------------- offline closed loop
