@@ -170,6 +170,28 @@ def corridor_mission(mid: str = "m1", danger: Any = None, accepted: Any = ()) ->
                    route_kappa_1pm=[0.0] * len(xs), cells=cells, danger_zones=danger or [])  # fmt: skip
 
 
+def corridor_map(y0: float = 0.0, y1: float = 5.0, name: str = "corridor5") -> Any:
+    """A 21 m corridor between y0 and y1 (the free space of :func:`corridor_mission`'s route along y = 2.5)."""
+    from shared.maps.model import FloorMap
+
+    return FloorMap(name, sq(0, y0, 21, y1))
+
+
+def corridor_map_file(directory: Path, y0: float = 0.0, y1: float = 5.0) -> tuple[str, Any]:
+    """:func:`corridor_map` written as GeoJSON in ``directory`` (for ``HUMANAV_MAPS__ACTIVE``): (path, the map as read back)."""
+    from shared.maps.geojson import write_geojson
+    from shared.maps.loading import load_map
+
+    p = Path(directory) / f"corridor-{y0:g}-{y1:g}.geojson"
+    write_geojson(corridor_map(y0, y1), p)
+    return str(p), load_map(str(p))
+
+
+def corridor_mission_on(fmap: Any, mid: str = "m1", **kw: Any) -> Mission:
+    """:func:`corridor_mission` on ``fmap`` (its map hash: the guidance checks detours against its walls)."""
+    return corridor_mission(mid, **kw).model_copy(update={"map_hash": fmap.content_hash()})
+
+
 class Feeder:
     """Publishes pose + wheel state (+ confidence) at 50 Hz through a harness until stopped; fields mutable."""
 
@@ -232,6 +254,7 @@ def steps_after(coll: Any, first: Any, steps: int, pred: Any = None, timeout: fl
 
 
 __all__ = ["FAST_HYPOTHESIS", "KIT", "KIT_MAPS", "KIT_MAP_FILES", "KIT_PEDESTRIANS", "MAP_JSON_VALUES", "REPO",
-           "TWO_BLOCKS_TXT", "FakeModel", "Feeder", "Path", "corridor_mission", "module_imports", "needs_kit_maps",
-           "only_map_error", "package_import_cycle", "sq", "steps_after", "straight_path", "txt_square", "wait_subscribed",
+           "TWO_BLOCKS_TXT", "FakeModel", "Feeder", "Path", "corridor_map", "corridor_map_file", "corridor_mission",
+           "corridor_mission_on",
+           "module_imports", "needs_kit_maps", "only_map_error", "package_import_cycle", "sq", "steps_after", "straight_path", "txt_square", "wait_subscribed",
            "wait_until"]

@@ -12,9 +12,10 @@ the walls (:class:`WallCheck`: the map's free space, the same
    the walker's path the obstacle is taken at every time of that band.
 2. **Conflict.** A sample within ``horizon_m`` ahead whose footprint (a circle of ``body_radius`` centred
    ``body_offset`` ahead of the rear axle) comes closer than ``margin`` to an obstacle's disc: the obstacle
-   conflicts. No conflict and no detour in force: status ``clear``. A detour in force is kept while it stays
-   safe and one of its obstacles is still tracked, until the walker has rejoined the route; it is dropped
-   when its obstacles are gone.
+   conflicts (until its gap exceeds the margin by ``hysteresis_m``). No conflict: status ``clear`` and no
+   detour — a detour in force is dropped as soon as its obstacles are out of the way (or gone), and the
+   reference is the behavioural map's again. A detour in force whose obstacles are still in the way is kept
+   while it stays safe, else replanned from the walker's point on it.
 3. **Candidates.** From the walker's point on the route (or on the detour in force, with its heading there:
    no jump of the reference) through an apex beside the conflict — on either side, its lateral offset
    clearing the obstacle's predicted band by the footprint radius + ``margin`` + an extra — back to the route
@@ -219,12 +220,16 @@ def _fit(wp: np.ndarray, th0: float, th1: float, ds: float) -> _Candidate | None
     from shared.planning.clothoid_spline import G2Spline, SplineError
 
     try:
-        sp = G2Spline.fit(wp, theta0=th0, theta1=th1).sample(ds)
+        spline = G2Spline.fit(wp, theta0=th0, theta1=th1)
+        L = float(spline.length)
+        s = np.arange(0.0, L, ds)
+        s = np.append(s, L) if L - s[-1] > 1e-6 else s  # the end itself: it rejoins the route exactly, tangent to it
+        x, y, th, k = spline.evaluate(s)
     except (SplineError, ValueError, RuntimeError):
         return None
-    if not (np.all(np.isfinite(sp.x)) and np.all(np.isfinite(sp.kappa))):
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(k))):
         return None
-    return _Candidate(np.asarray(sp.x), np.asarray(sp.y), np.asarray(sp.theta), np.asarray(sp.kappa), np.asarray(sp.s) - sp.s[0])
+    return _Candidate(np.asarray(x), np.asarray(y), np.asarray(th), np.asarray(k), s)
 
 
 def _check(c: _Candidate, *, t0: float, v: float, s_start: float, s_end: float, route: RouteArrays,
@@ -276,21 +281,21 @@ def plan_detour(route: RouteArrays, *, s_walker: float, x: float, y: float, v: f
         dd, j = current.tree.query((x, y))
         j0 = int(j)
         on_current = dd < 1.5 and j0 < len(current.x) - 2
-    if on_current:
-        assert current is not None
-        cur = _Candidate(current.x[j0:], current.y[j0:], current.theta[j0:], current.kappa[j0:], current.s[j0:] - current.s[j0])
-        why = _check(cur, t0=0.0, v=vp, s_start=s_walker, s_end=current.s_out, route=route, obstacles=obstacles,
-                     walls=walls, p=p)  # fmt: skip
-        if not why:
-            return DetourPlan("detour", current, f"detour around {current.label}", current.ids)
     # ---- conflicts along the route ahead
     s_hi = min(route.length, s_walker + p.horizon_m)
     rs, rx, ry, rth = _route_samples(route, s_walker, s_hi, p.ds)
     bx, by = _body(rx, ry, rth, p.body_offset)
     t = (rs - s_walker) / vp
     conf = _conflicts(bx, by, t, obstacles, p, frozenset(previous))
-    if not conf:
+    if not conf:  # nothing in the way (any more): no detour, the reference is the behavioural map's again
         return DetourPlan("clear", None, "no obstacle in the way")
+    if on_current and set(current.ids) & set(conf):  # type: ignore[union-attr]
+        assert current is not None
+        cur = _Candidate(current.x[j0:], current.y[j0:], current.theta[j0:], current.kappa[j0:], current.s[j0:] - current.s[j0])
+        why = _check(cur, t0=0.0, v=vp, s_start=s_walker, s_end=current.s_out, route=route, obstacles=obstacles,
+                     walls=walls, p=p)  # fmt: skip
+        if not why:
+            return DetourPlan("detour", current, f"detour around {current.label}", tuple(sorted(conf)))
     ids = tuple(sorted(conf))
     label = ",".join(ids)
     if walls is None:

@@ -31,7 +31,8 @@ With other people in the world (:func:`pedestrian_metrics`, runs of ``humanav de
   ``rejoin_tolerance_m`` (0.3 m) of the route and stayed there for 1 s (or to the run's end); 0 if it never
   left; None if it never came back.
 - ``min_pedestrian_gap_m`` (``min_crossing_gap_m``: of the people whose walk crosses the route, 45°–135° to it;
-  :func:`shared.sim.crowd.role_of`), ``pedestrian_collisions``, ``max_rejoin_m`` (None when some person's is None),
+  :func:`shared.sim.crowd.role_of`), ``pedestrian_collisions`` (``pedestrian_collisions_standing``: of them, those
+  with the walker standing still — walked into), ``max_rejoin_m`` (None when some person's is None),
   ``detour_s`` (time a detour was the reference), ``blocked_s`` (time in mode ``blocked``: an obstacle in
   the way, no safe detour), ``obstacles_max`` (obstacles the controller kept at once).
 
@@ -163,6 +164,15 @@ def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5,
     return out
 
 
+def _contact_speed(detail: str) -> float | None:
+    """The walker's speed in a ``pedestrian`` contact event's detail (``… v=0.42``), None when absent."""
+    _, sep, rest = detail.rpartition(" v=")
+    try:
+        return float(rest) if sep else None
+    except ValueError:
+        return None
+
+
 def _body(truth: np.ndarray, offset: float) -> np.ndarray:
     return np.column_stack([truth[:, 1] + offset * np.cos(truth[:, 3]), truth[:, 2] + offset * np.sin(truth[:, 3])])
 
@@ -213,6 +223,9 @@ def pedestrian_metrics(rec: RunRecord, *, body_radius_m: float = 0.33, body_offs
     cg = [p["min_gap_m"] for p in per if p["min_gap_m"] is not None and p["role"] == "crossing"]
     out["min_crossing_gap_m"] = round(min(cg), 3) if cg else None
     out["pedestrian_collisions"] = int(sum(p["contacts"] for p in per))
+    # contacts while the walker stood still (the other walked into it: replayed and scripted people do not see it)
+    out["pedestrian_collisions_standing"] = sum(1 for t, kind, d in rec.events if kind == "pedestrian" and t <= end
+                                                and _contact_speed(d) is not None and _contact_speed(d) < 0.05)  # type: ignore[operator]
     rj = [p["rejoin_m"] for p in per]
     out["max_rejoin_m"] = None if any(r is None for r in rj) or not rj else round(max(rj), 2)
     dg = rec.diag[rec.diag[:, 0] <= end] if len(rec.diag) else rec.diag
@@ -296,6 +309,7 @@ def summary(runs: Sequence[dict[str, Any]], *, diligent_floor: float = 0.01,
         out["pedestrian"] = {
             "runs": len(crowd),
             "pedestrian_collisions": int(sum(r["pedestrian_collisions"] for r in crowd)),
+            "pedestrian_collisions_standing": int(sum(r.get("pedestrian_collisions_standing", 0) for r in crowd)),
             "wall_collisions": int(sum(r["collisions"] for r in crowd)),
             "min_gap_m": round(min(gaps), 3) if gaps else None,
             "min_crossing_gap_m": min((r["min_crossing_gap_m"] for r in crowd if r.get("min_crossing_gap_m") is not None),

@@ -27,12 +27,15 @@ forward speed. Per control step (:meth:`Person.act`):
    ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
    follows the straight distance to the path's end, so a walker beside it still gets there).
 6. **Other people** (:meth:`Person.react_to_pedestrians`, when the world has any) — people see
-   the others walk and make room as people do: for each one ahead within ``look_m`` whose
-   predicted closest approach (both at constant velocity, within ``horizon_s``) leaves less than
-   ``comfort_m`` between the walker's footprint and them, the person slows (to a stop when the
-   approach is less than ``stop_s`` away, full speed again when it is ``stop_s + tau_s`` away or
-   more; at half speed at least for someone coming the other way; and in proportion to the gap left
-   when someone is already that close) and steps aside,
+   the others walk and make room as people do, for each one ahead within ``look_m``. Someone
+   walking across the walker's way is let pass: the person brakes to stop before the stretch of
+   their own path ahead within ``comfort_m`` of the other's line while the other is in it (unless
+   they are through it before the other comes, or already in it: nobody stops in somebody's way). For the
+   others, when the predicted closest approach (both at constant velocity, within ``horizon_s``)
+   leaves less than ``comfort_m`` between the walker's footprint and them, the person slows (to a
+   stop when the approach is less than ``stop_s`` away, full speed again when it is
+   ``stop_s + tau_s`` away or more; at half speed at least for someone coming the other way). Anyone
+   already that close in front slows them in proportion to the gap left; and they step aside,
    away from the side where the other will pass (up to ``max_aside_rad`` of steering) — before
    the walls are considered (4.), so nobody steps aside into a wall (:class:`Reaction`).
 
@@ -415,21 +418,59 @@ class Person:
             mx, my = rx + wx * tca, ry + wy * tca
             miss = math.hypot(mx, my) - q.radius - r.body_radius_m
             gap = math.hypot(rx, ry) - q.radius - r.body_radius_m
-            if miss >= r.comfort_m and gap >= r.comfort_m:
-                continue
-            urgency = min(1.0, max(0.0, 1.0 - miss / r.comfort_m))
-            f = min(1.0, max(0.0, (tca - r.stop_s) / r.tau_s)) if miss < r.comfort_m else 1.0
-            if (q.vx * c + q.vy * s) < -0.5 * math.hypot(q.vx, q.vy):  # coming the other way: make room, keep going
-                f = max(f, 0.5)
+            f = self._yield_to_crossing(q, rx, ry, c, s)
+            if f is None:  # not crossing the walker's way: the closest approach decides
+                if miss >= r.comfort_m and gap >= r.comfort_m:
+                    continue
+                f = min(1.0, max(0.0, (tca - r.stop_s) / r.tau_s)) if miss < r.comfort_m else 1.0
+                if (q.vx * c + q.vy * s) < -0.5 * math.hypot(q.vx, q.vy):  # coming the other way: make room, keep going
+                    f = max(f, 0.5)
             if gap < r.comfort_m and rx * c + ry * s > 0:  # already this close, in front: in proportion to the gap
                 f = min(f, max(0.0, gap / r.comfort_m))
-            lat = -s * mx + c * my  # where they pass: left (> 0) or right of the walker
-            aside += -math.copysign(r.max_aside_rad * urgency, lat if abs(lat) > 1e-6 else 1.0)
+            if miss < r.comfort_m:
+                urgency = min(1.0, max(0.0, 1.0 - miss / r.comfort_m))
+                lat = -s * mx + c * my  # where they pass: left (> 0) or right of the walker
+                aside += -math.copysign(r.max_aside_rad * urgency, lat if abs(lat) > 1e-6 else 1.0)
             if f < factor or miss < worst:
                 self.yielding_to = q.id
             factor, worst = min(factor, f), min(worst, miss)
         aside = max(-r.max_aside_rad, min(r.max_aside_rad, aside))
         return max(-self.alpha_limit, min(self.alpha_limit, alpha_c + aside)), factor
+
+    def _yield_to_crossing(self, q: Any, rx: float, ry: float, c: float, s: float) -> float | None:
+        """Someone walking across the walker's way (more than 30° to its heading): the speed factor that lets them
+        pass. The person knows their own way ahead (the next ``look_m`` of their path, the footprint
+        ``body_offset`` ahead of the rear axle): they stop (braking at ``accel_mps2``) before the stretch of it
+        within ``comfort_m`` of the other's line while the other is in it — full speed when they are out of that
+        stretch before the other comes, when the other has passed, or when they are already in it (nobody stops
+        in somebody's way). None: not crossing, or their line does not come near the way."""
+        r = self.reaction
+        sq = math.hypot(q.vx, q.vy)
+        if sq < 0.2 or abs(c * q.vy - s * q.vx) / sq < 0.5:
+            return None
+        p = self.path
+        ux, uy = q.vx / sq, q.vy / sq
+        a = np.arange(0.0, r.look_m, 0.1)
+        sk = np.clip(p.s[self.i] + a + self.body_offset, 0.0, p.length)
+        px, py = np.interp(sk, p.s, p.x), np.interp(sk, p.s, p.y)
+        # the way ahead from where the footprint is now (the path moved by the walker's offset from it), relative
+        # to the other's position now, which is (rx, ry) from the footprint
+        ox, oy = px - px[0] - rx, py - py[0] - ry
+        lam = ox * ux + oy * uy  # along their line
+        delta = np.abs(ox * uy - oy * ux)  # from their line
+        clear = q.radius + r.body_radius_m + r.comfort_m
+        zone = np.flatnonzero(delta < clear)
+        if len(zone) == 0:
+            return None
+        t_in = (float(lam[zone].min()) - clear) / sq
+        t_out = (float(lam[zone].max()) + clear) / sq
+        d_in, d_out = float(a[zone[0]]), float(a[zone[-1]])
+        if t_out <= 0.0 or delta[0] < clear - 0.3:  # they have passed, or the walker is well in their way already
+            return 1.0
+        if d_out / max(self.v, 0.05) < t_in - 0.5:  # through it before they come
+            return 1.0
+        # stop 0.2 m short of it (a walker stopped at its edge is not in it)
+        return min(1.0, math.sqrt(2.0 * self.profile.accel_mps2 * max(0.0, d_in - 0.2)) / self.profile.speed_mps)
 
 
 def with_yielding(profile: Profile, yielding: float | None) -> Profile:

@@ -49,14 +49,15 @@ DEMO_EXTRA_PROFILES: dict[str, list[str]] = {"povo2Atrium": ["reckless"]}
 
 # ``humanav demo --scenario NAME``: other people on each map's demo run (shared.settings.PedestrianSpec fields).
 # crossing: one person crosses the walker's path just when the walker gets there (without anyone making room
-# they would touch): on the cross from the south arm through the intersection, on the atrium out of the south
-# corridor across the hall. crowd: the crossing person, a real THÖR3 person crossing further on and a real
+# they would touch), in view for 3–4 s before it gets there: on the cross diagonally over the junction from
+# the east arm's corner (across the walker's left turn), on the atrium from the north wall across the hall
+# into the south corridor. crowd: the crossing person, a real THÖR3 person crossing further on and a real
 # ETH/UCY (students003) person (on the cross: coming the other way, 0.9 m to the walker's left; on the
 # atrium: crossing early). Person k > 0 of ``--people`` gets the same people at
 # other times, places and speeds (see :func:`scenario_pedestrians`).
 CROSSING: dict[str, dict[str, Any]] = {
-    "cross": {"id": "p1", "route_s_m": 5.0, "heading_rad": math.pi / 2, "t_s": 8.5, "length_m": 10.0, "speed_mps": 1.2},
-    "povo2Atrium": {"id": "p1", "route_s_m": 7.0, "heading_rad": math.pi / 2, "t_s": 11.5, "length_m": 10.0, "speed_mps": 1.2},
+    "cross": {"id": "p1", "route_s_m": 5.6, "side": "right", "t_s": 9.5, "speed_mps": 1.2},
+    "povo2Atrium": {"id": "p1", "route_s_m": 7.0, "heading_rad": -math.pi / 2, "t_s": 11.5, "speed_mps": 1.2},
 }
 CROWD_EXTRA: dict[str, list[dict[str, Any]]] = {
     "cross": [
@@ -75,7 +76,7 @@ SCENARIOS = ("crossing", "crowd")
 def scenario_pedestrians(name: str, map_name: str, person: int = 0, seed: int = 0) -> list[dict[str, Any]]:
     """The other people of demo scenario ``name`` on ``map_name`` for person ``person`` of a population: person 0
     meets them as listed above; person k > 0 with each one's time shifted by U(−1.5, 1.5) s, crossing point by
-    U(−1, 1) m along the path and (scripted) speed U(0.9, 1.5) m/s, seeded by (seed, k)."""
+    U(−0.5, 0.5) m along the path and (scripted) speed U(0.9, 1.5) m/s, seeded by (seed, k)."""
     if name not in SCENARIOS:
         raise ScenarioError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
     if map_name not in CROSSING:
@@ -85,7 +86,7 @@ def scenario_pedestrians(name: str, map_name: str, person: int = 0, seed: int = 
         rng = np.random.default_rng([seed, person])
         for p in peds:
             p["t_s"] = p["t_s"] + float(rng.uniform(-1.5, 1.5))
-            p["route_s_m"] = max(0.5, p["route_s_m"] + float(rng.uniform(-1.0, 1.0)))
+            p["route_s_m"] = max(0.5, p["route_s_m"] + float(rng.uniform(-0.5, 0.5)))
             if p.get("kind", "scripted") == "scripted":
                 p["speed_mps"] = float(rng.uniform(0.9, 1.5))
     return peds
@@ -243,7 +244,7 @@ class SimWorld:
                     self.pedestrian_contacts += 1
                     s = self.walker.state
                     out.append(("pedestrian", f"contact with pedestrian {pid} at ({s.x:.2f},{s.y:.2f}) "
-                                              f"t={self.t - self.t_start:.2f}s"))  # fmt: skip
+                                              f"t={self.t - self.t_start:.2f}s v={s.v:.2f}"))  # fmt: skip
         self._ped_contact = now
         return out
 

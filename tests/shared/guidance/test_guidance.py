@@ -10,7 +10,7 @@ from shared.bus.messages import Confidence, DynamicObstacle, Pose, WheelState
 from shared.guidance.control_law import ErrorDifferentiator, Gains, behavioural_torque
 from shared.guidance.guidance import Guidance, GuidanceInputs, MissionRejected
 from shared.settings import Settings
-from tests.factories import corridor_mission
+from tests.factories import corridor_map, corridor_mission, corridor_mission_on
 
 DT = 0.02
 
@@ -174,13 +174,90 @@ def test_fixed_lambda_is_the_behavioural_law_at_lambda_one_on_the_routes_referen
         assert out.torque_right == pytest.approx(law.torque_right, abs=1e-9)
 
 
-def test_an_obstacle_on_the_route_makes_a_detour_reference_and_expires() -> None:
-    g = Guidance(settings())
-    g.set_mission(corridor_mission(), 0.0)
-    g.set_obstacle(DynamicObstacle(obstacle_id="p1", x_m=8.0, y_m=2.5, radius_m=0.3, ttl_s=1.0), 0.0)
-    out = g.step(inputs(0.0, x=7.0), 0.0)
-    assert out.diag["deviation_m"] >= 0.0 and g.geo is not None and "p1" in g.geo.detours
-    assert g.expire_obstacles(2.0) == ["p1"] and not g.geo.detours
+def test_an_obstacle_on_the_route_makes_the_detour_the_reference_eps_stays_the_behavioural_maps() -> None:
+    fmap = corridor_map()
+    g = Guidance(settings(), fmap=fmap)
+    g.set_mission(corridor_mission_on(fmap), 0.0)
+    assert g.set_obstacle(DynamicObstacle(obstacle_id="p1", x_m=9.0, y_m=2.5, radius_m=0.3, ttl_s=1.0), 0.0) == "accepted"
+    out = g.step(inputs(0.0, x=5.0, p_straight=0.9), 0.0)
+    assert out.mode == "guiding" and out.diag["detour_id"] == "p1" and out.diag["obstacles"] == 1
+    assert out.diag["obstacle_distance_m"] == pytest.approx(4.0)
+    assert g.geo is not None and "p1" in g.geo.detours
+    d = g.geo.detours["p1"]
+    j = len(d.x) // 4
+    out = g.step(inputs(0.02, x=float(d.x[j]), y=float(d.y[j]), theta=float(d.theta[j]), p_straight=0.9), 0.02)
+    assert abs(out.diag["theta_ref_rad"]) > 0.05  # the detour's heading, not the corridor's 0
+    # ε: the confidence in the behavioural map's class there (straight), not in the detour's turn
+    assert out.eps == pytest.approx(0.9)
+    out = g.step(inputs(1.5, x=float(d.x[j]), y=float(d.y[j]), theta=float(d.theta[j])), 1.5)  # ttl over: dropped
+    assert out.diag["obstacles"] == 0 and out.diag["detour_id"] is None and not g.geo.detours
+
+
+def test_no_safe_detour_is_mode_blocked_zero_torque_and_a_reason_but_never_in_a_danger_zone() -> None:
+    fmap = corridor_map(1.3, 3.7)
+    ob = DynamicObstacle(obstacle_id="p1", x_m=8.0, y_m=2.5, radius_m=0.3, ttl_s=1.0)
+    g = Guidance(settings(), fmap=fmap)
+    g.set_mission(corridor_mission_on(fmap), 0.0)
+    g.set_obstacle(ob, 0.0)
+    out = g.step(inputs(0.0, x=5.0, theta=-0.4, p_straight=0.1), 0.0)  # a heading the law would correct
+    assert out.mode == "blocked" and (out.torque_left, out.torque_right) == (0.0, 0.0)
+    assert out.diag["reason"].startswith("no safe detour around p1") and "walls" in out.diag["reason"]
+    ring = [[0.0, 0.0], [21.0, 0.0], [21.0, 5.0], [0.0, 5.0], [0.0, 0.0]]
+    g = Guidance(settings(), fmap=fmap)
+    g.set_mission(corridor_mission_on(fmap, danger=[ring]), 0.0)
+    g.set_obstacle(ob, 0.0)
+    out = g.step(inputs(0.0, x=5.0, theta=-0.4, p_straight=0.1), 0.0)
+    assert out.mode == "guiding" and out.torque_left > 1.0  # inside a danger zone guidance goes on (on the route)
+
+
+def test_a_mission_on_another_map_gets_no_wall_checked_detour() -> None:
+    fmap = corridor_map()
+    g = Guidance(settings(), fmap=fmap)
+    g.set_mission(corridor_mission(), 0.0)  # map hash "test": not the corridor's
+    g.set_obstacle(DynamicObstacle(obstacle_id="p1", x_m=9.0, y_m=2.5, radius_m=0.3), 0.0)
+    out = g.step(inputs(0.0, x=5.0), 0.0)
+    assert out.mode == "blocked" and "no map" in out.diag["reason"]
+
+
+def test_absurd_obstacles_are_rejected_or_capped_counted_and_change_no_torque() -> None:
+    from shared.bus.messages import DecodeError, decode
+
+    import msgpack
+
+    nan = msgpack.packb({"schema": 1, "robot_id": "walker1", "stamp_s": 1.0, "obstacle_id": "x", "x_m": float("nan"),
+                         "y_m": 0.0, "radius_m": 0.3})  # fmt: skip
+    with pytest.raises(DecodeError):
+        decode(nan, DynamicObstacle)
+    for bad in ({"vx_mps": 300.0}, {"radius_m": 50.0}, {"cov": [1.0] * 5}, {"cov": [-1.0] * 16}, {"ttl_s": 1e9}):
+        raw = msgpack.packb({"schema": 1, "robot_id": "walker1", "stamp_s": 1.0, "obstacle_id": "x", "x_m": 1.0,
+                             "y_m": 0.0, "radius_m": 0.3, **bad})  # fmt: skip
+        with pytest.raises(DecodeError):
+            decode(raw, DynamicObstacle)
+    fmap = corridor_map()
+    s = settings()
+    calm, g = Guidance(s, fmap=fmap), Guidance(s, fmap=fmap)
+    for x in (calm, g):
+        x.set_mission(corridor_mission_on(fmap), 0.0)
+        x.step(inputs(0.0, x=5.0), 0.0)
+    outcomes: dict[str, int] = {}
+
+    def put(o: DynamicObstacle) -> None:
+        k = g.set_obstacle(o, 0.01)
+        outcomes[k] = outcomes.get(k, 0) + 1
+
+    put(DynamicObstacle(obstacle_id="far", x_m=10_000.0, y_m=2.5, radius_m=0.3))
+    for i in range(1000):  # 1,000 at once, none in the way (12–14 m beside the corridor's route)
+        put(DynamicObstacle(obstacle_id=f"o{i}", x_m=5.0 + (i % 7), y_m=14.5 - (i % 3) * 0.7, radius_m=0.3, ttl_s=3600.0))
+    cap = s.controller.max_obstacles
+    assert outcomes["rejected.far"] == 1 and len(g.state.obstacles) == cap
+    assert outcomes.get("accepted", 0) + outcomes.get("evicted", 0) + outcomes.get("rejected.cap", 0) == 1000
+    assert outcomes.get("accepted", 0) == cap
+    assert max(e for _o, e in g.state.obstacles.values()) <= 0.01 + s.controller.obstacle_max_ttl_s  # ttl capped
+    for k in range(50):
+        t = 0.02 * (k + 1)
+        a = calm.step(inputs(t, x=5.0 + 0.012 * k, theta=-0.3, p_straight=0.2), t)
+        b = g.step(inputs(t, x=5.0 + 0.012 * k, theta=-0.3, p_straight=0.2), t)
+        assert (b.torque_left, b.torque_right) == (a.torque_left, a.torque_right) and b.mode == a.mode == "guiding"
 
 
 def test_unknown_law_is_a_clear_error() -> None:

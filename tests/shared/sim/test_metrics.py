@@ -94,3 +94,48 @@ def test_a_population_pools_its_people_and_every_person_must_meet_the_run_goals(
     assert summary(person(0, 0.3) + person(1, 0.3, forcing_dis=()))["goals"]["forcing_disengages_outside_danger"] is False
     one = summary(person(0, 0.3))
     assert "people" not in one and "person" not in table(person(0, 0.3)).splitlines()[0]
+
+
+# ---------------------------------------------------------------------- among other people
+def crowd_record(*, back_at: float | None = 7.0, contact: bool = False, role: str = "crossing") -> RunRecord:
+    """The walker along y = 0 at 1 m/s (heading 0, footprint 0.3 ahead): it swerves to y = 0.5 from t = 4 and is back
+    on the route from ``back_at`` (None: never); a person stands at (5.3, −0.6) from t = 3 to 7 s."""
+    rec = record()
+    t = rec.truth[:, 0]
+    y = np.where((t > 4.0) & ((t < back_at) if back_at is not None else True), 0.5, 0.0)
+    rec.truth = np.column_stack([t, t * 1.0, y, np.zeros_like(t)])
+    pt = np.arange(3.0, 7.0, 0.05)
+    rec.peds = np.column_stack([pt, np.zeros_like(pt), np.full_like(pt, 5.3), np.full_like(pt, -0.6), np.full_like(pt, 0.25)])
+    rec.ped_ids, rec.ped_roles = ["p1"], [role]
+    rec.events = [*rec.events, *([(5.0, "pedestrian", "contact with pedestrian p1 at (5.00,0.50) t=5.00s v=0.00")] if contact else [])]
+    rec.obstacles = np.column_stack([t, np.ones_like(t), ((t > 3.5) & (t < 6.0)).astype(float)])
+    return rec
+
+
+def test_the_gap_to_each_person_contacts_detour_time_and_the_rejoin_distance() -> None:
+    m = run_metrics(crowd_record(), 0.5, 0.5)
+    (p,) = m["pedestrians"]
+    # at t = 5 the footprint is at (5.3, 0.5), 1.1 m from the person: 1.1 − 0.25 − 0.33
+    assert p["min_gap_m"] == pytest.approx(1.1 - 0.25 - 0.33, abs=0.01) and p["t_min_s"] == pytest.approx(5.0, abs=0.06)
+    assert p["contacts"] == 0 and p["role"] == "crossing" and m["pedestrian_collisions"] == 0
+    # back within 0.3 m of the route at t = 7: 2 m along and the 0.5 m step back (travelled distance)
+    assert p["rejoin_m"] == pytest.approx(2.5, abs=0.05) and p["rejoin_s"] == pytest.approx(2.0, abs=0.05)
+    assert m["max_rejoin_m"] == pytest.approx(2.5, abs=0.05) and m["min_crossing_gap_m"] == m["min_pedestrian_gap_m"]
+    assert m["detour_s"] == pytest.approx(2.5, abs=0.05) and m["obstacles_max"] == 1 and m["blocked_s"] == 0.0
+
+
+def test_a_contact_a_walker_that_never_comes_back_and_a_close_oncoming_person_fail_the_goals() -> None:
+    runs = [run_metrics(crowd_record(back_at=None, contact=True), 0.5, 0.5),
+            run_metrics(crowd_record(role="oncoming"), 0.5, 0.5)]  # fmt: skip
+    assert runs[0]["pedestrian_collisions"] == runs[0]["pedestrian_collisions_standing"] == 1 and runs[0]["max_rejoin_m"] is None
+    assert runs[1]["min_crossing_gap_m"] is None and runs[1]["min_pedestrian_gap_m"] == pytest.approx(0.52, abs=0.01)
+    s = summary(runs)
+    ped, g = s["pedestrian"], s["goals"]
+    assert ped["pedestrian_collisions"] == 1 and ped["runs_never_rejoined"] == 1 and ped["max_rejoin_m"] is None
+    assert g["no_pedestrian_collisions"] is False and g["rejoin_within_3m"] is False
+    assert g["min_crossing_gap_ge_0.5"] is True  # 0.52 m
+    never_away = crowd_record(back_at=4.0)  # the walker never leaves the route: it passes the person at 0.6 − 0.58
+    near = summary([run_metrics(never_away, 0.5, 0.5)])
+    assert near["pedestrian"]["max_rejoin_m"] == 0.0 and near["goals"]["min_crossing_gap_ge_0.5"] is False
+    assert near["goals"]["no_pedestrian_collisions"] and near["goals"]["rejoin_within_3m"]
+    assert "min gap[m]" in table(runs)
