@@ -21,6 +21,8 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--rate", type=float, default=100.0, help="odometry rate (Hz)")
     p.add_argument("--warmup", type=float, default=2.0)
+    p.add_argument("--scenario", choices=("crossing",), default=None,
+                   help="crossing: people cross the walker's way all along (perception → detour → command on the loop)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_loop)
 
@@ -50,7 +52,8 @@ def bench_loop(args: argparse.Namespace) -> int:
     from services.reliability.loop import loop_latency
 
     try:
-        res = loop_latency(seconds=args.seconds, rate_hz=args.rate, warmup_s=args.warmup, say=_stderr)
+        res = loop_latency(seconds=args.seconds, rate_hz=args.rate, warmup_s=args.warmup,
+                           crossing=args.scenario == "crossing", say=_stderr)  # fmt: skip
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))

@@ -98,3 +98,31 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     return 0 if good and len(good) == len(runs) else 1
+
+
+def register_bench(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("detour", help="the perception → detour → command path's cost to the control loop (crossing runs, "
+                                      "in process; p99 with people − p99 without)")  # fmt: skip
+    p.add_argument("--map", default="cross", help="cross or povo2Atrium (default cross)")
+    p.add_argument("--people", type=int, default=5, help="crossing runs, each person k meeting the crossing at its own time")
+    p.add_argument("--seconds", type=float, default=25.0, help="longest run (s of simulated time)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=bench_detour)
+
+
+def bench_detour(args: argparse.Namespace) -> int:
+    from shared.settings import get_settings
+    from shared.sim.obstacle_bench import detour_bench
+    from shared.sim.scenario import CROSSING
+
+    if args.map not in CROSSING:
+        raise CLIError(f"--map must be one of {', '.join(CROSSING)}")
+    if args.people < 1 or args.seconds <= 0:
+        raise CLIError("--people must be ≥ 1 and --seconds > 0")
+    res = detour_bench(get_settings(), map_name=args.map, people=args.people, seconds=args.seconds, seed=args.seed)
+    if not args.json:
+        print(f"control step p99 {res['control_step']['p99_ms']} ms with people, {res['control_step_baseline']['p99_ms']} "
+              f"ms without: +{res['added_p99_ms']} ms", flush=True)  # fmt: skip
+    print(json.dumps(res))
+    return 0

@@ -1,6 +1,8 @@
 """Control-loop latency through the online services (``humanav bench loop``): the simulated walker's
 odometry published by the motor bridge → the torque command it receives, as the bridge measures it
-(``MotorState.cmd_latency_ms``), during a mission on the cross map."""
+(``MotorState.cmd_latency_ms``), during a mission on the cross map. ``crossing=True``: people cross the
+walker's way (:data:`CROSSERS`) all along, so perception tracks them and the controller keeps, predicts
+and plans around them on the same loop (compare the p99 with a run without)."""
 
 from __future__ import annotations
 
@@ -13,7 +15,12 @@ from services.reliability.common import ONLINE, ReliabilityError
 from services.reliability.faults import DEFAULT_GOAL, DEFAULT_START
 
 
-def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: float = 2.0,
+#: ``bench loop --scenario crossing``: people crossing the walker's way through the junction, one every 4 s
+CROSSERS = [{"id": f"x{k}", "route_s_m": 8.0 + 0.5 * (k % 3), "side": "right" if k % 2 else "left", "t_s": 4.0 + 4.0 * k,
+             "length_m": 12.0, "speed_mps": 1.1} for k in range(8)]  # fmt: skip
+
+
+def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: float = 2.0, crossing: bool = False,
                  say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
     """p50 / p99 / max command latency (ms), dropped and matched commands and the odometry rate over
     ``seconds`` after ``warmup_s``, the bridge publishing odometry at ``rate_hz``."""
@@ -32,12 +39,16 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
         "HUMANAV_CONTROLLER__TRIGGER": "pose",
         "HUMANAV_MAPS__ACTIVE": "cross",
         "HUMANAV_LOCALISER__INITIAL_POSE": json.dumps(list(start)),
-        "HUMANAV_SIM__SCENARIO": json.dumps({"map": "cross", "start": list(start), "goal": list(goal), "profile": "diligent"}),
+        "HUMANAV_SIM__SCENARIO": json.dumps({"map": "cross", "start": list(start), "goal": list(goal), "profile": "diligent",
+                                             **({"pedestrians": CROSSERS} if crossing else {})}),
         "HUMANAV_LOG_LEVEL": "WARNING",
     }
+    from shared.bus.messages import ControllerDiagnostics
+
     with Harness(env=env) as h:
         h.start(*ONLINE, timeout=120)
         states = h.collect(h.keys.motor_state, MotorState)
+        diags = h.collect(h.keys.controller_diag, ControllerDiagnostics)
         mission, fallback = bench_mission(load_map("cross"), start[:2], goal, mission_id="bench", robot_id=h.keys.robot_id,
                                           theta0=start[2])  # fmt: skip
         if fallback:
@@ -49,6 +60,7 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
         time.sleep(seconds)
         t1 = time.monotonic()
         window = states.messages[n0:]
+        dwin = [d for d in diags.messages if d.stamp_s >= time.time() - (t1 - t0) - 0.5]
     if len(window) < 2:
         raise ReliabilityError("no motor state received: is the motor bridge running?")
     lat = np.array([m.cmd_latency_ms for m in window if m.cmd_latency_ms >= 0])
@@ -62,4 +74,9 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
         "rate_hz": round(len(window) / (t1 - t0), 2),
         "target_rate_hz": rate_hz,
         "seconds": seconds,
+        "crossing": crossing,
+        "steps_with_obstacles": sum(1 for d in dwin if d.obstacles > 0),
+        "steps_on_detour": sum(1 for d in dwin if d.detour_id is not None),
+        "steps_blocked": sum(1 for d in dwin if d.mode == "blocked"),
+        "steps": len(dwin),
     }

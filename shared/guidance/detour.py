@@ -254,6 +254,16 @@ def _check(c: _Candidate, *, t0: float, v: float, s_start: float, s_end: float, 
     return ""
 
 
+def _plateau_clear(route: RouteArrays, walls: WallCheck, s0: float, s1: float, lat: float, p: DetourParams) -> bool:
+    """The footprint ``lat`` beside the route from s0 to s1 keeps its wall clearance (the check of :func:`_check`)."""
+    s = np.arange(s0, max(s1, s0) + 1e-9, 0.2)
+    x, y, th = route.at(s)
+    bx = x - lat * np.sin(th) + p.body_offset * np.cos(th)
+    by = y + lat * np.cos(th) + p.body_offset * np.sin(th)
+    need = np.minimum(p.body_radius + p.wall_margin, route.clearance_at(s) - 0.02)
+    return bool(np.all(walls.clearance(bx, by) >= np.maximum(need, 0.0)))
+
+
 def _lateral(route: RouteArrays, s: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Signed lateral offset (left positive) of points from the route's tangent at arc length s."""
     px, py, th = route.at(s)
@@ -331,10 +341,16 @@ def plan_detour(route: RouteArrays, *, s_walker: float, x: float, y: float, v: f
         sides = (-1, 1) if lat_now >= 0 else (1, -1)
     rl = route.length
     fails: dict[str, int] = {}
+    n_leads = len(p.leads_out) * (1 if on_current else len(p.leads_in))
+    lat_start = float(_lateral(route, s_walker, np.array([current.x[j0]]), np.array([current.y[j0]]))[0]) if on_current else 0.0  # type: ignore[union-attr]
     for side in sides:
         for extra in p.extras:
             clr = p.body_radius + p.margin + extra
             lat_apex = lat_max + clr if side > 0 else lat_min - clr
+            # cheap first: the plateau beside the obstacles must keep clear of the walls (no spline needed to say no)
+            if walls is not None and not _plateau_clear(route, walls, max(s_a1, s_walker), s_a2, lat_apex, p):
+                fails["walls"] = fails.get("walls", 0) + n_leads
+                continue
             for lead_in in (p.leads_in if not on_current else (0.0,)):
                 if on_current:
                     assert current is not None
@@ -349,6 +365,10 @@ def plan_detour(route: RouteArrays, *, s_walker: float, x: float, y: float, v: f
                     a1, a2 = max(s_a1, s_start + 0.5), min(s_a2, s_end - 0.5)
                     if a2 - a1 < 0.1:
                         fails["too short"] = fails.get("too short", 0) + 1
+                        continue
+                    # a lateral change ΔL over a length D with the route's heading at both ends needs |κ| ≥ 4ΔL/D²
+                    if max(4 * abs(lat_apex - lat_start) / (a1 - s_start) ** 2, 4 * abs(lat_apex) / (s_end - a2) ** 2) > 1.2 * p.max_kappa:
+                        fails["curvature"] = fails.get("curvature", 0) + 1
                         continue
                     apexes = []
                     for sa in (a1, a2):

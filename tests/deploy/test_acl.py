@@ -58,6 +58,9 @@ def test_default_deny_and_committed_rules_match_keys():
         assert _allowed(acl, "put", k + topic) == {"motor-bridge"}
     for topic in ("mission", "mission/cancel"):
         assert _allowed(acl, "put", k + topic) == {"api"}
+    assert _allowed(acl, "put", k + "obstacles") == {"perception"}
+    for topic in ("scan", "sim/pedestrians"):
+        assert _allowed(acl, "put", k + topic) == {"motor-bridge"}
     for s in SERVICES:
         assert _allowed(acl, "put", f"{k}heartbeat/{s.name}") == {s.name}
         assert _allowed(acl, "put", f"{k}status/{s.name}") == {s.name}
@@ -69,7 +72,7 @@ def test_default_deny_and_committed_rules_match_keys():
     rules = {r["id"]: r for r in acl["rules"]}
     put_keys = [e for r in rules.values() if "put" in r["messages"] and "ingress" in r["flows"] for e in r["key_exprs"]]
     assert len(put_keys) == len(set(put_keys))
-    assert k + "**" not in put_keys and k + "obstacles" not in put_keys
+    assert k + "**" not in put_keys and put_keys.count(k + "obstacles") == 1
 
 
 def test_pinned_robot_id_and_mtls_subjects():
@@ -151,7 +154,8 @@ def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRou
     "topic,owner,intruder",
     [("steering", "controller", "classifier"), ("odometry", "motor-bridge", "controller"),
      ("motor_state", "motor-bridge", "localiser"), ("mission", "api", "controller"),
-     ("mission_cancel", "api", "classifier"), ("heartbeat:controller", "controller", "classifier")],
+     ("mission_cancel", "api", "classifier"), ("heartbeat:controller", "controller", "classifier"),
+     ("obstacles", "perception", "api")],
 )  # fmt: skip
 def test_only_the_owner_may_put(secure_router: SecureRouter, topic: str, owner: str, intruder: str):
     k = secure_router.keys
@@ -234,6 +238,53 @@ def test_motor_bridge_accepts_steering_from_controller_only(secure_router: Secur
     assert st.counters.get("accepted.steering", 0) >= 2
     assert st.counters.get("received.steering", 0) <= sent_by_controller  # nothing but the controller's
     assert r.stack.children["motor-bridge"].alive()
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_an_obstacle_from_anyone_but_perception_never_reaches_the_controller(secure_router: SecureRouter):
+    from shared.bus.messages import ControllerDiagnostics, DynamicObstacle
+
+    r = secure_router
+    r.stack.start_service("controller", extra_env={**r.service_env("controller"), "HUMANAV_BUS__STATUS_PERIOD_S": "0.1"})
+    k = r.keys
+    statuses: list[ServiceStatus] = []
+    diags: list[ControllerDiagnostics] = []
+    with r.session("ops") as ops, r.session("perception") as per, r.session("classifier") as cls, \
+            r.session("motor-bridge") as mb:  # fmt: skip
+        ops.subscribe(k.status("controller"), ServiceStatus, statuses.append)
+        r.wait_alive(["controller"])
+        sent = 0
+
+        def from_perception(oid: str) -> None:
+            nonlocal sent
+            deadline = time.monotonic() + 10
+            while True:
+                per.session.put(k.obstacles, encode(DynamicObstacle(robot_id=ROBOT, obstacle_id=oid, x_m=1.0, y_m=1.0,
+                                                                    radius_m=0.3)))  # fmt: skip
+                sent += 1
+                time.sleep(0.05)
+                if any(s.counters.get("obstacles.accepted", 0) >= 1 and s.stamp_s > t_mark for s in list(statuses)):
+                    return
+                assert time.monotonic() < deadline, "perception's obstacle never reached the controller"
+
+        t_mark = time.time()
+        from_perception("per-1")  # the route from perception to the controller exists
+        for who in (cls, mb, ops):  # every other user, ops included: an intruder's obstacles
+            for i in range(5):
+                who.session.put(k.obstacles, encode(DynamicObstacle(robot_id=ROBOT, obstacle_id=f"intruder{i}", x_m=1.0,
+                                                                    y_m=1.0, radius_m=0.3)))  # fmt: skip
+        t_mark = time.time()
+        before = sent
+        from_perception("per-2")  # sent after the intruders': arrives, theirs never did
+        ops.subscribe(k.controller_diag, ControllerDiagnostics, diags.append)
+        assert wait_until(lambda: bool(diags), timeout=5)
+        st = statuses[-1]
+    # the controller received perception's messages only (each counted received and accepted; none rejected)
+    assert st.counters.get("received.obstacles", 0) <= sent and before < sent
+    assert st.counters.get("received.obstacles", 0) == st.counters.get("obstacles.accepted", 0)
+    assert diags[-1].obstacles <= 2  # per-1 and per-2 at most: no intruder id was ever kept
+    assert r.stack.children["controller"].alive()
 
 
 # ---------------------------------------------------------------------- mTLS variant

@@ -27,3 +27,22 @@ def test_demo_diligent_reaches_goal_through_all_processes(tmp_path):
     assert (out / "metrics.json").is_file() and (out / "trajectories_cross.png").is_file()
     assert (out / "torque_cross.png").is_file() and (out / "confidence_cross.png").is_file()
     assert p.returncode == 0, p.stderr[-2000:]
+
+
+def test_demo_crossing_a_person_through_all_processes(tmp_path):
+    """perception (sim source) → obstacles → controller (detour / no safe detour) → motor bridge, with the
+    simulated person crossing in front of the walker."""
+    out = tmp_path / "crossing"
+    cmd = [sys.executable, "-m", "services.cli", "demo", "--scenario", "crossing", "--map", "cross", "--profiles",
+           "diligent", "--parallel", "1", "--timeout", "35", "--out", str(out), "--json"]  # fmt: skip
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=200)
+    assert p.stdout.strip(), p.stderr[-3000:]
+    result = json.loads(p.stdout.strip().splitlines()[-1])
+    (run,) = result["runs"]
+    assert "error" not in run, run
+    assert run["goal_reached"] and run["collisions"] == 0 and run["pedestrian_collisions"] == 0, (run, p.stderr[-2000:])
+    (ped,) = run["pedestrians"]
+    assert ped["id"] == "p1" and ped["role"] == "crossing" and ped["min_gap_m"] is not None and ped["min_gap_m"] > 0.0
+    assert run["obstacles_max"] >= 1, "the controller never kept an obstacle from perception"
+    assert run["detour_s"] + run["blocked_s"] > 0 and run["max_rejoin_m"] is not None
+    assert (out / "crossing_cross.png").is_file() and p.returncode == 0, p.stderr[-2000:]

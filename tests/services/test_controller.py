@@ -18,7 +18,7 @@ from shared.bus.messages import (
     WheelState,
 )
 
-from tests.factories import Feeder, steps_after, wait_subscribed
+from tests.factories import Feeder, corridor_map_file, corridor_mission_on, steps_after, wait_subscribed
 from tests.factories import corridor_mission as straight_mission
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -139,12 +139,62 @@ def test_goal_change_has_no_torque_jump_and_cancel_goes_idle(harness):
         settle(cmds, lambda m: m.mode == "idle" and m.mission_id is None)
 
 
-def test_dynamic_obstacle_gives_a_detour_reference(harness):
-    cmds, diags = start(harness)
-    harness.publish(harness.keys.mission, straight_mission())
-    with Feeder(harness, theta=0.0, p_straight=0.9, x=4.5):
+def test_dynamic_obstacle_gives_a_wall_checked_detour_reference_then_expires(harness, tmp_path):
+    path, fmap = corridor_map_file(tmp_path)  # the controller's map: the mission's (same hash)
+    cmds, diags = start(harness, HUMANAV_MAPS__ACTIVE=path)
+    harness.publish(harness.keys.mission, corridor_mission_on(fmap))
+    with Feeder(harness, theta=0.0, p_straight=0.9, x=3.5) as f:
         settle(diags, lambda m: m.mode == "guiding")
-        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="o1", x_m=6.5, y_m=2.5, radius_m=0.4, ttl_s=1.5))
-        d = settle(diags, lambda m: abs(m.theta_ref_rad) > 0.1, timeout=3)  # swerving reference
-        assert d.mode == "guiding"
-        settle(diags, lambda m: abs(m.theta_ref_rad) < 1e-6, timeout=4)  # obstacle expired: back on the route
+        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="o1", x_m=7.5, y_m=2.5, radius_m=0.3, ttl_s=1.5))
+        d = settle(diags, lambda m: m.detour_id == "o1", timeout=3)
+        assert d.mode == "guiding" and d.obstacles == 1 and abs(d.obstacle_distance_m - 4.0) < 0.01
+        f.x = 5.5  # on the detour, which swerves there: its heading is the reference
+        d = settle(diags, lambda m: abs(m.theta_ref_rad) > 0.1, timeout=3)
+        assert d.detour_id == "o1"
+        settle(diags, lambda m: m.obstacles == 0 and m.detour_id is None and abs(m.theta_ref_rad) < 1e-6, timeout=4)
+
+
+def test_no_safe_detour_is_blocked_and_absurd_obstacles_are_counted_and_move_nothing(harness, tmp_path):
+    import msgpack
+
+    from shared.bus.messages import ServiceStatus
+
+    path, fmap = corridor_map_file(tmp_path, 1.3, 3.7)  # too narrow to pass anybody
+    cmds, diags = start(harness, HUMANAV_MAPS__ACTIVE=path, HUMANAV_BUS__STATUS_PERIOD_S="0.2")
+    status = harness.collect(harness.keys.status("controller"), ServiceStatus)
+    harness.publish(harness.keys.mission, corridor_mission_on(fmap))
+    with Feeder(harness, theta=-0.4, p_straight=0.1, x=3.0):
+        g = settle(diags, lambda m: m.mode == "guiding" and abs(m.torque_left_nm) > 1.0)
+        base = {"schema": 1, "robot_id": "walker1", "obstacle_id": "x", "x_m": 1.0, "y_m": 2.5, "radius_m": 0.3}
+        import time
+
+        bad = [msgpack.packb({**base, "stamp_s": time.time(), "x_m": float("nan")}),
+               msgpack.packb({**base, "stamp_s": time.time(), "vx_mps": 1e6}), b"\x93garbage"]  # fmt: skip
+        for p in bad:
+            harness.publish_raw(harness.keys.obstacles, p)
+        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="far", x_m=10_000.0, y_m=2.5, radius_m=0.3))
+        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="old", x_m=5.0, y_m=2.5, radius_m=0.3,
+                                                                stamp_s=time.time() - 5.0))  # fmt: skip
+        for i in range(1000):  # a burst, none in the way (10–12 m beside the route)
+            harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id=f"o{i}", x_m=3.0 + i % 5, y_m=12.5 + i % 3,
+                                                                    radius_m=0.3))  # fmt: skip
+
+        def counted(m: ServiceStatus) -> bool:
+            c = m.counters
+            return (c.get("rejected.obstacles", 0) >= 3 and c.get("rejected.obstacles.far", 0) >= 1
+                    and c.get("rejected.obstacles.stale", 0) >= 1 and c.get("obstacles.accepted", 0) >= 32)  # fmt: skip
+
+        st = status.wait_for(counted, timeout=15)
+        kept = st.counters.get("obstacles.accepted", 0) + st.counters.get("obstacles.evicted", 0)
+        assert kept + st.counters.get("rejected.obstacles.cap", 0) + st.counters.get("rejected.obstacles.far", 0) >= 1000
+        d = steps_after(diags, g, steps(0.3))
+        assert d.mode == "guiding" and d.obstacles <= 32 and d.detour_id is None  # out of the way: guidance as before
+        assert abs(d.torque_left_nm - g.torque_left_nm) < 0.5
+        # one in the way, no room to pass it: blocked, zero torque, and why
+        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="p1", x_m=6.0, y_m=2.5, radius_m=0.3, ttl_s=1.0))
+        b = settle(diags, lambda m: m.mode == "blocked", timeout=3)
+        assert b.reason.startswith("no safe detour around p1") and (b.torque_left_nm, b.torque_right_nm) == (0.0, 0.0)
+        c = settle(cmds, lambda m: m.mode == "blocked")
+        assert (c.torque_left_nm, c.torque_right_nm) == (0.0, 0.0)
+        settle(diags, lambda m: m.mode == "guiding", timeout=4)  # gone: guiding again
+    assert harness.child("controller").alive()

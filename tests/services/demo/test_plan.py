@@ -53,3 +53,20 @@ def test_overrides_replace_the_maps_scenario_and_a_map_without_one_needs_them():
 def test_the_baseline_law_steers_without_the_classifier():
     assert controller_overrides("behavioural") == {"law": "behavioural"}
     assert controller_overrides("baseline") == {"law": "baseline", "safe_behaviour": "max_lambda"}
+
+
+def test_a_scenario_puts_people_in_every_run_and_each_person_meets_them_at_other_times():
+    from services.demo.plan import SCENARIO_CONTROLLERS, SCENARIO_PROFILES
+
+    runs = plan(["cross", "povo2Atrium"], scenario="crossing", people=3)
+    assert {(r.profile, r.controller) for r in runs} == {(p, c) for p in SCENARIO_PROFILES for c in SCENARIO_CONTROLLERS}
+    assert all(len(r.scenario["pedestrians"]) == 1 and r.scenario["pedestrians"][0]["id"] == "p1" for r in runs)
+    by_person = {(r.map, r.person): r.scenario["pedestrians"][0]["t_s"] for r in runs}
+    assert by_person[("cross", 0)] != by_person[("cross", 1)] != by_person[("cross", 2)]
+    assert len({r.scenario["pedestrians"][0]["t_s"] for r in runs if r.map == "cross" and r.person == 1}) == 1  # same people
+    crowd = plan(scenario="crowd", profiles=["diligent"], controllers=["baseline"])
+    assert [p["id"] for p in crowd[0].scenario["pedestrians"]] == ["p1", "thor", "ethucy"] and crowd[0].controller == "baseline"
+    with pytest.raises(DemoError, match="unknown scenario"):
+        plan(scenario="stampede")
+    with pytest.raises(DemoError, match="no people for map"):
+        plan(["square"], scenario="crossing", start=[2.0, 2.0, 0.0], goal=[10.0, 10.0])
