@@ -98,7 +98,8 @@ class Controller(Service):
             return
         with self._lock:
             outcome = self.guidance.set_obstacle(o, time.monotonic() - max(0.0, age))
-        self.counters.inc(f"obstacles.{outcome}" if not outcome.startswith("rejected") else outcome.replace("rejected.", "rejected.obstacles."))
+        rejected = outcome.startswith("rejected")
+        self.counters.inc(outcome.replace("rejected.", "rejected.obstacles.") if rejected else f"obstacles.{outcome}")
 
     def _update(self, **kw: object) -> None:
         with self._lock:

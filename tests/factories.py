@@ -256,5 +256,6 @@ def steps_after(coll: Any, first: Any, steps: int, pred: Any = None, timeout: fl
 __all__ = ["FAST_HYPOTHESIS", "KIT", "KIT_MAPS", "KIT_MAP_FILES", "KIT_PEDESTRIANS", "MAP_JSON_VALUES", "REPO",
            "TWO_BLOCKS_TXT", "FakeModel", "Feeder", "Path", "corridor_map", "corridor_map_file", "corridor_mission",
            "corridor_mission_on",
-           "module_imports", "needs_kit_maps", "only_map_error", "package_import_cycle", "sq", "steps_after", "straight_path", "txt_square", "wait_subscribed",
+           "module_imports", "needs_kit_maps", "only_map_error", "package_import_cycle", "sq", "steps_after", "straight_path",
+           "txt_square", "wait_subscribed",
            "wait_until"]

@@ -82,15 +82,14 @@ class InProcessPerception:
 
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run (a :class:`services.demo.plan.RunSpec`): returns the same metrics as a real-stack run."""
-    from shared.bmap.artefact import BehaviouralMap, default_bmap_path
-    from shared.behaviour.classifier import load_model
-    from shared.sim.metrics import RunRecord, mode_code, run_metrics
-    from shared.behaviour.reconstruction import PathReconstructor
-    from shared.guidance.missions import route_mission
-    from shared.sim.scenario import ScenarioError, SimWorld
-    from shared.settings import SimScenario
-
     from services.demo.plan import controller_overrides
+    from shared.behaviour.classifier import load_model
+    from shared.behaviour.reconstruction import PathReconstructor
+    from shared.bmap.artefact import BehaviouralMap, default_bmap_path
+    from shared.guidance.missions import route_mission
+    from shared.settings import SimScenario
+    from shared.sim.metrics import RunRecord, mode_code, run_metrics
+    from shared.sim.scenario import ScenarioError, SimWorld
 
     s = ctx["settings"].model_copy(deep=True)
     for k, v in controller_overrides(spec.controller).items():  # as the real demo's per-run environment

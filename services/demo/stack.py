@@ -185,8 +185,8 @@ class Slot:
         self.bus: Any = None
 
     def open(self) -> None:
-        from shared.bus.session import open_bus
         from shared.bus.keys import Keys
+        from shared.bus.session import open_bus
         from shared.settings import BusSettings
 
         self._bus_cm = open_bus(BusSettings(robot_id=self.robot_id, connect=[self.stack.endpoint]),

@@ -23,8 +23,8 @@ import logging
 import math
 
 from services.motor_bridge.drivers import Driver, MarkerSighting, Reading, register_driver
-from shared.sim.scenario import SimWorld
 from shared.settings import Settings
+from shared.sim.scenario import SimWorld
 from shared.sim.walker_model import Walker, WalkerParams, WalkerState
 
 log = logging.getLogger("humanav.motor-bridge.sim")

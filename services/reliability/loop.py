@@ -14,7 +14,6 @@ from typing import Any
 from services.reliability.common import ONLINE, ReliabilityError
 from services.reliability.faults import DEFAULT_GOAL, DEFAULT_START
 
-
 #: ``bench loop --scenario crossing``: people crossing the walker's way through the junction, one every 4 s
 CROSSERS = [{"id": f"x{k}", "route_s_m": 8.0 + 0.5 * (k % 3), "side": "right" if k % 2 else "left", "t_s": 4.0 + 4.0 * k,
              "length_m": 12.0, "speed_mps": 1.1} for k in range(8)]  # fmt: skip

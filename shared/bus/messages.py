@@ -379,7 +379,8 @@ class ControllerDiagnostics(Message):
     y_m: Finite = 0.0
     theta_rad: Finite = 0.0
     obstacles: int = Field(0, ge=0, description="dynamic obstacles the guidance keeps")
-    detour_id: str | None = Field(None, max_length=200, description="the obstacles the reference's detour avoids (comma-separated)")
+    detour_id: str | None = Field(None, max_length=200,
+                                  description="the obstacles the reference's detour avoids (comma-separated)")
     obstacle_distance_m: Finite = Field(-1.0, description="walker (rear axle) to the nearest obstacle's centre; -1 = none")
 
 

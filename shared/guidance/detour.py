@@ -367,7 +367,8 @@ def plan_detour(route: RouteArrays, *, s_walker: float, x: float, y: float, v: f
                         fails["too short"] = fails.get("too short", 0) + 1
                         continue
                     # a lateral change ΔL over a length D with the route's heading at both ends needs |κ| ≥ 4ΔL/D²
-                    if max(4 * abs(lat_apex - lat_start) / (a1 - s_start) ** 2, 4 * abs(lat_apex) / (s_end - a2) ** 2) > 1.2 * p.max_kappa:
+                    k_min = max(4 * abs(lat_apex - lat_start) / (a1 - s_start) ** 2, 4 * abs(lat_apex) / (s_end - a2) ** 2)
+                    if k_min > 1.2 * p.max_kappa:
                         fails["curvature"] = fails.get("curvature", 0) + 1
                         continue
                     apexes = []

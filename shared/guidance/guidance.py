@@ -226,7 +226,8 @@ class Guidance:
                 age = max(0.0, min(1.0, now - st.obstacle_t.get(k, now)))  # it moved on since its message
                 tracks.append(ObstacleTrack(k, o.x_m + o.vx_mps * age, o.y_m + o.vy_mps * age, o.vx_mps, o.vy_mps, o.radius_m))
             plan = geo.plan_detour(x, y, v, tracks)
-            if plan.status == "detour" and st.plan is not None and st.plan.status == "blocked" and not st.plan.reason.startswith("confirming"):
+            was_blocked = st.plan is not None and st.plan.status == "blocked" and not st.plan.reason.startswith("confirming")
+            if plan.status == "detour" and was_blocked:
                 # out of "no safe detour": steer only once a second plan in a row finds one (no torque flicker)
                 plan = DetourPlan("blocked", plan.detour, f"confirming the {plan.reason}", plan.conflicts)
             st.plan = plan

@@ -6,9 +6,9 @@ started walking) as :class:`PedState` (position, velocity, radius). They do not 
 worst case for it: nobody makes way).
 
 - **scripted** — walks straight at ``speed_mps`` through a crossing point: ``at`` ([x, y]) or the point
-  ``route_s_m`` along the person's own path (moved ``lateral_m`` to its left), passing it at ``t_s``. Its direction is ``heading_rad`` or,
-  when that is None, across the person's path, coming from ``side``. It walks ``length_m`` (centred on the
-  crossing point) or, by default, from wall to wall; it is present only while it walks (it steps out of a
+  ``route_s_m`` along the person's own path (moved ``lateral_m`` to its left), passing it at ``t_s``. Its
+  direction is ``heading_rad`` or, when that is None, across the person's path, coming from ``side``. It
+  walks ``length_m`` (centred on the crossing point) or, by default, from wall to wall; it is present only while it walks (it steps out of a
   door or a side corridor and leaves by another).
 - **recorded** — a real person's track (THÖR3 ``thor3``, ``eth_ucy/<scene>``, or a file path: ``.csv`` in the
   THÖR3 layout ``time_s, person_id, x_m, y_m, …``, ``.txt`` in the ETH/UCY layout ``frame id x y``) moved
@@ -161,7 +161,8 @@ def walking_tracks(tracks: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarra
 
 
 # ---------------------------------------------------------------------- placing people
-def _free_extent(walls: WallCheck, cx: float, cy: float, heading: float, radius: float, reach: float = 30.0) -> tuple[float, float]:
+def _free_extent(walls: WallCheck, cx: float, cy: float, heading: float, radius: float,
+                 reach: float = 30.0) -> tuple[float, float]:  # fmt: skip
     """How far a body of ``radius`` can walk from (cx, cy) backwards and forwards along ``heading``."""
     d = np.arange(0.0, reach, 0.05)
     out = []

@@ -178,7 +178,8 @@ def _body(truth: np.ndarray, offset: float) -> np.ndarray:
 
 
 def pedestrian_metrics(rec: RunRecord, *, body_radius_m: float = 0.33, body_offset_m: float = 0.3,
-                       rejoin_tolerance_m: float = 0.3, interaction_m: float = 1.5, settle_s: float = 1.0) -> dict[str, Any]:  # fmt: skip
+                       rejoin_tolerance_m: float = 0.3, interaction_m: float = 1.5,
+                       settle_s: float = 1.0) -> dict[str, Any]:  # fmt: skip
     """The walker among other people (see module docstring), up to the run's end."""
     end = rec.duration_s
     tr = rec.truth[rec.truth[:, 0] <= end] if len(rec.truth) else rec.truth
@@ -343,7 +344,7 @@ def goal_checks(runs: Sequence[dict[str, Any]], s: dict[str, Any]) -> dict[str, 
         "min_crossing_gap_ge_0.5": None if ped["min_crossing_gap_m"] is None else ped["min_crossing_gap_m"] >= 0.5,
         "rejoin_within_3m": ped["max_rejoin_m"] is not None and ped["max_rejoin_m"] <= 3.0,
     }  # fmt: skip
-    return {**crowd, 
+    return {**crowd,
         "ratio_le_0.2": None if ratio is None else ratio <= 0.2,
         "deviating_vs_diligent_ge_3": None if dvr is None else dvr >= 3.0,
         "yielding_deviating_reaches_goal": every("behavioural", "deviating", lambda r: bool(r["goal_reached"])),

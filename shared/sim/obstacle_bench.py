@@ -34,7 +34,8 @@ def _stats(ms: list[float]) -> dict[str, float | int | None]:
             "max_ms": round(float(a.max()), 4)}  # fmt: skip
 
 
-def _run(settings: Any, scenario: dict[str, Any], fmap: Any, mission: Any, seconds: float, people: bool) -> dict[str, list[float]]:
+def _run(settings: Any, scenario: dict[str, Any], fmap: Any, mission: Any, seconds: float,
+         people: bool) -> dict[str, list[float]]:  # fmt: skip
     from shared.bus.messages import Confidence, Pose, WheelState
     from shared.guidance.detour import WallCheck
     from shared.guidance.guidance import Guidance, GuidanceInputs
@@ -93,7 +94,8 @@ def _run(settings: Any, scenario: dict[str, Any], fmap: Any, mission: Any, secon
     return out
 
 
-def detour_bench(settings: Any, *, map_name: str = "cross", people: int = 5, seconds: float = 25.0, seed: int = 0) -> dict[str, Any]:
+def detour_bench(settings: Any, *, map_name: str = "cross", people: int = 5, seconds: float = 25.0,
+                 seed: int = 0) -> dict[str, Any]:  # fmt: skip
     """The cost of the perception → detour → command path (see module docstring) over ``people`` crossing runs."""
     from shared.bmap.artefact import default_bmap_path
     from shared.guidance.missions import bench_mission

@@ -70,7 +70,7 @@ class RangeSensor:
             clear = self.walls.checker.segments_clear(starts, ends)
         else:
             clear = np.ones(len(cand), dtype=bool)
-        for k, (d, b, q) in enumerate(cand):
+        for k, (_d, b, q) in enumerate(cand):
             if not clear[k] or (p.occlusion and any(
                     abs(math.remainder(b - b2, 2 * math.pi)) < math.asin(min(1.0, q2.radius / d2))
                     for d2, b2, q2 in cand[:k])):  # fmt: skip

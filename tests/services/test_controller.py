@@ -1,23 +1,15 @@
 """Controller in isolation: real process through the harness, inputs published by the test."""
 
-import threading
 import time
 
 import pytest
 
 from shared.bus.messages import (
-    AcceptedMode,
-    CellReference,
-    Confidence,
     ControllerDiagnostics,
     DynamicObstacle,
-    Mission,
     MissionCancel,
-    Pose,
     SteeringCommand,
-    WheelState,
 )
-
 from tests.factories import Feeder, corridor_map_file, corridor_mission_on, steps_after, wait_subscribed
 from tests.factories import corridor_mission as straight_mission
 

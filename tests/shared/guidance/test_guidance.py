@@ -220,9 +220,9 @@ def test_a_mission_on_another_map_gets_no_wall_checked_detour() -> None:
 
 
 def test_absurd_obstacles_are_rejected_or_capped_counted_and_change_no_torque() -> None:
-    from shared.bus.messages import DecodeError, decode
-
     import msgpack
+
+    from shared.bus.messages import DecodeError, decode
 
     nan = msgpack.packb({"schema": 1, "robot_id": "walker1", "stamp_s": 1.0, "obstacle_id": "x", "x_m": float("nan"),
                          "y_m": 0.0, "radius_m": 0.3})  # fmt: skip

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from shared.guidance.detour import WallCheck
+from shared.planning.sampling import SampledPath
 from shared.settings import PedestrianSpec, SimScenario, load_settings
 from shared.sim.crowd import CrowdError, build_crowd, dataset_tracks, role_of
 from shared.sim.scenario import DEMO_SCENARIOS, SimWorld, run_offline, scenario_pedestrians
-from shared.planning.sampling import SampledPath
 from tests.factories import KIT_PEDESTRIANS, corridor_map, straight_path
 
 needs_tracks = pytest.mark.skipif(not (KIT_PEDESTRIANS / "thor3").is_dir(), reason="../shared/data/pedestrians not present")
@@ -21,7 +21,8 @@ PATH: SampledPath = straight_path(1.0, 2.5, 0.0, 18.0)
 
 def test_a_scripted_person_crosses_the_path_wall_to_wall_passing_the_point_at_its_time() -> None:
     fmap = corridor_map()
-    (p,) = build_crowd([PedestrianSpec(route_s_m=6.0, t_s=4.0, side="right", speed_mps=1.0, radius_m=0.25)], fmap, PATH).pedestrians
+    spec = PedestrianSpec(route_s_m=6.0, t_s=4.0, side="right", speed_mps=1.0, radius_m=0.25)
+    (p,) = build_crowd([spec], fmap, PATH).pedestrians
     assert p.id == "p1" and p.role == "crossing" and p.heading == pytest.approx(math.pi / 2)
     at = p.state(4.0)
     assert at is not None and (at.x, at.y, at.vx, at.vy) == pytest.approx((7.0, 2.5, 0.0, 1.0))

@@ -107,7 +107,8 @@ def crowd_record(*, back_at: float | None = 7.0, contact: bool = False, role: st
     pt = np.arange(3.0, 7.0, 0.05)
     rec.peds = np.column_stack([pt, np.zeros_like(pt), np.full_like(pt, 5.3), np.full_like(pt, -0.6), np.full_like(pt, 0.25)])
     rec.ped_ids, rec.ped_roles = ["p1"], [role]
-    rec.events = [*rec.events, *([(5.0, "pedestrian", "contact with pedestrian p1 at (5.00,0.50) t=5.00s v=0.00")] if contact else [])]
+    hit = (5.0, "pedestrian", "contact with pedestrian p1 at (5.00,0.50) t=5.00s v=0.00")
+    rec.events = [*rec.events, *([hit] if contact else [])]
     rec.obstacles = np.column_stack([t, np.ones_like(t), ((t > 3.5) & (t < 6.0)).astype(float)])
     return rec
 
