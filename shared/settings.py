@@ -203,6 +203,9 @@ class ControllerSettings(_Section):
     detour_min_speed_mps: float = Field(0.3, gt=0, description="detour: the walker's speed used for the prediction is at least this")
     detour_max_kappa_1pm: float = Field(1.5, gt=0, description="detour: curvature limit of a detour")
     detour_replan_s: float = Field(0.1, ge=0, description="detour: replanned at most this often while obstacles are tracked")
+    detour_block_s: float = Field(
+        2.0, ge=0, description="no safe detour: steering stops (mode blocked) once the walker, going on at its speed, would be within the margin of the obstacle in less than this; before, guidance goes on along the route"
+    )
     obstacle_max_range_m: float = Field(15.0, gt=0, description="obstacles farther than this from the walker are rejected (counted)")
     max_obstacles: int = Field(32, ge=1, le=1000, description="obstacles kept at once; beyond, the farthest is dropped (counted)")
     obstacle_max_ttl_s: float = Field(2.0, gt=0, description="an obstacle's ttl_s is capped to this")

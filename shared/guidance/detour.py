@@ -26,8 +26,9 @@ the walls (:class:`WallCheck`: the map's free space, the same
    route is closer); a gap ≥ ``margin`` to every tracked obstacle over the time band, on the detour and on
    the first metres of the route after it. The first candidate that passes wins (the side of the detour in
    force first, then the side away from the obstacle's motion; the smaller offset; the shorter leads).
-5. **No safe detour.** No candidate passes: status ``blocked`` and the reason (how many candidates the walls,
-   the obstacles or the curvature ruled out); the guidance says so and stops steering (see
+5. **No safe detour.** No candidate passes: status ``blocked``, the reason (how many candidates the walls,
+   the obstacles or the curvature ruled out) and ``t_conflict``, when the walker going on along the route at
+   v_p would first come within the margin; the guidance says so, and stops steering once that is near (see
    :mod:`shared.guidance.guidance`). Without a map (:class:`WallCheck`) no detour is known to be safe: an
    obstacle in conflict is always ``blocked``.
 """
@@ -157,6 +158,7 @@ class DetourPlan:
     detour: Detour | None = None
     reason: str = ""
     conflicts: tuple[str, ...] = ()
+    t_conflict: float = math.inf  # when the walker, going on along the route, would first come within the margin
 
 
 # ---------------------------------------------------------------------- geometry helpers
@@ -194,15 +196,17 @@ def _route_samples(route: RouteArrays, s0: float, s1: float, ds: float) -> tuple
 
 
 def _conflicts(bx: np.ndarray, by: np.ndarray, t: np.ndarray, obstacles: Sequence[ObstacleTrack], p: DetourParams,
-               sticky: frozenset[str] = frozenset()) -> dict[str, tuple[int, float]]:  # fmt: skip
-    """Obstacle id → (index of the worst sample, its gap) for every obstacle whose gap falls below the margin
-    (below margin + ``hysteresis_m`` for those in ``sticky``, the conflicts of the last plan)."""
-    out: dict[str, tuple[int, float]] = {}
+               sticky: frozenset[str] = frozenset()) -> dict[str, tuple[int, float, int]]:  # fmt: skip
+    """Obstacle id → (index of the worst sample, its gap, index of the first sample below the margin) for every
+    obstacle whose gap falls below the margin (margin + ``hysteresis_m`` for those in ``sticky``, the conflicts
+    of the last plan)."""
+    out: dict[str, tuple[int, float, int]] = {}
     for o in obstacles:
         g = _gaps(bx, by, t, o, p)
         k = int(np.argmin(g))
-        if g[k] < p.margin + (p.hysteresis_m if o.oid in sticky else 0.0):
-            out[o.oid] = (k, float(g[k]))
+        lim = p.margin + (p.hysteresis_m if o.oid in sticky else 0.0)
+        if g[k] < lim:
+            out[o.oid] = (k, float(g[k]), int(np.argmax(g < lim)))
     return out
 
 
@@ -299,24 +303,26 @@ def plan_detour(route: RouteArrays, *, s_walker: float, x: float, y: float, v: f
     conf = _conflicts(bx, by, t, obstacles, p, frozenset(previous))
     if not conf:  # nothing in the way (any more): no detour, the reference is the behavioural map's again
         return DetourPlan("clear", None, "no obstacle in the way")
+    t_conflict = float(min(t[k1] for _k, _g, k1 in conf.values()))
     if on_current and set(current.ids) & set(conf):  # type: ignore[union-attr]
         assert current is not None
         cur = _Candidate(current.x[j0:], current.y[j0:], current.theta[j0:], current.kappa[j0:], current.s[j0:] - current.s[j0])
         why = _check(cur, t0=0.0, v=vp, s_start=s_walker, s_end=current.s_out, route=route, obstacles=obstacles,
                      walls=walls, p=p)  # fmt: skip
         if not why:
-            return DetourPlan("detour", current, f"detour around {current.label}", tuple(sorted(conf)))
+            return DetourPlan("detour", current, f"detour around {current.label}", tuple(sorted(conf)), t_conflict)
     ids = tuple(sorted(conf))
     label = ",".join(ids)
     if walls is None:
-        return DetourPlan("blocked", None, f"no safe detour around {label}: no map of this mission to check the walls", ids)
+        return DetourPlan("blocked", None, f"no safe detour around {label}: no map of this mission to check the walls", ids,
+                          t_conflict)  # fmt: skip
     by_id = {o.oid: o for o in obstacles}
-    s_c = {oid: float(rs[k]) + p.body_offset for oid, (k, _g) in conf.items()}  # where the footprint meets it
+    s_c = {oid: float(rs[k]) + p.body_offset for oid, (k, _g, _k1) in conf.items()}  # where the footprint meets it
     # the obstacles' extent over the time band at their conflict: lateral (left positive) and along the route
     band = _band(p)
     lat_min, lat_max, lat_now, vlat = math.inf, -math.inf, 0.0, 0.0
     lon_min, lon_max = math.inf, -math.inf
-    for oid, (k, _g) in conf.items():
+    for oid, (k, _g, _k1) in conf.items():
         o = by_id[oid]
         tt = np.clip(t[k] + band, 0.0, None)
         ox, oy = o.x + o.vx * tt, o.y + o.vy * tt
@@ -391,6 +397,7 @@ def plan_detour(route: RouteArrays, *, s_walker: float, x: float, y: float, v: f
                     i_out = min(len(route.s) - 1, int(np.searchsorted(route.s, s_end)))
                     d = Detour(ids, side, s_start, s_end, i_in, i_out, cand.x, cand.y, cand.theta, cand.kappa, cand.s,
                                cKDTree(np.column_stack([cand.x, cand.y])))  # fmt: skip
-                    return DetourPlan("detour", d, f"detour around {label}", ids)
+                    return DetourPlan("detour", d, f"detour around {label}", ids, t_conflict)
     why = ", ".join(f"{k} ({n})" for k, n in sorted(fails.items(), key=lambda kv: -kv[1]))
-    return DetourPlan("blocked", None, f"no safe detour around {label}: ruled out by {why or 'nothing to try'}", ids)
+    return DetourPlan("blocked", None, f"no safe detour around {label}: ruled out by {why or 'nothing to try'}", ids,
+                      t_conflict)  # fmt: skip

@@ -14,9 +14,10 @@ Modes (``GuidanceOutput.mode``):
 - ``degraded`` — no fresh pose or wheel state (``pose_timeout_s``): zero torque; no fresh
   confidence (``confidence_timeout_s``) for a law that needs it: ``safe_behaviour`` (zero torque,
   or guidance with λ = 1 — never a stale λ); a non-finite torque: zero.
-- ``blocked`` — an obstacle is in the way and no safe detour exists (see below): zero torque and
-  the reason; the person, who sees the obstacle, is left in charge (inside a danger zone guidance
-  goes on along the route instead).
+- ``blocked`` — an obstacle is in the way, no safe detour exists (see below) and the walker would
+  reach it within ``detour_block_s`` (going on at its speed): zero torque and the reason; the person,
+  who sees the obstacle, is left in charge (farther away guidance goes on, the reason says so; inside a
+  danger zone guidance goes on along the route).
 
 Laws (``controller.law``):
 
@@ -111,7 +112,6 @@ class GuidanceState:
     disengagements: int = 0
     obstacles: dict[str, tuple[DynamicObstacle, float]] = field(default_factory=dict)  # id → (obstacle, expiry)
     obstacle_t: dict[str, float] = field(default_factory=dict)  # id → when it was last set
-    obstacles_changed: bool = False
     plan: DetourPlan | None = None
     plan_t: float = -math.inf
     last_xy: tuple[float, float] | None = None  # the walker's position at the last step (obstacle range check)
@@ -160,7 +160,7 @@ class Guidance:
         st.goal_reached = False
         st.disengaged_until = -math.inf
         st.oppose_s = 0.0
-        st.plan, st.obstacles_changed = None, True
+        st.plan = None
         return True
 
     def cancel(self, mission_id: str) -> bool:
@@ -190,7 +190,6 @@ class Guidance:
             outcome = "evicted"
         st.obstacles[o.obstacle_id] = (o, now + min(o.ttl_s, c.obstacle_max_ttl_s))
         st.obstacle_t[o.obstacle_id] = now
-        st.obstacles_changed = True
         return outcome
 
     def _obstacle_distance(self, o: DynamicObstacle) -> float:
@@ -206,12 +205,10 @@ class Guidance:
         for oid in gone:
             self.state.obstacles.pop(oid)
             self.state.obstacle_t.pop(oid, None)
-        if gone:
-            self.state.obstacles_changed = True
         return gone
 
     def _update_detour(self, x: float, y: float, v: float, now: float) -> DetourPlan | None:
-        """Replan the detour when obstacles changed, at most every ``detour_replan_s``; None = no obstacle."""
+        """Replan the detour every ``detour_replan_s`` while obstacles are kept; None = no obstacle."""
         st, geo = self.state, self.geo
         assert geo is not None
         self.expire_obstacles(now)
@@ -220,7 +217,8 @@ class Guidance:
                 geo.clear_detour()
                 st.plan = None
             return None
-        if st.plan is None or (st.obstacles_changed and now - st.plan_t >= self.settings.controller.detour_replan_s):
+        # replanned as the obstacles change and the walker moves on, at most every detour_replan_s
+        if st.plan is None or now - st.plan_t >= self.settings.controller.detour_replan_s:
             tracks = []
             for k, (o, _e) in st.obstacles.items():
                 age = max(0.0, min(1.0, now - st.obstacle_t.get(k, now)))  # it moved on since its message
@@ -231,7 +229,7 @@ class Guidance:
                 # out of "no safe detour": steer only once a second plan in a row finds one (no torque flicker)
                 plan = DetourPlan("blocked", plan.detour, f"confirming the {plan.reason}", plan.conflicts)
             st.plan = plan
-            st.plan_t, st.obstacles_changed = now, False
+            st.plan_t = now
         return st.plan
 
     # ------------------------------------------------------------------ the step
@@ -285,9 +283,12 @@ class Guidance:
             st.disengaged_until = now + c.disengage_s
             st.oppose_s = 0.0
             return self._zero(diag, "disengaged", "person opposed guidance", ("disengaged",))
-        # ---- an obstacle in the way and no safe detour: say so, steer nobody (inside a danger zone: the route)
+        # ---- an obstacle in the way and no safe detour: say so; steer nobody once the conflict is near (inside a
+        # danger zone: go on along the route)
         if plan is not None and plan.status == "blocked" and not in_danger:
-            return self._zero(diag, "blocked", plan.reason[:200])
+            if plan.t_conflict <= c.detour_block_s:
+                return self._zero(diag, "blocked", plan.reason[:200])
+            diag["reason"] = f"{plan.reason}; {plan.t_conflict:.1f} s away: guiding on"[:200]
         # ---- confidence (never stale)
         conf = inp.confidence
         conf_fresh = conf is not None and now - inp.confidence_t <= c.confidence_timeout_s

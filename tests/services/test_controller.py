@@ -177,13 +177,20 @@ def test_no_safe_detour_is_blocked_and_absurd_obstacles_are_counted_and_move_not
                     and c.get("rejected.obstacles.stale", 0) >= 1 and c.get("obstacles.accepted", 0) >= 32)  # fmt: skip
 
         st = status.wait_for(counted, timeout=15)
-        kept = st.counters.get("obstacles.accepted", 0) + st.counters.get("obstacles.evicted", 0)
-        assert kept + st.counters.get("rejected.obstacles.cap", 0) + st.counters.get("rejected.obstacles.far", 0) >= 1000
+        while True:  # until the burst is through: two statuses in a row with the same count
+            nxt = status.wait_for(lambda m, s0=st: m.stamp_s > s0.stamp_s, timeout=5)
+            if nxt.counters.get("received.obstacles") == st.counters.get("received.obstacles"):
+                break
+            st = nxt
+        c = st.counters
+        outcomes = sum(c.get(k, 0) for k in ("obstacles.accepted", "obstacles.evicted", "rejected.obstacles.cap",
+                                             "rejected.obstacles.far", "rejected.obstacles.stale"))  # fmt: skip
+        assert outcomes == c["received.obstacles"] > 500  # every one that arrived was kept or refused, and counted
         d = steps_after(diags, g, steps(0.3))
         assert d.mode == "guiding" and d.obstacles <= 32 and d.detour_id is None  # out of the way: guidance as before
         assert abs(d.torque_left_nm - g.torque_left_nm) < 0.5
         # one in the way, no room to pass it: blocked, zero torque, and why
-        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="p1", x_m=6.0, y_m=2.5, radius_m=0.3, ttl_s=1.0))
+        harness.publish(harness.keys.obstacles, DynamicObstacle(obstacle_id="p1", x_m=4.6, y_m=2.5, radius_m=0.3, ttl_s=1.0))
         b = settle(diags, lambda m: m.mode == "blocked", timeout=3)
         assert b.reason.startswith("no safe detour around p1") and (b.torque_left_nm, b.torque_right_nm) == (0.0, 0.0)
         c = settle(cmds, lambda m: m.mode == "blocked")

@@ -199,14 +199,18 @@ def test_no_safe_detour_is_mode_blocked_zero_torque_and_a_reason_but_never_in_a_
     g = Guidance(settings(), fmap=fmap)
     g.set_mission(corridor_mission_on(fmap), 0.0)
     g.set_obstacle(ob, 0.0)
-    out = g.step(inputs(0.0, x=5.0, theta=-0.4, p_straight=0.1), 0.0)  # a heading the law would correct
+    # 2.6 s from it at 0.6 m/s (beyond detour_block_s): guidance goes on along the route and says why
+    out = g.step(inputs(0.0, x=5.0, theta=-0.4, p_straight=0.1), 0.0)  # a heading the law corrects
+    assert out.mode == "guiding" and out.torque_left > 1.0
+    assert out.diag["reason"].startswith("no safe detour around p1") and out.diag["reason"].endswith("s away: guiding on")
+    out = g.step(inputs(0.1, x=6.0, theta=-0.4, p_straight=0.1), 0.1)  # under a second from it: steering stops
     assert out.mode == "blocked" and (out.torque_left, out.torque_right) == (0.0, 0.0)
     assert out.diag["reason"].startswith("no safe detour around p1") and "walls" in out.diag["reason"]
     ring = [[0.0, 0.0], [21.0, 0.0], [21.0, 5.0], [0.0, 5.0], [0.0, 0.0]]
     g = Guidance(settings(), fmap=fmap)
     g.set_mission(corridor_mission_on(fmap, danger=[ring]), 0.0)
     g.set_obstacle(ob, 0.0)
-    out = g.step(inputs(0.0, x=5.0, theta=-0.4, p_straight=0.1), 0.0)
+    out = g.step(inputs(0.0, x=6.0, theta=-0.4, p_straight=0.1), 0.0)
     assert out.mode == "guiding" and out.torque_left > 1.0  # inside a danger zone guidance goes on (on the route)
 
 
@@ -215,7 +219,7 @@ def test_a_mission_on_another_map_gets_no_wall_checked_detour() -> None:
     g = Guidance(settings(), fmap=fmap)
     g.set_mission(corridor_mission(), 0.0)  # map hash "test": not the corridor's
     g.set_obstacle(DynamicObstacle(obstacle_id="p1", x_m=9.0, y_m=2.5, radius_m=0.3), 0.0)
-    out = g.step(inputs(0.0, x=5.0), 0.0)
+    out = g.step(inputs(0.0, x=6.5), 0.0)
     assert out.mode == "blocked" and "no map" in out.diag["reason"]
 
 
