@@ -17,7 +17,6 @@ from services.demo.plan import DEFAULT_CONTROLLERS, DEFAULT_PROFILES, SCENARIO_C
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    SCENARIOS = ("crossing", "crowd")  # shared.sim.scenario.SCENARIOS (not imported here: `humanav --help` stays fast)
     p = sub.add_parser(
         "demo",
         help="run every person profile × controller through the whole stack in simulation; metrics + plots",
@@ -31,8 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controllers", default=None,
                    help=f"comma-separated: behavioural, baseline (default: {','.join(DEFAULT_CONTROLLERS)}; "
                    f"with --scenario: {','.join(SCENARIO_CONTROLLERS)})")
-    p.add_argument("--scenario", default=None, choices=SCENARIOS,
-                   help="other people in the world: crossing (one crosses the walker's path as it gets there), crowd "
+    p.add_argument("--scenario", default=None,
+                   help="other people in the world (shared.sim.scenario.SCENARIOS): crossing (one crosses the walker's path as it gets there), crowd "
                    "(that one, a real THÖR3 person crossing, a real ETH/UCY person coming the other way); profiles "
                    f"default to {','.join(SCENARIO_PROFILES)}; with --people N each person meets them at other times "
                    "and places")

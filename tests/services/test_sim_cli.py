@@ -64,6 +64,5 @@ def test_in_process_crossing_demo_measures_the_walker_among_people_and_plots_the
 
 
 def test_an_unknown_scenario_is_a_user_error(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        main(["demo", "--in-process", "--out", str(tmp_path), "--scenario", "stampede"])
-    assert "invalid choice: 'stampede'" in capsys.readouterr().err
+    assert main(["demo", "--in-process", "--out", str(tmp_path), "--scenario", "stampede"]) == 2
+    assert "unknown scenario 'stampede'; known: crossing, crowd" in capsys.readouterr().err
