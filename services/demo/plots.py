@@ -169,9 +169,11 @@ def plot_crowd(out: Path, records: dict[str, Any], maps: dict[str, Any], *, body
                     ax.text(rows[q, 2] + 0.1, rows[q, 3], f"{tm:.0f}", color="tab:blue", fontsize=6)
                     ax.text(tr[w, 1] + 0.1, tr[w, 2] - 0.25, f"{tm:.0f}", color="tab:red", fontsize=6)
                 gax.plot(rows[:, 0], gap, lw=1.0, label=f"gap to {pid} [m]")
-            if len(tr) > 1:
-                v = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2])) / np.maximum(np.diff(tr[:, 0]), 1e-6)
-                gax.plot(tr[1:, 0], v, color="tab:red", lw=0.8, label="walker speed [m/s]")
+            if len(tr) > 1:  # over ±0.1 s (the real stack's ground truth arrives in bursts)
+                tt = np.arange(tr[0, 0] + 0.1, tr[-1, 0] - 0.1, 0.05)
+                xa, ya = np.interp(tt - 0.1, tr[:, 0], tr[:, 1]), np.interp(tt - 0.1, tr[:, 0], tr[:, 2])
+                xb, yb = np.interp(tt + 0.1, tr[:, 0], tr[:, 1]), np.interp(tt + 0.1, tr[:, 0], tr[:, 2])
+                gax.plot(tt, np.hypot(xb - xa, yb - ya) / 0.2, color="tab:red", lw=0.8, label="walker speed [m/s]")
             ob = r.obstacles
             if len(ob):
                 gax.fill_between(ob[:, 0], 0, 3, where=ob[:, 2] > 0.5, color="grey", alpha=0.25, label="detour")
