@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from services.cli import CLIError
-from services.demo.plan import DEFAULT_CONTROLLERS, DEFAULT_PROFILES
+from services.demo.plan import DEFAULT_CONTROLLERS, DEFAULT_PROFILES, SCENARIO_CONTROLLERS, SCENARIO_PROFILES
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,8 +27,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--profiles", default=None,
                    help=f"comma-separated person profiles (default: {','.join(DEFAULT_PROFILES)}, plus the map's extra "
                    "demo profiles, e.g. reckless on povo2Atrium)")
-    p.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
-                   help="comma-separated: behavioural, baseline, fixed-lambda (default behavioural,baseline)")
+    p.add_argument("--controllers", default=None,
+                   help=f"comma-separated: behavioural, baseline, fixed-lambda (default: {','.join(DEFAULT_CONTROLLERS)}; "
+                   f"with --scenario: {','.join(SCENARIO_CONTROLLERS)})")
+    p.add_argument("--scenario", default=None,
+                   help="other people in the world (shared.sim.scenario.SCENARIOS): crossing (one crosses the walker's path as it gets there), crowd "
+                   "(that one, a real THÖR3 person crossing, a real ETH/UCY person coming the other way); profiles "
+                   f"default to {','.join(SCENARIO_PROFILES)}; with --people N each person meets them at other times "
+                   "and places")
     p.add_argument("--out", default="demo-out", help="output directory (default: demo-out/)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per run before giving up (default sim.mission_timeout_s)")
     p.add_argument("--parallel", type=int, default=2, help="runs executed at the same time (robots on one router; default 2)")
@@ -75,13 +81,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     settings = get_settings()
     try:
         if args.tracks:
-            if len(_names(args.map)) != 1 or args.profiles or args.people != 1:
-                raise DemoError("--tracks takes one --map (the one they were recorded in) and no --profiles / --people")
-            specs = plan_track_specs(_names(args.map)[0], args.tracks, settings, controllers=_names(args.controllers))
+            if len(_names(args.map)) != 1 or args.profiles or args.people != 1 or args.scenario:
+                raise DemoError("--tracks takes one --map (the one they were recorded in) and no --profiles / --people / --scenario")
+            specs = plan_track_specs(_names(args.map)[0], args.tracks, settings,
+                                     controllers=_names(args.controllers) if args.controllers else DEFAULT_CONTROLLERS)
         else:
             specs = plan_specs(_names(args.map), settings, profiles=_names(args.profiles) if args.profiles else None,
-                               controllers=_names(args.controllers), seed=args.seed, people=args.people,
-                               start=_point(args.start), goal=_point(args.goal), wrong_goal=_point(args.wrong_goal))  # fmt: skip
+                               controllers=_names(args.controllers) if args.controllers else None, seed=args.seed,
+                               people=args.people, start=_point(args.start), goal=_point(args.goal),
+                               wrong_goal=_point(args.wrong_goal), scenario=args.scenario)  # fmt: skip
         result = run_demo(specs, settings, Path(args.out), in_process=args.in_process, parallel=args.parallel,
                           no_api=args.no_api, verbose=args.verbose, timeout=args.timeout, plots=not args.no_plots)  # fmt: skip
     except DemoError as exc:
@@ -98,3 +106,31 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     return 0 if good and len(good) == len(runs) else 1
+
+
+def register_bench(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("detour", help="the perception → detour → command path's cost to the control loop (crossing runs, "
+                                      "in process; p99 with people − p99 without)")  # fmt: skip
+    p.add_argument("--map", default="cross", help="cross or povo2Atrium (default cross)")
+    p.add_argument("--people", type=int, default=5, help="crossing runs, each person k meeting the crossing at its own time")
+    p.add_argument("--seconds", type=float, default=25.0, help="longest run (s of simulated time)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=bench_detour)
+
+
+def bench_detour(args: argparse.Namespace) -> int:
+    from shared.settings import get_settings
+    from shared.sim.obstacle_bench import detour_bench
+    from shared.sim.scenario import CROSSING
+
+    if args.map not in CROSSING:
+        raise CLIError(f"--map must be one of {', '.join(CROSSING)}")
+    if args.people < 1 or args.seconds <= 0:
+        raise CLIError("--people must be ≥ 1 and --seconds > 0")
+    res = detour_bench(get_settings(), map_name=args.map, people=args.people, seconds=args.seconds, seed=args.seed)
+    if not args.json:
+        print(f"control step p99 {res['control_step']['p99_ms']} ms with people, {res['control_step_baseline']['p99_ms']} "
+              f"ms without: +{res['added_p99_ms']} ms", flush=True)  # fmt: skip
+    print(json.dumps(res))
+    return 0

@@ -9,6 +9,9 @@ from typing import Any
 DEFAULT_PROFILES = ("diligent", "alternative", "rough", "deviating", "forcing")
 DEFAULT_CONTROLLERS = ("behavioural", "baseline")
 CONTROLLERS = ("behavioural", "baseline", "fixed-lambda")  # shared.guidance.guidance.LAWS
+#: ``--scenario crossing|crowd``: the people who follow the route, the paper's law
+SCENARIO_PROFILES = ("diligent", "rough")
+SCENARIO_CONTROLLERS = ("behavioural",)
 MAX_PEOPLE = 50
 MAX_TRACK_POINTS = 2000
 
@@ -46,20 +49,24 @@ def controller_overrides(controller: str) -> dict[str, str]:
 
 
 def plan_specs(maps: Sequence[str], settings: Any, *, profiles: Sequence[str] | None = None,
-               controllers: Sequence[str] = DEFAULT_CONTROLLERS, seed: int = 0, people: int = 1, start: Any = None,
-               goal: Any = None, wrong_goal: Any = None) -> list[RunSpec]:  # fmt: skip
+               controllers: Sequence[str] | None = None, seed: int = 0, people: int = 1, start: Any = None,
+               goal: Any = None, wrong_goal: Any = None, scenario: str | None = None) -> list[RunSpec]:  # fmt: skip
     """The runs of a demo, in order: per map, per person k (seed + k), per profile, per controller.
 
     ``profiles`` None = the five defaults plus the map's extra demo profiles
     (:data:`shared.sim.scenario.DEMO_EXTRA_PROFILES`); given = exactly those. ``start`` ([x, y, θ]),
     ``goal`` and ``wrong_goal`` ([x, y] or a place name) override the map's demo scenario
-    (:data:`shared.sim.scenario.DEMO_SCENARIOS`). Raises :class:`DemoError`."""
-    from shared.sim.people import load_profiles
-    from shared.sim.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS
+    (:data:`shared.sim.scenario.DEMO_SCENARIOS`). ``scenario`` (``crossing``, ``crowd``) puts other people in
+    the world (:func:`shared.sim.scenario.scenario_pedestrians`); its defaults are :data:`SCENARIO_PROFILES`
+    × :data:`SCENARIO_CONTROLLERS`. Raises :class:`DemoError`."""
+    from shared.sim.profiles import load_profiles
+    from shared.sim.scenario import DEMO_EXTRA_PROFILES, DEMO_SCENARIOS, ScenarioError, scenario_pedestrians
 
     chosen = list(profiles) if profiles is not None else None
+    if scenario is not None and chosen is None:
+        chosen = list(SCENARIO_PROFILES)
     profs = chosen or list(DEFAULT_PROFILES)
-    ctrls = list(controllers)
+    ctrls = list(controllers) if controllers is not None else list(SCENARIO_CONTROLLERS if scenario else DEFAULT_CONTROLLERS)
     known = load_profiles(settings)
     for p in profs:
         if p not in known:
@@ -81,9 +88,17 @@ def plan_specs(maps: Sequence[str], settings: Any, *, profiles: Sequence[str] | 
             if p not in known:
                 raise DemoError(f"map {map_name!r}: demo profile {p!r} is not defined; known: {', '.join(sorted(known))}")
         for k in range(people):
+            peds: list[dict[str, Any]] = []
+            if scenario is not None:
+                try:
+                    peds = scenario_pedestrians(scenario, map_name, k, seed)
+                except ScenarioError as exc:
+                    raise DemoError(str(exc)) from None
             for prof in profs + extra:
                 for ctrl in ctrls:
                     sc = {"map": map_name, "profile": prof, "seed": seed + k, "start_delay_s": 0.5, **base}
+                    if peds:
+                        sc["pedestrians"] = peds
                     specs.append(RunSpec(map_name, prof, ctrl, sc, index=len(specs), person=k))
     return specs
 
@@ -97,14 +112,15 @@ def _check_controllers(ctrls: Sequence[str]) -> None:
 def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
                      controllers: Sequence[str] = DEFAULT_CONTROLLERS) -> list[RunSpec]:  # fmt: skip
     """Closed loop with recorded people: per track file (``t,x,y``) and controller a run of the ``track`` profile —
-    the person walks the recorded path as their own intention (:func:`shared.sim.people.recorded_path`: smoothed, and
+    the person walks the recorded path as their own intention (:func:`shared.sim.intent.recorded_path`: smoothed, and
     moved off the walls by the walker's body where the person came closer) from its first point, heading along it,
     to its last point, which is also the mission's goal; person k = the k-th file. Raises :class:`DemoError`."""
     import numpy as np
 
     from shared.behaviour.tracks import TrackError, read_track_csv
     from shared.maps.loading import load_map
-    from shared.sim.people import ProfileError, get_profile, recorded_path
+    from shared.sim.intent import recorded_path
+    from shared.sim.profiles import ProfileError, get_profile
 
     ctrls = list(controllers)
     _check_controllers(ctrls)
@@ -119,7 +135,7 @@ def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
     for k, f in enumerate(files):
         try:
             _t, x, y = read_track_csv(f)
-            path = recorded_path(np.column_stack([x, y]), free=free)  # what the track person walks (shared.sim.people)
+            path = recorded_path(np.column_stack([x, y]), free=free)  # what the track person walks (shared.sim.intent)
         except (TrackError, ProfileError) as exc:
             raise DemoError(str(exc)) from None
         pts = np.column_stack([path.x, path.y])

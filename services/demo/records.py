@@ -25,12 +25,17 @@ def file_stem(name: str) -> str:
 
 
 def save_records(out: Path, records: dict[str, Any]) -> None:
-    """``out/runs/<label>.npz`` per run: torque, truth, loc_err, diag and route arrays."""
+    """``out/runs/<map>_<profile>_<controller>[_p<k>].npz`` per run: torque, truth, loc_err, diag and route arrays
+    (among other people also peds, ped_ids, ped_roles and obstacles)."""
+    import numpy as np
+
     from shared.common.files import save_npz_atomic
 
     d = out / "runs"
     d.mkdir(exist_ok=True)
     for rec in records.values():
+        crowd = {"peds": rec.peds, "ped_ids": np.array(rec.ped_ids), "ped_roles": np.array(rec.ped_roles),
+                 "obstacles": rec.obstacles} if rec.ped_ids else {}  # fmt: skip
         name = "_".join([file_stem(rec.map), rec.profile, rec.controller] + ([f"p{rec.person}"] if rec.person else []))
         save_npz_atomic(d / (name + ".npz"), torque=rec.torque, truth=rec.truth, loc_err=rec.loc_err, diag=rec.diag,
-                        route=rec.route)  # fmt: skip
+                        route=rec.route, **crowd)  # fmt: skip

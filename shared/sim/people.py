@@ -1,4 +1,5 @@
-"""Simulated people pushing the walker: profiles (data) and the person model.
+"""Simulated people pushing the walker: the person model (profiles: :mod:`shared.sim.profiles`; intended paths:
+:mod:`shared.sim.intent`).
 
 A person walks towards their *own* goal along their *own* intended path and steers the
 walker by the effort they put on the front wheels through the handles; they also set the
@@ -26,6 +27,18 @@ forward speed. Per control step (:meth:`Person.act`):
 5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
    ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
    follows the straight distance to the path's end, so a walker beside it still gets there).
+6. **Other people** (:meth:`Person.react_to_pedestrians`, when the world has any) — people see
+   the others walk and make room as people do, for each one ahead within ``look_m``. Someone
+   walking across the walker's way is let pass: the person brakes to stop before the stretch of
+   their own path ahead within ``comfort_m`` of the other's line while the other is in it (unless
+   they are through it before the other comes, or already in it: nobody stops in somebody's way). For the
+   others, when the predicted closest approach (both at constant velocity, within ``horizon_s``)
+   leaves less than ``comfort_m`` between the walker's footprint and them, the person slows (to a
+   stop when the approach is less than ``stop_s`` away, full speed again when it is
+   ``stop_s + tau_s`` away or more; at half speed at least for someone coming the other way). Anyone
+   already that close in front slows them in proportion to the gap left; and they step aside,
+   away from the side where the other will pass (up to ``max_aside_rad`` of steering) — before
+   the walls are considered (4.), so nobody steps aside into a wall (:class:`Reaction`).
 
 Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_file``, then
 ``settings.sim.profiles`` (name → parameters, merged over a same-named profile). The five
@@ -38,240 +51,34 @@ beyond a danger zone: the Povo 2 atrium's north passage up the stairs).
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields, replace
-from importlib import resources
-from pathlib import Path
-from typing import Any, Literal
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from shared.common.angles import wrap
 from shared.guidance.kinematics import ackermann_angles
+from shared.sim.intent import IntentPath
+from shared.sim.profiles import Profile
 from shared.sim.walker_model import WalkerState
-
-Intent = Literal["route", "alternative", "wrong_exit", "track"]
-INTENTS = ("route", "alternative", "wrong_exit", "track")
-
-
-class ProfileError(ValueError):
-    """A person profile is unknown or has invalid parameters."""
-
-
-@dataclass(frozen=True)
-class Profile:
-    name: str
-    description: str = ""
-    intent: Intent = "route"
-    speed_mps: float = 0.6
-    accel_mps2: float = 0.5
-    lookahead_m: float = 1.2
-    kp_nm_per_rad: float = 8.0
-    kd_nms_per_rad: float = 1.0
-    max_effort_nm: float = 5.0
-    yielding: float = 0.8
-    forcing: float = 0.0
-    feel_nm: float = 2.0
-    convince_s: float = 1.5
-    heading_noise_rad: float = 0.0
-    noise_tau_s: float = 1.0
-    drift_rad: float = 0.0
-    alt_seed: int = 11
-    alt_clearance_m: float = 0.6
-    wrong_goal: str | None = None  # a place name: this person's wrong exit (over the scenario's)
-    rejoin_m: float = 1.0  # intent "track": pushed farther than this off their own path, they plan their way back to it
-    stop_m: float = 0.8
-    wall_margin_m: float = 0.12
-    wall_look_m: float = 1.0
-
-    def __post_init__(self) -> None:
-        if self.intent not in INTENTS:
-            raise ProfileError(f"profile {self.name!r}: intent {self.intent!r} is not one of {', '.join(INTENTS)}")
-        if not 0.0 <= self.yielding <= 1.0:
-            raise ProfileError(f"profile {self.name!r}: yielding must be in [0, 1], got {self.yielding}")
-        for f in ("speed_mps", "lookahead_m", "max_effort_nm", "feel_nm", "convince_s", "noise_tau_s", "accel_mps2"):
-            if not getattr(self, f) > 0:
-                raise ProfileError(f"profile {self.name!r}: {f} must be > 0, got {getattr(self, f)}")
-        if self.forcing < 0 or self.kp_nm_per_rad < 0 or self.kd_nms_per_rad < 0 or self.heading_noise_rad < 0:
-            raise ProfileError(f"profile {self.name!r}: forcing, gains and noise must be >= 0")
-
-    @classmethod
-    def from_dict(cls, name: str, d: Mapping[str, Any]) -> Profile:
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ProfileError(f"profile {name!r}: unknown parameter(s) {', '.join(bad)}; known: {', '.join(sorted(known - {'name'}))}")
-        try:
-            return cls(name=name, **{k: v for k, v in d.items() if k != "name"})
-        except TypeError as exc:
-            raise ProfileError(f"profile {name!r}: {exc}") from None
-
-    def as_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-def bundled_profiles_path() -> Path:
-    return Path(str(resources.files("shared") / "data" / "people.json"))
-
-
-def _read_profiles_file(path: str | Path) -> dict[str, dict[str, Any]]:
-    from shared.settings import read_config_file
-
-    data = read_config_file(path)
-    prof = data.get("profiles", data)
-    if not isinstance(prof, dict) or not all(isinstance(v, dict) for v in prof.values()):
-        raise ProfileError(f"{path}: expected a mapping 'profiles' of name -> parameters")
-    return prof
-
-
-def load_profiles(settings: Any = None) -> dict[str, Profile]:
-    """All profiles: the bundled file, then ``sim.profiles_file``, then ``sim.profiles``."""
-    if settings is None:
-        from shared.settings import get_settings
-
-        settings = get_settings()
-    raw: dict[str, dict[str, Any]] = {}
-    with open(bundled_profiles_path(), encoding="utf-8") as fh:
-        raw.update(json.load(fh)["profiles"])
-    layers = []
-    if settings.sim.profiles_file:
-        layers.append(_read_profiles_file(settings.sim.profiles_file))
-    layers.append(settings.sim.profiles)
-    for layer in layers:
-        for name, params in layer.items():
-            raw[name] = {**raw.get(name, {}), **params}
-    return {n: Profile.from_dict(n, p) for n, p in raw.items()}
-
-
-def get_profile(name: str, settings: Any = None) -> Profile:
-    profs = load_profiles(settings)
-    if name not in profs:
-        raise ProfileError(f"unknown person profile {name!r}; known: {', '.join(sorted(profs))} (add one in settings.sim.profiles)")
-    return profs[name]
-
-
-# ---------------------------------------------------------------------- intended paths
-@dataclass
-class IntentPath:
-    x: np.ndarray
-    y: np.ndarray
-    s: np.ndarray
-
-    @classmethod
-    def of(cls, path: Any) -> IntentPath:
-        x = np.asarray(path.x, float)
-        y = np.asarray(path.y, float)
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
-        return cls(x, y, s)
-
-    @property
-    def length(self) -> float:
-        return float(self.s[-1])
-
-
-def _xy(fmap: Any, p: Any) -> tuple[float, float]:
-    if isinstance(p, str):
-        pl = fmap.place(p)
-        return float(pl.x), float(pl.y)
-    return float(p[0]), float(p[1])
-
-
-def choose_wrong_goal(fmap: Any, start: Any, goal: Any, min_dist_m: float = 3.0) -> tuple[float, float]:
-    """A wrong exit: the named place farthest from the goal among those ≥ min_dist_m from start and goal."""
-    sx, sy = _xy(fmap, start)
-    gx, gy = _xy(fmap, goal)
-    cands = [(math.hypot(p.x - gx, p.y - gy), p) for p in fmap.places
-             if math.hypot(p.x - sx, p.y - sy) >= min_dist_m and math.hypot(p.x - gx, p.y - gy) >= min_dist_m]  # fmt: skip
-    if not cands:
-        raise ProfileError(f"map {fmap.name!r} has no place that can be a wrong exit; give scenario.wrong_goal")
-    p = max(cands, key=lambda c: c[0])[1]
-    return float(p.x), float(p.y)
-
-
-def _into(free: Any, pts: np.ndarray) -> np.ndarray:
-    """Each point outside the region ``free`` moved to its nearest point in it."""
-    import shapely
-
-    out = pts.copy()
-    inside = shapely.contains_xy(free, pts[:, 0], pts[:, 1])
-    for i in np.flatnonzero(~inside):
-        q = shapely.ops.nearest_points(free, shapely.Point(*pts[i]))[0]
-        out[i] = (q.x, q.y)
-    return out
-
-
-def recorded_path(points: Any, ds: float = 0.1, min_step: float = 0.05, smooth_m: float = 0.6, free: Any = None) -> Any:
-    """A recorded walk (N×2 positions, e.g. a 2.5 Hz track) as the person's own path: points closer than
-    ``min_step`` dropped, resampled every ``ds`` by arc length, smoothed by a moving average over ``smooth_m``
-    (the recording's jitter, not the person's way), heading and curvature from the smoothed curve. With ``free``
-    (a shapely region: the free space shrunk by the walker's body) the path is moved into it before and after the
-    smoothing: the person walked there without a walker; pushing one, they keep its body off the walls."""
-    import shapely.ops  # noqa: F401 - nearest_points
-
-    from shared.planning.sampling import SampledPath
-
-    pts = np.asarray(points, float).reshape(-1, 2)
-    keep = [0]
-    for i in range(1, len(pts)):
-        if math.hypot(*(pts[i] - pts[keep[-1]])) >= min_step:
-            keep.append(i)
-    pts = pts[keep]
-    if len(pts) < 2:
-        raise ProfileError("a recorded path needs at least 2 points more than 5 cm apart")
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
-    ss = np.arange(0.0, s[-1] + 1e-9, ds)
-    x, y = np.interp(ss, s, pts[:, 0]), np.interp(ss, s, pts[:, 1])
-    if free is not None and not free.is_empty:
-        q = _into(free, np.column_stack([x, y]))
-        x, y = q[:, 0], q[:, 1]
-    k = max(1, int(round(smooth_m / ds / 2)))
-    if len(ss) > 2 * k + 1:
-        ker = np.ones(2 * k + 1) / (2 * k + 1)
-        xs = np.convolve(np.pad(x, k, mode="edge"), ker, mode="valid")
-        ys = np.convolve(np.pad(y, k, mode="edge"), ker, mode="valid")
-        xs[0], ys[0], xs[-1], ys[-1] = x[0], y[0], x[-1], y[-1]  # the same start and end
-        x, y = xs, ys
-        if free is not None and not free.is_empty:
-            q = _into(free, np.column_stack([x, y]))
-            x, y = q[:, 0], q[:, 1]
-    th = np.unwrap(np.arctan2(np.gradient(y), np.gradient(x)))
-    seg = np.maximum(np.hypot(np.gradient(x), np.gradient(y)), 1e-9)
-    kap = np.gradient(th) / seg
-    return SampledPath(s=ss, x=x, y=y, theta=th, kappa=kap)
-
-
-def intended_path(profile: Profile, fmap: Any, start: Any, goal: Any, *, wrong_goal: Any = None,
-                  theta0: float | None = None, person: int = 0, track: Any = None,
-                  body_clearance_m: float = 0.0) -> tuple[Any, tuple[float, float]]:
-    """The person's own path and the goal they walk to (the wrong one for ``wrong_exit``; for ``track`` the
-    recorded walk ``track`` (N×2) and its last point). ``person`` (the scenario seed) picks one person of the
-    profile: an ``alternative`` person walks on their own roadmap, seed ``alt_seed + person``; a ``track`` person
-    walks their recorded path moved ``body_clearance_m`` off the walls where it came closer (they walked it without a
-    walker: the body of one, centred ahead of its rear axle, needs its radius plus that offset plus a margin)."""
-    from shared.planning.paths import get_prm, plan_path
-
-    if profile.intent == "track":
-        if track is None or len(track) < 2:
-            raise ProfileError(f"profile {profile.name!r} walks a recorded track: the scenario gives none (scenario.track)")
-        free = fmap.inflated_free_space(body_clearance_m) if body_clearance_m > 0 else None
-        path = recorded_path(track, free=free)
-        return path, (float(path.x[-1]), float(path.y[-1]))
-    s = _xy(fmap, start)
-    g = _xy(fmap, goal)
-    if profile.intent == "route":  # exactly the planned route (route_reference plans without a start heading)
-        return plan_path(fmap, s, g), g
-    if profile.intent == "alternative":
-        prm = get_prm(fmap, seed=profile.alt_seed + int(person), clearance=profile.alt_clearance_m)
-        return plan_path(prm, s, g, theta0=theta0), g
-    if profile.wrong_goal is not None:
-        wrong_goal = profile.wrong_goal
-    wg = _xy(fmap, wrong_goal) if wrong_goal is not None else choose_wrong_goal(fmap, s, g)
-    return plan_path(fmap, s, wg, theta0=theta0), wg
 
 
 # ---------------------------------------------------------------------- the person model
+@dataclass(frozen=True)
+class Reaction:
+    """How a person makes room for other people (step 6 of the module docstring)."""
+
+    look_m: float = 5.0
+    horizon_s: float = 4.0
+    comfort_m: float = 0.6
+    stop_s: float = 0.8
+    tau_s: float = 2.0
+    max_aside_rad: float = 0.35
+    body_radius_m: float = 0.33
+
+
 @dataclass
 class PersonAct:
     v: float
@@ -319,6 +126,9 @@ class Person:
         self.conviction = 0.0
         self.convinced = False
         self.arrived = False
+        self.pedestrians: Callable[[], Any] | None = None  # the world's other people now (PedState-like), if any
+        self.reaction = Reaction()
+        self.yielding_to: str | None = None  # the id of the person being made room for, if any
 
     @property
     def remaining_m(self) -> float:
@@ -413,6 +223,7 @@ class Person:
             self.noise += -a * self.noise + pr.heading_noise_rad * math.sqrt(2 * a) * float(self.rng.normal())
         alpha_c = math.atan(self.L * kappa) + self.noise + pr.drift_rad
         alpha_c = max(-self.alpha_limit, min(self.alpha_limit, alpha_c))
+        alpha_c, slow = self.react_to_pedestrians(st, alpha_c)
         if self.clearance is not None:
             alpha_c = self._avoid_walls(st, alpha_c)
         k_c = math.tan(alpha_c) / self.L
@@ -439,7 +250,7 @@ class Person:
         # ---- speed
         rem = self.remaining_m
         end_d = math.hypot(p.x[-1] - st.x, p.y[-1] - st.y)
-        v_des = pr.speed_mps / (1.0 + 0.5 * abs(k_c))
+        v_des = slow * pr.speed_mps / (1.0 + 0.5 * abs(k_c))
         if rem < pr.stop_m or (j == len(p.s) - 1 and end_d < pr.stop_m):
             # the straight-line distance: a walker that ended up beside the end of its path still walks there
             v_des *= max(0.0, min(end_d, pr.stop_m) - 0.15) / pr.stop_m
@@ -452,5 +263,79 @@ class Person:
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
 
 
-def with_yielding(profile: Profile, yielding: float | None) -> Profile:
-    return profile if yielding is None else replace(profile, yielding=yielding)
+    def react_to_pedestrians(self, st: WalkerState, alpha_c: float) -> tuple[float, float]:
+        """Step 6: (the steering angle stepped aside, the speed factor in [0, 1]) for the people around."""
+        self.yielding_to = None
+        if self.pedestrians is None:
+            return alpha_c, 1.0
+        people = self.pedestrians()
+        if not people:
+            return alpha_c, 1.0
+        r = self.reaction
+        c, s = math.cos(st.theta), math.sin(st.theta)
+        bx, by = st.x + self.body_offset * c, st.y + self.body_offset * s
+        v = max(self.v, 0.3)
+        factor, aside, worst = 1.0, 0.0, math.inf
+        for q in people:
+            rx, ry = q.x - bx, q.y - by
+            if math.hypot(rx, ry) > r.look_m or rx * c + ry * s < -0.3:  # far, or behind the walker
+                continue
+            wx, wy = q.vx - v * c, q.vy - v * s  # their velocity relative to the walker
+            w2 = wx * wx + wy * wy
+            tca = 0.0 if w2 < 1e-9 else max(0.0, min(r.horizon_s, -(rx * wx + ry * wy) / w2))
+            mx, my = rx + wx * tca, ry + wy * tca
+            miss = math.hypot(mx, my) - q.radius - r.body_radius_m
+            gap = math.hypot(rx, ry) - q.radius - r.body_radius_m
+            f = self._yield_to_crossing(q, rx, ry, c, s)
+            if f is None:  # not crossing the walker's way: the closest approach decides
+                if miss >= r.comfort_m and gap >= r.comfort_m:
+                    continue
+                f = min(1.0, max(0.0, (tca - r.stop_s) / r.tau_s)) if miss < r.comfort_m else 1.0
+                if (q.vx * c + q.vy * s) < -0.5 * math.hypot(q.vx, q.vy):  # coming the other way: make room, keep going
+                    f = max(f, 0.5)
+            if gap < r.comfort_m and rx * c + ry * s > 0:  # already this close, in front: in proportion to the gap
+                f = min(f, max(0.0, gap / r.comfort_m))
+            if miss < r.comfort_m:
+                urgency = min(1.0, max(0.0, 1.0 - miss / r.comfort_m))
+                lat = -s * mx + c * my  # where they pass: left (> 0) or right of the walker
+                aside += -math.copysign(r.max_aside_rad * urgency, lat if abs(lat) > 1e-6 else 1.0)
+            if f < factor or miss < worst:
+                self.yielding_to = q.id
+            factor, worst = min(factor, f), min(worst, miss)
+        aside = max(-r.max_aside_rad, min(r.max_aside_rad, aside))
+        return max(-self.alpha_limit, min(self.alpha_limit, alpha_c + aside)), factor
+
+    def _yield_to_crossing(self, q: Any, rx: float, ry: float, c: float, s: float) -> float | None:
+        """Someone walking across the walker's way (more than 30° to its heading): the speed factor that lets them
+        pass. The person knows their own way ahead (the next ``look_m`` of their path, the footprint
+        ``body_offset`` ahead of the rear axle): they stop (braking at ``accel_mps2``) before the stretch of it
+        within ``comfort_m`` of the other's line while the other is in it — full speed when they are out of that
+        stretch before the other comes, when the other has passed, or when they are already in it (nobody stops
+        in somebody's way). None: not crossing, or their line does not come near the way."""
+        r = self.reaction
+        sq = math.hypot(q.vx, q.vy)
+        if sq < 0.2 or abs(c * q.vy - s * q.vx) / sq < 0.5:
+            return None
+        p = self.path
+        ux, uy = q.vx / sq, q.vy / sq
+        a = np.arange(0.0, r.look_m, 0.1)
+        sk = np.clip(p.s[self.i] + a + self.body_offset, 0.0, p.length)
+        px, py = np.interp(sk, p.s, p.x), np.interp(sk, p.s, p.y)
+        # the way ahead from where the footprint is now (the path moved by the walker's offset from it), relative
+        # to the other's position now, which is (rx, ry) from the footprint
+        ox, oy = px - px[0] - rx, py - py[0] - ry
+        lam = ox * ux + oy * uy  # along their line
+        delta = np.abs(ox * uy - oy * ux)  # from their line
+        clear = q.radius + r.body_radius_m + r.comfort_m
+        zone = np.flatnonzero(delta < clear)
+        if len(zone) == 0:
+            return None
+        t_in = (float(lam[zone].min()) - clear) / sq
+        t_out = (float(lam[zone].max()) + clear) / sq
+        d_in, d_out = float(a[zone[0]]), float(a[zone[-1]])
+        if t_out <= 0.0 or delta[0] < clear - 0.3:  # they have passed, or the walker is well in their way already
+            return 1.0
+        if d_out / max(self.v, 0.05) < t_in - 0.5:  # through it before they come
+            return 1.0
+        # stop 0.2 m short of it (a walker stopped at its edge is not in it)
+        return min(1.0, math.sqrt(2.0 * self.profile.accel_mps2 * max(0.0, d_in - 0.2)) / self.profile.speed_mps)

@@ -12,7 +12,6 @@ import pytest
 from shared.bus.messages import SimEvent
 from shared.bus.session import config_endpoints, is_loopback_endpoint, make_config
 from tests.factories import wait_until
-from tests.factories import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

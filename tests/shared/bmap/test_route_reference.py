@@ -4,7 +4,6 @@ classes and headings along routes, neighbour inheritance, Mission / GeoJSON expo
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -8,7 +8,8 @@ import pytest
 from shared.bus.messages import Mission, Pose, WheelState
 from shared.guidance.guidance import Guidance, GuidanceInputs
 from shared.planning.paths import plan_path
-from shared.sim.people import Person, Profile, ProfileError, get_profile, load_profiles
+from shared.sim.people import Person
+from shared.sim.profiles import Profile, ProfileError, get_profile, load_profiles
 from shared.sim.scenario import DEMO_SCENARIOS, make_world, resolve_point, run_offline
 from shared.settings import load_settings
 from shared.sim.walker_model import WalkerState
@@ -69,7 +70,8 @@ def test_alternative_walks_its_own_path_to_the_same_goal(unguided, route):
 
 def test_each_alternative_person_walks_their_own_roadmap():
     from shared.maps.loading import load_map
-    from shared.sim.people import get_profile, intended_path
+    from shared.sim.intent import intended_path
+    from shared.sim.profiles import get_profile
 
     fmap = load_map("cross")
     prof = get_profile("alternative")
@@ -190,7 +192,7 @@ def _curve(n=60):
 
 def test_a_recorded_path_is_smoothed_and_kept_off_the_walls():
     from shared.maps.loading import load_map
-    from shared.sim.people import recorded_path
+    from shared.sim.intent import recorded_path
 
     fmap = load_map("cross")
     pts = _curve()
@@ -231,7 +233,7 @@ def test_a_track_person_pushed_off_their_path_plans_their_way_back():
 
 def test_track_profile_needs_a_track():
     from shared.maps.loading import load_map
-    from shared.sim.people import intended_path
+    from shared.sim.intent import intended_path
 
     with pytest.raises(ProfileError, match="scenario gives none"):
         intended_path(get_profile("track"), load_map("cross"), (4, 10), (10, 16))
