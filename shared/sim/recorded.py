@@ -11,8 +11,9 @@
 
 Tracks shorter than ``min_length_m`` (path length) are skipped and counted.
 :func:`wrong_goals` picks, for every track, "a destination the person did not walk to": the end of
-another track at least 4 m from its own end and at least 60° off its direction (start → end),
-chosen by a seeded random draw among those (None where no track qualifies).
+another track at least 4 m from its own end and at least 60° off its direction (start → end), and at least 1 m
+from its start (somewhere to be guided to), chosen by a seeded random draw among those (None where no track
+qualifies).
 """
 
 from __future__ import annotations
@@ -91,15 +92,17 @@ def _direction(a: tuple[float, float], b: tuple[float, float]) -> float:
 
 
 def wrong_goals(tracks: Sequence[Any], *, min_distance_m: float = 4.0, min_angle_rad: float = math.radians(60.0),
-                seed: int = 0) -> list[tuple[float, float] | None]:  # fmt: skip
+                min_start_m: float = 1.0, seed: int = 0) -> list[tuple[float, float] | None]:  # fmt: skip
     """Per track (anything with ``start`` and ``end``), the end of another track ≥ ``min_distance_m`` from its
-    own end and ≥ ``min_angle_rad`` off its direction (start → end), drawn at random (seeded); None if none."""
+    own end and ≥ ``min_angle_rad`` off its direction (start → end) — and ≥ ``min_start_m`` from its start, a
+    destination to be guided to — drawn at random (seeded); None if none."""
     rng = np.random.default_rng(seed)
     out: list[tuple[float, float] | None] = []
     for tr in tracks:
         own = _direction(tr.start, tr.end)
         cands = [o.end for o in tracks if o is not tr
                  and math.hypot(o.end[0] - tr.end[0], o.end[1] - tr.end[1]) >= min_distance_m
+                 and math.hypot(o.end[0] - tr.start[0], o.end[1] - tr.start[1]) >= min_start_m
                  and abs(wrap(_direction(tr.start, o.end) - own)) >= min_angle_rad]  # fmt: skip
         out.append(cands[int(rng.integers(len(cands)))] if cands else None)
     return out
