@@ -241,6 +241,44 @@ services:
     - humanav-models:/app/models
     ports:
     - ${HUMANAV_API_PUBLISH:-127.0.0.1}:8000:8000
+  recorder:
+    image: ${HUMANAV_IMAGE:-humanav:latest}
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+    command:
+    - run
+    - recorder
+    environment:
+      HUMANAV_SERVICE: recorder
+      HUMANAV_BUS__MODE: client
+      HUMANAV_BUS__CONNECT: '["tcp/zenoh:7447"]'
+      HUMANAV_BUS__LISTEN: '[]'
+      HUMANAV_BUS__ROBOT_ID: ${HUMANAV_BUS__ROBOT_ID:-walker1}
+      HUMANAV_BUS__USER: recorder
+      HUMANAV_BUS__PASSWORD: ${HUMANAV_PASSWORD_RECORDER:?run `humanav secrets` to create .env}
+      HUMANAV_API__DATA_DIR: /data
+      HUMANAV_LOG_LEVEL: ${HUMANAV_LOG_LEVEL:-INFO}
+    depends_on:
+      zenoh:
+        condition: service_started
+    restart: unless-stopped
+    stop_grace_period: 10s
+    healthcheck:
+      test:
+      - CMD
+      - humanav
+      - health
+      - recorder
+      interval: 10s
+      timeout: 10s
+      retries: 3
+      start_period: 60s
+    volumes:
+    - humanav-data:/data
+    - humanav-models:/app/models
+    profiles:
+    - record
 volumes:
   humanav-data: {}
   humanav-models: {}

@@ -74,3 +74,13 @@ services:
     - ./deploy/certs/out/ca.pem:/run/humanav/certs/ca.pem:ro
     - ./deploy/certs/out/api.key:/run/humanav/certs/client.key:ro
     - ./deploy/certs/out/api.pem:/run/humanav/certs/client.pem:ro
+  recorder:
+    environment:
+      HUMANAV_BUS__CONFIG_FILE: deploy/zenoh/client-mtls.json5
+      HUMANAV_BUS__CONNECT: '["tls/zenoh:7447"]'
+      HUMANAV_BUS__USER: ''
+      HUMANAV_BUS__PASSWORD: ''
+    volumes:
+    - ./deploy/certs/out/ca.pem:/run/humanav/certs/ca.pem:ro
+    - ./deploy/certs/out/recorder.key:/run/humanav/certs/client.key:ro
+    - ./deploy/certs/out/recorder.pem:/run/humanav/certs/client.pem:ro

@@ -48,10 +48,11 @@ PUBLISHES: dict[str, tuple[str, ...]] = {
     "reconstructor": ("window",),
     "classifier": ("confidence",),
     "controller": ("steering", "controller_diag"),
-    "api": ("mission", "mission_cancel"),
+    "api": ("mission", "mission_cancel", "initial_pose"),
 }
 #: service → Keys attribute names of the queryables it may declare (and reply on).
-QUERYABLES: dict[str, tuple[str, ...]] = {"classifier": ("classify",), "localiser": ("pose_history",)}
+QUERYABLES: dict[str, tuple[str, ...]] = {"classifier": ("classify",), "localiser": ("pose_history",),
+                                          "recorder": ("record_snapshot",)}
 #: topics no deployed service publishes (perception / test tools): nobody may put them here.
 UNOWNED: tuple[str, ...] = ("obstacles",)
 #: read-only user: ``humanav ps`` / ``health`` from the host, a router-to-router peer.
@@ -363,6 +364,8 @@ def _service_compose(spec: ServiceSpec) -> dict[str, Any]:
     }
     if spec.ports:
         svc["ports"] = [_port(p) for p in spec.ports]
+    if spec.profile:  # optional: only with `docker compose --profile <profile> up`
+        svc["profiles"] = [spec.profile]
     return svc
 
 
@@ -439,7 +442,7 @@ def render_compose(services: Sequence[ServiceSpec] = SERVICES) -> str:
 _ACL_NOTE = (
     "\nUser/password auth (dictionary file = the compose secret, made by `humanav secrets`) and\n"
     "ACL: only the controller puts steering, only the motor bridge odometry/wheels/motor state,\n"
-    "only the api missions; everyone subscribes; each service puts its own heartbeat/status and\n"
+    "only the api missions and initial poses; everyone subscribes; each service puts its own heartbeat/status and\n"
     "declares its own liveliness token. Listens on loopback; compose adds -l tcp/0.0.0.0:7447\n"
     "(the compose network) and publishes the port on 127.0.0.1 only."
 )

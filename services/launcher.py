@@ -230,10 +230,41 @@ class Stack:
         self.stop_all()
 
 
+def next_steps(settings: Any, names: list[str]) -> str | None:
+    """What a user must do before the walker can be guided, said by ``humanav up`` once everything is alive:
+    on a map without floor markers and no ``localiser.initial_pose`` the localiser waits for a pose."""
+    if "localiser" not in names or settings.localiser.initial_pose is not None:
+        return None
+    try:
+        from shared.maps.loading import load_map
+
+        fmap = load_map(settings.maps.active)
+    except Exception:  # noqa: BLE001 - the localiser says what is wrong with the map itself
+        return None
+    if fmap.markers:
+        return None
+    robot = settings.bus.robot_id
+    ex = fmap.places[0] if fmap.places else None
+    x, y = (round(ex.x, 2), round(ex.y, 2)) if ex is not None else (0.0, 0.0)
+    where = f" (e.g. the place {ex.name!r} at {x:g}, {y:g})" if ex is not None else ""
+    lines = [f"humanav up: map {fmap.name!r} has no floor markers and localiser.initial_pose is not set, so the "
+             f"localiser waits to be told where the walker is{where}. Next:"]  # fmt: skip
+    if "api" in names:
+        url = f"http://{settings.api.host}:{settings.api.port}"
+        lines += [f"  - open {url}/ , press 'Set pose', click where the walker stands and drag towards its heading; or",
+                  f"  - curl -X POST {url}/robots/{robot}/pose -H \"Authorization: Bearer $HUMANAV_API__TOKEN\" "
+                  f"-H 'Content-Type: application/json' -d '{{\"x\": {x:g}, \"y\": {y:g}, \"theta\": 0}}'",
+                  f"  then send a destination (click the map, or POST {url}/robots/{robot}/destination)."]  # fmt: skip
+    lines.append(f"  (any bus client may also put an InitialPose on humanav/{robot}/pose/initial; "
+                 f"or start with HUMANAV_LOCALISER__INITIAL_POSE='[x, y, theta]')")  # fmt: skip
+    return "\n".join(lines)
+
+
 def run_up(names: list[str], *, port: int = 7447, timeout: float = 60.0, duration: float | None = None,
-           stream: IO[str] | None = None) -> int:  # fmt: skip
+           stream: IO[str] | None = None, hint: Any = None) -> int:  # fmt: skip
     """``humanav up``: the router and ``names`` on 127.0.0.1:``port``, their logs streamed to ``stream``
-    (default stdout), until SIGINT/SIGTERM, ``duration`` seconds or a child's exit (then 1, with its log tail)."""
+    (default stdout), until SIGINT/SIGTERM, ``duration`` seconds or a child's exit (then 1, with its log tail).
+    ``hint()``: what to do next, said once everything is alive (None: nothing)."""
     stream = stream or sys.stdout
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -242,10 +273,17 @@ def run_up(names: list[str], *, port: int = 7447, timeout: float = 60.0, duratio
     try:
         stack.start_router()
         stack.wait_alive(["router"], timeout=timeout)
-        for n in names:
-            stack.start_service(n)
-        stack.wait_alive(names, timeout=timeout)
+        from services import registry
+
+        first = [n for n in names if n in registry.BY_NAME and registry.get(n).profile]  # the recorder: see it all
+        for group in (first, [n for n in names if n not in first]):
+            for n in group:
+                stack.start_service(n)
+            stack.wait_alive(group, timeout=timeout)
         print(f"humanav up: router {stack.endpoint}; alive: {', '.join(names) or '(no services yet)'}", flush=True)
+        text = hint() if hint is not None else None
+        if text:
+            print(text, flush=True)
         deadline = time.monotonic() + duration if duration else None
         while not stop.is_set():
             dead = [c.name for c in list(stack.children.values()) if not c.alive()]

@@ -1,23 +1,32 @@
 """localiser: EKF over odometry (paper eq. 1) and floor ArUco marker fixes → pose.
 
-Subscribes ``odometry`` and ``markers``; publishes ``pose`` (x, y, θ, covariance, v, ω)
-once per odometry sample, carrying the odometry sequence number and stamp so the
+Subscribes ``odometry``, ``markers`` and ``pose/initial``; publishes ``pose`` (x, y, θ, covariance,
+v, ω) once per odometry sample, carrying the odometry sequence number and stamp so the
 controller's command can be traced back to the sample it was computed from. Markers come
-from the active map (``maps.active``); the initial pose from ``localiser.initial_pose``
-or, when unset, from the first marker sighting (no pose is published before that).
+from the active map (``maps.active``); the initial pose from ``localiser.initial_pose``,
+the first marker sighting, or an :class:`InitialPose` on ``pose/initial`` (``POST
+/robots/{id}/pose``); no pose is published before one of them.
+
+An initial pose from the bus resets the filter (pose, covariance from its sigmas) and the pose
+history, and starts a new ``Pose.epoch`` (the reconstructor restarts its path on it). It is rejected
+and counted (``rejected.pose/initial``, ``initial_pose.rejected.<why>``), never taken, when it is
+older than ``localiser.initial_pose_max_age_s`` or as far in the future, for another map
+(``map_hash``), or not in the map's free space.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import deque
 
 import zenoh
 
 from services.base import Service
+from shared.common.angles import wrap
 from shared.guidance.localisation import EKFParams, MarkerEKF
-from shared.bus.messages import MarkerObservation, Odometry, Pose, PoseHistory, encode
+from shared.bus.messages import InitialPose, MarkerObservation, Odometry, Pose, PoseHistory, encode
 
 
 class Localiser(Service):
@@ -27,7 +36,8 @@ class Localiser(Service):
         from shared.maps.loading import load_map
 
         s = self.settings
-        fmap = load_map(s.maps.active)
+        fmap = self.fmap = load_map(s.maps.active)
+        self.map_hash = fmap.content_hash()
         markers = {m.id: (m.x, m.y, m.theta) for m in fmap.markers}
         self.ekf = MarkerEKF(
             EKFParams(rear_track_m=s.walker.rear_track_m, odom_sigma_m=s.localiser.odom_sigma_m,
@@ -44,12 +54,49 @@ class Localiser(Service):
         self._seq = 0
         self._v = 0.0
         self._w = 0.0
+        self.epoch = 0
         self.history: deque[tuple[float, float, float, float]] = deque()
         self.pub = self.bus.publisher(self.keys.pose, Pose)
         self.bus.queryable(self.keys.pose_history, self.on_history_query)
         self.bus.subscribe(self.keys.odometry, Odometry, self.on_odometry)
         self.bus.subscribe(self.keys.markers, MarkerObservation, self.on_marker)
+        self.bus.subscribe(self.keys.initial_pose, InitialPose, self.on_initial_pose)
         self.log.info("map %s with %d markers; initial pose %s", fmap.name, len(markers), s.localiser.initial_pose)
+        if not markers and s.localiser.initial_pose is None:
+            self.log.warning("map %s has no floor markers and localiser.initial_pose is unset: no pose until one is "
+                             "set (POST /robots/%s/pose, the web page's 'Set pose', or an InitialPose on %s)",
+                             fmap.name, self.keys.robot_id, self.keys.initial_pose)  # fmt: skip
+
+    def initial_pose_problem(self, m: InitialPose, now: float) -> tuple[str, str] | None:
+        """(counter, reason) when an initial pose from the bus must not be taken; None when it may."""
+        max_age = self.settings.localiser.initial_pose_max_age_s
+        age = now - m.stamp_s
+        if age > max_age:
+            return "old", f"{age:.1f} s old (limit localiser.initial_pose_max_age_s = {max_age:g} s)"
+        if age < -max_age:
+            return "future", f"stamped {-age:.1f} s in the future"
+        if m.map_hash and m.map_hash != self.map_hash:
+            return "map", f"for map {m.map_hash[:12]}…, the localiser is on {self.fmap.name} ({self.map_hash[:12]}…)"
+        where = self.fmap.position_problem(m.x_m, m.y_m)
+        if where is not None:
+            return "position", where
+        return None
+
+    def on_initial_pose(self, m: InitialPose) -> None:
+        problem = self.initial_pose_problem(m, time.time())
+        if problem is not None:
+            self.counters.inc("rejected.pose/initial")
+            self.counters.inc(f"initial_pose.rejected.{problem[0]}")
+            self.log.warning("initial pose (%.2f, %.2f, %.2f) from %s rejected: %s", m.x_m, m.y_m, m.theta_rad,
+                             m.source or "?", problem[1])  # fmt: skip
+            return
+        with self._lock:
+            self.ekf.init(m.x_m, m.y_m, wrap(m.theta_rad), sigma=m.sigma_m, sigma_theta=m.sigma_rad)
+            self.history.clear()
+            self.epoch += 1
+        self.counters.inc("initial_pose.accepted")
+        self.log.info("initial pose (%.2f, %.2f, %.2f) from %s taken (epoch %d)", m.x_m, m.y_m, m.theta_rad,
+                      m.source or "?", self.epoch)  # fmt: skip
 
     def increments(self, o: Odometry) -> tuple[float, float, float]:
         """Wheel travel since the last sample used, and its duration. With cumulative encoder
@@ -88,9 +135,10 @@ class Localiser(Service):
             seq = self._seq
             self._seq += 1
             v, w = self._v, self._w
+            epoch = self.epoch
         pose = Pose(robot_id=self.keys.robot_id, seq=seq, x_m=x, y_m=y, theta_rad=th, cov=cov,
                     v_mps=max(-20.0, min(20.0, v)), omega_rps=max(-50.0, min(50.0, w)),
-                    odom_seq=o.seq, odom_stamp_s=o.stamp_s)  # fmt: skip
+                    odom_seq=o.seq, odom_stamp_s=o.stamp_s, epoch=epoch)  # fmt: skip
         self.pub.put(pose)
         with self._lock:
             h = self.history
@@ -117,4 +165,5 @@ class Localiser(Service):
     def info(self) -> dict[str, str]:
         x, y, th = self.ekf.pose
         return {"initialised": str(self.ekf.initialised), "x": f"{x:.3f}", "y": f"{y:.3f}", "theta": f"{th:.3f}",
-                "markers_accepted": str(self.ekf.accepted), "markers_rejected": str(self.ekf.rejected)}  # fmt: skip
+                "markers_accepted": str(self.ekf.accepted), "markers_rejected": str(self.ekf.rejected),
+                "epoch": str(self.epoch), "map": self.fmap.name}  # fmt: skip

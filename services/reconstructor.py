@@ -2,7 +2,8 @@
 
 Wraps shared.behaviour.reconstruction.PathReconstructor (drop points < 5 cm apart, smoothing that
 keeps turns, arc-length resampling at δs, θ and κ). The path restarts on a new mission,
-a cancelled one, or a pose jump larger than ``localiser.jump_threshold_m``. Each window
+a cancelled one, a new pose epoch (the localiser took an initial pose: ``Pose.epoch``), or a pose
+jump larger than ``localiser.jump_threshold_m``. Each window
 carries the odometry sequence number and stamp of the pose that completed it.
 """
 
@@ -26,6 +27,7 @@ class Reconstructor(Service):
         self.rec = PathReconstructor(n=w.n, ds=w.ds_m)
         self.mission_id: str | None = None
         self.last_xy: tuple[float, float] | None = None
+        self.epoch: int | None = None
         self.seq = 0
         self.resets = 0
         self.pub = self.bus.publisher(self.keys.window, PathWindow)
@@ -81,6 +83,9 @@ class Reconstructor(Service):
 
     def on_pose(self, p: Pose) -> None:
         with self._lock:
+            if self.epoch is not None and p.epoch != self.epoch:
+                self.reset("initial_pose")  # the localiser was reset: the walker is somewhere else now
+            self.epoch = p.epoch
             if self.last_xy is not None:
                 jump = math.hypot(p.x_m - self.last_xy[0], p.y_m - self.last_xy[1])
                 if jump > self.settings.localiser.jump_threshold_m:

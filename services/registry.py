@@ -2,7 +2,10 @@
 
 ``humanav up``, the test harness, the demo and ``compose.yaml`` all use :data:`SERVICES`
 (compose.yaml is generated from it by ``humanav compose`` and a test checks they agree).
-Order = start order (the motor bridge first, so odometry exists; the API last).
+Order = start order (the motor bridge first, so odometry exists; the API last). A service with a
+``profile`` (the recorder) is optional: ``humanav up`` starts it only when asked (``--record``), first,
+the demo and the benchmarks never do, and compose puts it in that compose profile
+(``docker compose --profile record up``).
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ class ServiceSpec:
     # "heartbeat:controller" = Keys.heartbeat("controller"), "status:*" = any Keys.status(<name>);
     # the "classify" key is a queryable. Used by the fuzzer (services/reliability.py).
     subscribes: tuple[tuple[str, str], ...] = ()
+    # optional service: the compose profile it belongs to (None = always started)
+    profile: str | None = None
 
     @property
     def module(self) -> str:
@@ -32,8 +37,8 @@ SERVICES: tuple[ServiceSpec, ...] = (
     ServiceSpec("motor-bridge", "services.motor_bridge:MotorBridge",
                 "actuators: steering torque in, odometry and wheel state out",
                 subscribes=(("steering", "SteeringCommand"), ("heartbeat:controller", "Heartbeat"))),
-    ServiceSpec("localiser", "services.localiser:Localiser", "EKF: odometry + floor markers → pose",
-                subscribes=(("odometry", "Odometry"), ("markers", "MarkerObservation"))),
+    ServiceSpec("localiser", "services.localiser:Localiser", "EKF: odometry + floor markers (+ initial pose) → pose",
+                subscribes=(("odometry", "Odometry"), ("markers", "MarkerObservation"), ("initial_pose", "InitialPose"))),
     ServiceSpec("reconstructor", "services.reconstructor:Reconstructor", "pose stream → live path window (5×n)",
                 subscribes=(("pose", "Pose"), ("mission", "Mission"), ("mission_cancel", "MissionCancel"))),
     ServiceSpec("classifier", "services.classifier:ClassifierService", "window → confidences (ε_L, ε_R, ε_S) and latent z",
@@ -45,7 +50,12 @@ SERVICES: tuple[ServiceSpec, ...] = (
                 ports=("8000:8000",),
                 subscribes=(("pose", "Pose"), ("controller_diag", "ControllerDiagnostics"), ("motor_state", "MotorState"),
                             ("confidence", "Confidence"), ("status:*", "ServiceStatus"))),
+    ServiceSpec("recorder", "services.recorder:Recorder", "bus recorder: every sample to rolling MCAP files, incident snapshots",
+                profile="record"),
 )  # fmt: skip
+
+#: the services started unless asked otherwise (``humanav up``, the demo, the benchmarks)
+DEFAULT_SERVICES: tuple[ServiceSpec, ...] = tuple(s for s in SERVICES if s.profile is None)
 
 BY_NAME = {s.name: s for s in SERVICES}
 

@@ -26,7 +26,11 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
 class SettingsError(ValueError):
-    """A settings file or environment value is invalid."""
+    """A settings file or environment value is invalid; ``problems`` has one line per bad field."""
+
+    def __init__(self, message: str, problems: list[str] | None = None) -> None:
+        self.problems = problems or [message]
+        super().__init__(message)
 
 
 class _Section(BaseModel):
@@ -232,6 +236,7 @@ class LocaliserSettings(_Section):
     gate_chi2: float = Field(16.0, gt=0, description="marker fixes with a larger Mahalanobis distance² are rejected")
     history_s: float = Field(10.0, ge=0, description="recent poses kept for the pose/history queryable (a restarted reconstructor refills from it)")
     use_ticks: bool = Field(True, description="dead-reckon from cumulative encoder ticks (a dropped odometry message loses no travel)")
+    initial_pose_max_age_s: float = Field(5.0, gt=0, description="an initial pose message (pose/initial) older than this, or more than this in the future, is rejected (a replayed or delayed one)")
 
 
 class SimScenario(_Section):
@@ -285,6 +290,31 @@ class ApiSettings(_Section):
     events_hz: float = Field(10.0, ge=1.0, le=100.0, description="rate of the live status stream (/robots/{id}/events)")
     pose_max_age_s: float = Field(5.0, ge=0, description="a pose older than this cannot start a mission (0 = no limit)")
     max_jobs: int = Field(1, ge=1, description="concurrent behavioural-map build processes")
+    pose_confirm_s: float = Field(1.0, ge=0, le=30, description="POST /robots/{id}/pose waits this long for the localiser's first pose from the new initial pose (200); none by then: 202 (0 = do not wait)")
+    snapshot_timeout_s: float = Field(2.0, gt=0, le=60, description="POST /robots/{id}/snapshot waits this long for the recorder's answer (none: 503)")
+
+
+class RecordSettings(_Section):
+    """The bus recorder (``humanav record``, services/recorder.py) and incident snapshots."""
+
+    dir: str | None = Field(None, description="directory of recordings (snapshots in its snapshots/); None = <api.data_dir>/recordings")
+    keys: list[str] = Field(["**"], min_length=1, description="key expressions under humanav/<robot>/ to record")
+    continuous: bool = Field(True, description="write every sample to rolling files (False: snapshots only)")
+    split_bytes: int = Field(256_000_000, ge=100_000, description="start a new file after this many bytes")
+    split_s: float = Field(600.0, gt=0, description="start a new file after this many seconds")
+    max_total_bytes: int = Field(2_000_000_000, ge=1_000_000, description="continuous recordings beyond this total on disk are deleted, oldest first")
+    queue_max: int = Field(200_000, ge=100, description="samples waiting to be written; a sample beyond this is dropped and counted (the bus is never blocked)")
+    chunk_bytes: int = Field(1_000_000, ge=1_000, description="MCAP chunk size (uncompressed bytes)")
+    chunk_s: float = Field(1.0, gt=0, description="a chunk is closed at least this often: what a kill -9 of the recorder can lose")
+    compression: Literal["zstd", "lz4", "none"] = Field("zstd", description="MCAP chunk compression")
+    snapshot_s: float = Field(30.0, ge=0, description="incident snapshots: seconds of bus traffic kept in memory (0 = no snapshots)")
+    snapshot_max_bytes: int = Field(64_000_000, ge=10_000, description="incident snapshots: memory cap of the ring buffer")
+    snapshot_on: list[Literal["disengaged", "degraded", "stale", "fault", "api"]] = Field(
+        ["disengaged", "degraded", "stale", "fault", "api"],
+        description="what writes a snapshot: guidance disengages, the controller degrades, the motor bridge goes stale or faults, POST /robots/{id}/snapshot",
+    )
+    snapshot_min_interval_s: float = Field(10.0, ge=0, description="automatic snapshots of one kind at most this often (requests from the API always)")
+    max_snapshots: int = Field(100, ge=1, description="snapshot files kept (oldest deleted)")
 
 
 class Settings(BaseSettings):
@@ -305,6 +335,7 @@ class Settings(BaseSettings):
     localiser: LocaliserSettings = LocaliserSettings()
     sim: SimSettings = SimSettings()
     api: ApiSettings = ApiSettings()
+    record: RecordSettings = RecordSettings()
 
     @classmethod
     def settings_customise_sources(
@@ -353,13 +384,79 @@ class _FileSource(PydanticBaseSettingsSource):
         return read_config_file(path) if path else {}
 
 
+ENV_PREFIX = "HUMANAV_"
+
+
+def _env_name(loc: tuple[Any, ...]) -> str:
+    return ENV_PREFIX + "__".join(str(p).upper() for p in loc[:2])
+
+
+def _known(section: str) -> list[str]:
+    f = Settings.model_fields.get(section)
+    model = f.annotation if f is not None else None
+    return list(model.model_fields) if isinstance(model, type) and issubclass(model, BaseModel) else []
+
+
+def _suggest(word: str, options: list[str]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(word, options, n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def unknown_env_settings(environ: Any = None) -> list[str]:
+    """One line per ``HUMANAV_<SECTION>__<FIELD>`` variable whose section does not exist (pydantic-settings
+    ignores those silently; an unknown field of a known section is a validation error)."""
+    environ = os.environ if environ is None else environ
+    sections = list(Settings.model_fields)
+    out = []
+    for name in sorted(environ):
+        if not name.startswith(ENV_PREFIX) or "__" not in name[len(ENV_PREFIX):]:
+            continue  # HUMANAV_CONFIG, HUMANAV_LOG_LEVEL, HUMANAV_PASSWORD_<USER>… are not settings fields
+        section = name[len(ENV_PREFIX):].split("__", 1)[0].lower()
+        if section not in sections:
+            out.append(f"{name}: unknown settings section {section!r}{_suggest(section, sections)}; "
+                       f"sections: {', '.join(sections)}")
+    return out
+
+
+def _problems(exc: Any, environ: Any) -> list[str]:
+    """A pydantic ValidationError → one line per bad field: where it came from, the value, what is wrong."""
+    lines = []
+    source = f" (settings file {environ['HUMANAV_CONFIG']})" if environ.get("HUMANAV_CONFIG") else ""
+    for e in exc.errors(include_url=False):
+        loc = tuple(e.get("loc", ()))
+        where = ".".join(str(p) for p in loc) or "settings"
+        env = _env_name(loc) if len(loc) >= 2 else ""
+        origin = f"{env}={environ[env]!r}" if env in environ else f"value {e.get('input')!r}{source}"
+        if e.get("type") == "extra_forbidden":
+            if len(loc) == 1:
+                sections = list(Settings.model_fields)
+                lines.append(f"{where}: unknown settings section{_suggest(str(loc[0]), sections)}{source}")
+            else:
+                known = _known(str(loc[0]))
+                lines.append(f"{where}: unknown setting{_suggest(str(loc[-1]), known)} ({origin}); "
+                             f"{loc[0]} has: {', '.join(known)}")
+            continue
+        lines.append(f"{where}: {e.get('msg', 'invalid')} ({origin})")
+    return lines or [str(exc)]
+
+
 def load_settings(**overrides: Any) -> Settings:
+    """Settings from the defaults, ``HUMANAV_CONFIG`` and the environment (and ``overrides``); a bad value
+    or an unknown name raises :class:`SettingsError` with one line per problem."""
+    environ = dict(os.environ)
+    unknown = unknown_env_settings(environ)
     try:
-        return Settings(**overrides)
+        settings = Settings(**overrides)
     except SettingsError:
         raise
     except Exception as exc:  # pydantic ValidationError: say which value is wrong
-        raise SettingsError(f"invalid settings: {exc}") from exc
+        problems = unknown + _problems(exc, environ) if hasattr(exc, "errors") else [*unknown, str(exc)]
+        raise SettingsError("invalid settings: " + "; ".join(problems), problems) from None
+    if unknown:
+        raise SettingsError("invalid settings: " + "; ".join(unknown), unknown)
+    return settings
 
 
 @lru_cache(maxsize=1)

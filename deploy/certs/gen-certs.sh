@@ -15,7 +15,7 @@ set -euo pipefail
 OUT="$(cd "$(dirname "$0")" && pwd)/out"
 DAYS=825
 SANS=("DNS:zenoh" "DNS:localhost" "IP:127.0.0.1")
-DEFAULT_SERVICES=(motor-bridge localiser reconstructor classifier controller api ops)
+DEFAULT_SERVICES=(motor-bridge localiser reconstructor classifier controller api recorder ops)
 
 while getopts "o:d:s:h" opt; do
     case "$opt" in

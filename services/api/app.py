@@ -2,7 +2,9 @@
 
 Routers: maps, behavioural maps, robots, health; the web page at ``/`` (static files under
 ``/static``, no CDN). Errors are JSON ``{"detail": ..., "kind": ...}``; pydantic validation
-errors keep FastAPI's 422 format (``detail`` lists location and message of each problem).
+errors keep FastAPI's 422 format (``detail`` lists location and message of each problem) with
+``kind`` ``validation``; a 422 of another kind is a request the schema allows that the map or the
+robot's state refuses (a goal in a wall, a map file that does not parse).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from services.api.bus_bridge import Bridge, NullBridge
 from services.api.context import ApiContext, ApiError
 from services.api.deps import UploadLimit
 from services.api.jobs import DEFAULT_TARGET, JobManager
+from services.api.openapi import AllowedMethods, install
 from services.api.store import Store, StoreError
 from shared.maps.model import MapError
 from shared.settings import Settings, get_settings
@@ -63,6 +66,8 @@ def create_app(
     )
     app.state.ctx = ctx
     app.add_middleware(UploadLimit, limit=settings.api.max_upload_bytes)
+    app.add_middleware(AllowedMethods, router_app=app)  # OPTIONS and 405: the path's every method in Allow
+    install(app)  # the OpenAPI document completed: 400 / 413 / 500, multipart fields (services/api/openapi.py)
 
     @app.exception_handler(ApiError)
     async def _api_error(_: Request, exc: ApiError) -> JSONResponse:

@@ -2,8 +2,9 @@
 
 :class:`BusBridge` subscribes (for every robot, by wildcard) to ``pose``, ``controller/diag``,
 ``motor/state``, ``confidence``, ``status/*`` and the liveliness tokens ``alive/*``, keeps the
-latest of each per robot in a :class:`RobotStates`, and publishes :class:`Mission` /
-:class:`MissionCancel` on ``humanav/<robot>/mission`` and ``…/mission/cancel``.
+latest of each per robot in a :class:`RobotStates`, publishes :class:`Mission` / :class:`MissionCancel` on ``humanav/<robot>/mission``
+and ``…/mission/cancel`` and :class:`InitialPose` on ``…/pose/initial``, and asks the recorder for
+snapshots (a query on ``…/record/snapshot``).
 
 Routes only use the small :class:`Bridge` interface, so unit tests inject a double for the
 bus side (:class:`NullBridge` is one that never sees anything and drops what it publishes).
@@ -24,13 +25,17 @@ from shared.bus.messages import (
     Confidence,
     ControllerDiagnostics,
     DecodeError,
+    InitialPose,
     Message,
     Mission,
     MissionCancel,
     MotorState,
     Pose,
     ServiceStatus,
+    SnapshotReply,
+    SnapshotRequest,
     decode,
+    encode,
 )
 
 log = logging.getLogger("humanav.api.bus")
@@ -125,6 +130,12 @@ class Bridge(Protocol):
 
     def publish_cancel(self, cancel: MissionCancel) -> None: ...
 
+    def publish_initial_pose(self, pose: InitialPose) -> None: ...
+
+    def request_snapshot(self, request: SnapshotRequest, timeout: float) -> SnapshotReply | None:
+        """The recorder's reply, or None when no recorder answered within ``timeout`` seconds."""
+        ...
+
 
 class NullBridge:
     """No bus: robots are only the configured ones, nothing is ever seen, publications are dropped."""
@@ -142,6 +153,12 @@ class NullBridge:
 
     def publish_cancel(self, cancel: MissionCancel) -> None:
         self.published.append(cancel)
+
+    def publish_initial_pose(self, pose: InitialPose) -> None:
+        self.published.append(pose)
+
+    def request_snapshot(self, request: SnapshotRequest, timeout: float) -> SnapshotReply | None:
+        return None  # no bus, no recorder
 
 
 _TOPICS: tuple[tuple[str, type[Message]], ...] = (
@@ -231,6 +248,28 @@ class BusBridge:
             if m is not None and cancel.mission_id in (m.mission_id, "*"):
                 self._active.pop(cancel.robot_id, None)
         self._publisher(cancel.robot_id, "mission_cancel", MissionCancel).put(cancel)
+
+    def publish_initial_pose(self, pose: InitialPose) -> None:
+        self._publisher(pose.robot_id, "initial_pose", InitialPose).put(pose)
+
+    def request_snapshot(self, request: SnapshotRequest, timeout: float) -> SnapshotReply | None:
+        key = Keys(request.robot_id).record_snapshot
+        try:
+            replies = list(self.bus.session.get(key, payload=encode(request), timeout=timeout))
+        except Exception as exc:  # noqa: BLE001 - no route, session closing …: as if nobody answered
+            log.info("snapshot query on %s failed: %s", key, exc)
+            return None
+        for r in replies:
+            if r.ok is None:
+                continue
+            try:
+                reply = decode(r.ok.payload.to_bytes(), SnapshotReply)
+            except DecodeError:
+                self.bus.counters.inc("rejected.record/snapshot")
+                continue
+            if reply.robot_id == request.robot_id:
+                return reply
+        return None
 
     def close(self) -> None:
         for d in self._decls:

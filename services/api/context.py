@@ -18,7 +18,7 @@ from services.api.bus_bridge import Bridge
 from services.api.jobs import JobManager
 from services.api.store import ArtefactRecord, Conflict, NotFound, Store, StoreError
 from shared.maps.model import FloorMap, MapError
-from shared.bus.messages import MissionCancel
+from shared.bus.messages import InitialPose, MissionCancel, SnapshotRequest
 from shared.settings import Settings
 
 log = logging.getLogger("humanav.api")
@@ -240,6 +240,63 @@ class ApiContext:
         self.bridge.publish_cancel(MissionCancel(robot_id=robot_id, mission_id=cur.id))
         self.store.end_mission(cur.id, "cancelled")
         return {"mission_id": cur.id, "robot_id": robot_id, "state": "cancelled"}
+
+    def set_pose(self, robot_id: str, body: Any) -> tuple[bool, dict[str, Any]]:
+        """Validate an initial pose against the robot's map and publish it (InitialPose on ``pose/initial``);
+        wait up to ``api.pose_confirm_s`` for the localiser's first pose from it. (taken, response body)."""
+        from shared.common.angles import wrap
+
+        st = self.robot_or_404(robot_id)
+        map_id = self.robot_map_id(robot_id, body.map_id)
+        fmap = self.map_or_404(map_id)
+        cur = self.store.current_mission(robot_id)
+        if cur is not None:
+            raise ApiError(
+                409, f"robot {robot_id!r} is on mission {cur.id}: a new pose now would jump the guidance's reference; "
+                f"cancel the mission first (DELETE /robots/{robot_id}/destination)", "mission_active",
+            )  # fmt: skip
+        problem = fmap.position_problem(float(body.x), float(body.y))
+        if problem is not None:
+            raise ApiError(422, f"cannot put the walker there: {problem}", "bad_pose")
+        theta = wrap(float(body.theta))
+        before = st.pose.epoch if st.pose is not None else None
+        self.bridge.publish_initial_pose(InitialPose(robot_id=robot_id, x_m=float(body.x), y_m=float(body.y), theta_rad=theta,
+                                                     map_hash=fmap.content_hash(), source="api"))  # fmt: skip
+        deadline = time.monotonic() + self.settings.api.pose_confirm_s
+        taken = False
+        while True:
+            now = self.bridge.states.get(robot_id)
+            p = now.pose if now is not None else None
+            if p is not None and (before is None or p.epoch != before):
+                taken = True
+                break
+            if time.monotonic() >= deadline:
+                break
+            time.sleep(0.01)
+        now = self.bridge.states.get(robot_id)
+        p = now.pose if now is not None else None
+        pose = None if p is None else {"x": float(p.x_m), "y": float(p.y_m), "theta": float(p.theta_rad),
+                                       "age_s": round(time.monotonic() - now.pose_rx, 3)}  # fmt: skip
+        detail = (f"the localiser took the pose (epoch {p.epoch})" if taken and p is not None else
+                  f"published on humanav/{robot_id}/pose/initial; no pose from it within {self.settings.api.pose_confirm_s:g} s "
+                  "(is the localiser running, on this map? it counts rejections in its status: initial_pose.rejected.*)")  # fmt: skip
+        return taken, {"robot_id": robot_id, "map_id": map_id, "x": float(body.x), "y": float(body.y), "theta": theta,
+                       "taken": taken, "pose": pose, "detail": detail}  # fmt: skip
+
+    def snapshot(self, robot_id: str, body: Any) -> dict[str, Any]:
+        """Ask the recorder for an incident snapshot (its ring buffer to a file)."""
+        self.robot_or_404(robot_id)
+        timeout = self.settings.api.snapshot_timeout_s
+        reply = self.bridge.request_snapshot(SnapshotRequest(robot_id=robot_id, reason=body.reason, note=body.note), timeout)
+        if reply is None:
+            raise ApiError(
+                503, f"no recorder answered on humanav/{robot_id}/record/snapshot within {timeout:g} s: start one with "
+                "`humanav up --record`, `humanav record` or `docker compose --profile record up`", "no_recorder",
+            )  # fmt: skip
+        if reply.error:
+            raise ApiError(409, f"the recorder did not take a snapshot: {reply.error}", "snapshot_refused")
+        return {"robot_id": robot_id, "path": reply.path, "messages": reply.messages, "start_s": reply.start_s,
+                "end_s": reply.end_s}  # fmt: skip
 
     def robot_status(self, robot_id: str) -> dict[str, Any]:
         from services import registry

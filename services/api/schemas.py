@@ -4,9 +4,18 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
-Coord = Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False)]
+# strict: a JSON number, as the schema says (lax mode would take true or "1.5")
+Coord = Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False, strict=True)]
+
+
+def _json_integer(v: Any) -> Any:
+    """A JSON Schema ``integer``: 3 or 3.0, never true/false or "3" (which lax pydantic would take)."""
+    if isinstance(v, bool | str | bytes):
+        raise ValueError("must be an integer")
+    return v
+
 Ident = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")]
 PlaceName = Annotated[str, Field(min_length=1, max_length=64)]
 
@@ -79,8 +88,10 @@ class MapInfo(BaseModel):
 
 # ---------------------------------------------------------------------- behavioural maps
 class BuildRequest(_In):
-    seed: int = Field(0, ge=0, le=2**31 - 1)
-    workers: int | None = Field(None, ge=1, le=64, description="build processes (None = builder default)")
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1), BeforeValidator(_json_integer)] = 0
+    # (the bounds before the validator: after it they would not reach the JSON Schema)
+    workers: Annotated[int, Field(ge=1, le=64), BeforeValidator(_json_integer)] | None = Field(
+        None, description="build processes (None = builder default)")
     model: Ident | None = Field(None, description="classifier model name under models/ (None = settings.classifier.model)")
 
 
@@ -116,23 +127,93 @@ class BmapList(BaseModel):
 
 
 # ---------------------------------------------------------------------- robots
+def _destination_schema(schema: dict[str, Any], cls: type) -> None:
+    """The OpenAPI form of a destination: exactly one of two objects, a point or a place (what the
+    validator accepts, no more, no less)."""
+    props = schema.pop("properties")
+    for k in ("required", "type", "additionalProperties"):
+        schema.pop(k, None)
+
+    def non_null(p: dict[str, Any]) -> dict[str, Any]:
+        alts = [a for a in p.get("anyOf", [p]) if a.get("type") != "null"]
+        out = dict(alts[0])
+        for k in ("description", "title"):
+            if k in p:
+                out[k] = p[k]
+        return out
+
+    map_id = props["map_id"]
+    schema["oneOf"] = [
+        {"type": "object", "title": "point", "description": "a point of the map (metres)",
+         "properties": {"x": non_null(props["x"]), "y": non_null(props["y"]), "map_id": map_id},
+         "required": ["x", "y"], "additionalProperties": False},
+        {"type": "object", "title": "place", "description": "a named place of the map",
+         "properties": {"place": non_null(props["place"]), "map_id": map_id},
+         "required": ["place"], "additionalProperties": False},
+    ]  # fmt: skip
+
+
 class DestinationIn(_In):
-    """A destination: either a point (``x``, ``y`` in metres) or a named ``place`` of the map."""
+    """A destination: either a point (``x`` and ``y`` in metres) or a named ``place`` of the map, not both."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_destination_schema)
 
     x: Coord | None = None
     y: Coord | None = None
     place: PlaceName | None = None
     map_id: Ident | None = Field(None, description="map to plan on (default: the robot's mission map, else settings)")
 
-    @model_validator(mode="after")
-    def _one_goal(self) -> DestinationIn:
-        has_xy = self.x is not None or self.y is not None
-        if self.place is not None and has_xy:
-            raise ValueError("give either x and y, or place, not both")
-        if self.place is None:
-            if self.x is None or self.y is None:
-                raise ValueError("a destination needs both x and y (metres), or a place name")
-        return self
+    @model_validator(mode="before")
+    @classmethod
+    def _one_goal(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        keys = set(data)
+        if "place" in keys:
+            if keys & {"x", "y"}:
+                raise ValueError("give either x and y, or place, not both")
+            if data["place"] is None:
+                raise ValueError("place must be a place name (or give x and y instead)")
+        elif not {"x", "y"} <= keys:
+            raise ValueError("a destination needs both x and y (metres), or a place name")
+        else:
+            for k in ("x", "y"):
+                if data[k] is None:
+                    raise ValueError(f"{k} must be a number of metres")
+        return data
+
+
+class PoseIn(_In):
+    """Where the walker stands: ``x``, ``y`` (metres) and heading ``theta`` (radians, 0 = +x, CCW)."""
+
+    x: Coord
+    y: Coord
+    theta: Annotated[float, Field(ge=-100.0, le=100.0, allow_inf_nan=False, strict=True, description="heading (rad)")]
+    map_id: Ident | None = Field(None, description="the map the pose is on (default: the robot's map, as for a destination)")
+
+
+class PoseOut(BaseModel):
+    robot_id: str
+    map_id: str
+    x: float
+    y: float
+    theta: float
+    taken: bool = Field(description="the localiser published a pose from it within settings.api.pose_confirm_s")
+    pose: dict[str, float] | None = Field(description="the localiser's latest pose (x, y, theta, age_s), if any")
+    detail: str
+
+
+class SnapshotIn(_In):
+    reason: Annotated[str, Field(min_length=1, max_length=40, pattern=r"^[A-Za-z0-9_\-]+$")] = "api"
+    note: Annotated[str, Field(max_length=500)] = ""
+
+
+class SnapshotOut(BaseModel):
+    robot_id: str
+    path: str = Field(description="the snapshot file (written in the background; complete once it exists)")
+    messages: int
+    start_s: float
+    end_s: float
 
 
 class XY(BaseModel):

@@ -17,7 +17,8 @@ from typing import Any
 
 
 class CLIError(Exception):
-    """An error a user can act on: printed without a traceback, exit code 2."""
+    """An error a user can act on: printed without a traceback, exit code 2 (as is a
+    :class:`shared.settings.SettingsError`, one line per bad field)."""
 
 
 def load_map_arg(name: str) -> Any:
@@ -41,11 +42,13 @@ def areas() -> tuple[ModuleType, ...]:
         deploy_cli,  # compose, acl, secrets
         maps_cli,  # paths, bench paths, bench prm
         online_cli,  # bench loop, bench faults
+        record_cli,  # record, replay, bench record / record-loop / replay
         reliability_cli,  # bench fuzz, soak
         sim_cli,  # demo
     )
 
-    return (core, maps_cli, classifier_cli, bmap_cli, online_cli, sim_cli, api_cli, reliability_cli, deploy_cli)
+    return (core, maps_cli, classifier_cli, bmap_cli, online_cli, sim_cli, api_cli, reliability_cli, record_cli,
+            deploy_cli)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -71,10 +74,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return 2
+    from shared.settings import SettingsError
+
     try:
         rc = func(args)
     except CLIError as exc:
         print(f"humanav: error: {exc}", file=sys.stderr)
+        return 2
+    except SettingsError as exc:  # one line per bad field, wherever the settings were first read
+        for line in exc.problems:
+            print(f"humanav: error: {line}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -23,7 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("up", help="start the router and every service, stream their logs, stop on Ctrl-C")
-    p.add_argument("--services", default=None, help="comma-separated subset (default: every service that exists)")
+    p.add_argument("--services", default=None,
+                   help="comma-separated subset (default: every service but the optional ones, e.g. the recorder)")
+    p.add_argument("--record", action="store_true", help="also run the recorder (first): MCAP files under record.dir")
     p.add_argument("--port", type=int, default=7447, help="router port on 127.0.0.1 (default 7447)")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for each service to be alive")
     p.add_argument("--for", dest="duration", type=float, default=None, help="stop after this many seconds")
@@ -50,12 +52,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     from services import registry
     from services.base import load_service_class, run_service
-    from shared.settings import SettingsError, get_settings
+    from shared.settings import get_settings
 
-    try:
-        settings = get_settings()
-    except SettingsError as exc:
-        raise CLIError(str(exc)) from exc
+    settings = get_settings()  # a SettingsError: one line per bad field, exit 2 (services.cli.main)
     if args.target:
         target = args.target
     else:
@@ -80,7 +79,8 @@ def cmd_router(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------- up
-def _selected(names: str | None) -> list[str]:
+def _selected(names: str | None, record: bool = False) -> list[str]:
+    """The services to start, optional ones (the recorder) first so they see everything from the start."""
     from services import registry
 
     if names:
@@ -91,14 +91,25 @@ def _selected(names: str | None) -> list[str]:
             except registry.UnknownService as exc:
                 raise CLIError(str(exc)) from exc
             out.append(spec.name)
-        return out
-    return [s.name for s in registry.SERVICES]
+    else:
+        out = [s.name for s in registry.DEFAULT_SERVICES]
+    if record and "recorder" not in out:
+        out.append("recorder")
+    return sorted(out, key=lambda n: (registry.get(n).profile is None, out.index(n)))
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from services.launcher import run_up
+    from services.launcher import next_steps, run_up
+    from shared.bus.session import BusError
+    from shared.settings import get_settings
 
-    return run_up(_selected(args.services), port=args.port, timeout=args.timeout, duration=args.duration)
+    settings = get_settings()  # a bad settings variable: one line per field, exit 2, before anything starts
+    names = _selected(args.services, args.record)
+    try:
+        return run_up(names, port=args.port, timeout=args.timeout, duration=args.duration,
+                      hint=lambda: next_steps(settings, names))  # fmt: skip
+    except BusError as exc:
+        raise CLIError(str(exc)) from exc
 
 
 # ---------------------------------------------------------------------- ps / health
@@ -140,15 +151,12 @@ def cmd_health(args: argparse.Namespace) -> int:
 
 
 def cmd_settings(args: argparse.Namespace) -> int:
-    from shared.settings import SettingsError, get_settings, settings_markdown
+    from shared.settings import get_settings, settings_markdown
 
     if args.markdown:
         print(settings_markdown())
         return 0
-    try:
-        s = get_settings()
-    except SettingsError as exc:
-        raise CLIError(str(exc)) from exc
+    s = get_settings()
     data = s.model_dump(mode="json")
     for sec in data.values():
         if isinstance(sec, dict):

@@ -27,13 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from services.demo.plan import RunSpec, controller_overrides, failed_run
-from services.registry import SERVICES
+from services.registry import DEFAULT_SERVICES
 
 # the services that read the run's scenario (the simulated walker and person; the start pose): restarted each run
 SERVICES_PER_RUN = ("localiser", "motor-bridge")
 # the rest of the guidance loop but the classifier (started once per slot): kept up, reset by the new mission;
 # restarted when the controller law changes
-SERVICES_PER_SLOT: tuple[str, ...] = tuple(s.name for s in SERVICES
+SERVICES_PER_SLOT: tuple[str, ...] = tuple(s.name for s in DEFAULT_SERVICES
                                            if s.name not in (*SERVICES_PER_RUN, "classifier", "api"))  # fmt: skip
 
 Results = list[tuple[int, dict[str, Any]]]  # (RunSpec.index, run metrics or {"error": …})

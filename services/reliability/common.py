@@ -5,15 +5,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from services.registry import SERVICES
+from services.registry import DEFAULT_SERVICES
 
 
 class ReliabilityError(RuntimeError):
     """A reliability run could not be carried out (stack did not start, mission never guided…)."""
 
 
-# the processes of the guidance loop: every registered service but the HTTP API, in start order
-ONLINE: tuple[str, ...] = tuple(s.name for s in SERVICES if s.name != "api")
+# the processes of the guidance loop: every registered service but the HTTP API and the optional ones, in start order
+ONLINE: tuple[str, ...] = tuple(s.name for s in DEFAULT_SERVICES if s.name != "api")
 
 
 def api_env(tmp: Path, token: str = "reliability-token") -> tuple[dict[str, str], int, str]:

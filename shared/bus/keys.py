@@ -12,6 +12,7 @@ Keys are shaped ``humanav/<robot_id>/<topic>``; liveliness tokens are
 | ``markers`` | MarkerObservation | motor-bridge (sim camera) / camera driver |
 | ``pose`` | Pose | localiser |
 | ``pose/history`` (queryable) | → PoseHistory | localiser |
+| ``pose/initial`` | InitialPose | api (or any client on an open bus) |
 | ``window`` | PathWindow | reconstructor |
 | ``confidence`` | Confidence | classifier |
 | ``classify`` (queryable) | ClassifyRequest → ClassifyReply | classifier |
@@ -20,6 +21,7 @@ Keys are shaped ``humanav/<robot_id>/<topic>``; liveliness tokens are
 | ``mission`` | Mission | api (or tests) |
 | ``mission/cancel`` | MissionCancel | api (or tests) |
 | ``obstacles`` | DynamicObstacle | perception / tests |
+| ``record/snapshot`` (queryable) | SnapshotRequest → SnapshotReply | recorder |
 | ``sim/person`` | PersonState | sim driver |
 | ``sim/event`` | SimEvent | sim driver |
 | ``heartbeat/<service>`` | Heartbeat | every service |
@@ -85,6 +87,10 @@ class Keys:
         return self._k("pose/history")
 
     @property
+    def initial_pose(self) -> str:
+        return self._k("pose/initial")
+
+    @property
     def window(self) -> str:
         return self._k("window")
 
@@ -117,6 +123,11 @@ class Keys:
     @property
     def obstacles(self) -> str:
         return self._k("obstacles")
+
+    # recorder
+    @property
+    def record_snapshot(self) -> str:
+        return self._k("record/snapshot")
 
     @property
     def sim_person(self) -> str:
@@ -156,8 +167,9 @@ class Keys:
     def all_data_keys(self) -> dict[str, str]:
         """topic name → key-expression for every data topic (ACL generation, fuzzing)."""
         names = [
-            "odometry", "wheels", "motor_state", "markers", "pose", "pose_history", "window", "confidence",
-            "classify", "steering", "controller_diag", "mission", "mission_cancel", "obstacles", "sim_person", "sim_event",
+            "odometry", "wheels", "motor_state", "markers", "pose", "pose_history", "initial_pose", "window", "confidence",
+            "classify", "steering", "controller_diag", "mission", "mission_cancel", "obstacles", "record_snapshot",
+            "sim_person", "sim_event",
         ]  # fmt: skip
         return {n: getattr(self, n) for n in names}
 

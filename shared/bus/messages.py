@@ -141,6 +141,27 @@ class Pose(Message):
     omega_rps: Annotated[float, Field(ge=-50.0, le=50.0, allow_inf_nan=False)] = 0.0
     odom_seq: int = -1
     odom_stamp_s: NonNeg = 0.0
+    epoch: int = Field(0, ge=0, lt=2**63, description="initial poses the localiser has taken since it started: a new "
+                       "epoch restarts the live path (reconstructor)")
+
+
+class InitialPose(Message):
+    """Where the walker is: the localiser resets its filter to this pose (``pose/initial``).
+
+    Sent by the API (``POST /robots/{id}/pose``, validated against the map) or, on an open bus, by any
+    client. The localiser rejects and counts one that is old or from the future
+    (``localiser.initial_pose_max_age_s``), for another map (``map_hash``, empty = not checked), or not in
+    the free space of its map."""
+
+    x_m: Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False)]
+    y_m: Annotated[float, Field(ge=-1e5, le=1e5, allow_inf_nan=False)]
+    theta_rad: Annotated[float, Field(ge=-100.0, le=100.0, allow_inf_nan=False)]
+    sigma_m: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = Field(
+        0.1, description="standard deviation of x and y (a click on a map: 0.1 m)")
+    sigma_rad: Annotated[float, Field(gt=0.0, le=10.0, allow_inf_nan=False)] = Field(
+        0.1, description="standard deviation of the heading")
+    map_hash: str = Field("", max_length=128, description="content hash of the map the pose is on ('' = not checked)")
+    source: str = Field("", max_length=64, description="who set it (api, a tool …)")
 
 
 class PoseHistory(Message):
@@ -334,6 +355,25 @@ class ControllerDiagnostics(Message):
     theta_rad: Finite = 0.0
 
 
+# ----------------------------------------------------------------------------- recorder
+class SnapshotRequest(Message):
+    """Ask the recorder to write its ring buffer (the last ``record.snapshot_s`` seconds) to a file
+    (payload of a query on ``record/snapshot``)."""
+
+    reason: str = Field("api", min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-.:]+$")
+    note: str = Field("", max_length=500)
+
+
+class SnapshotReply(Message):
+    """The recorder's answer: the snapshot file it writes (atomically: the name appears complete)."""
+
+    path: str = Field("", max_length=4096)
+    messages: int = Field(0, ge=0)
+    start_s: NonNeg = 0.0
+    end_s: NonNeg = 0.0
+    error: str | None = Field(None, max_length=500)
+
+
 # ----------------------------------------------------------------------------- simulation
 class PersonState(Message):
     """Ground truth from the simulator (for evaluation only; services never use it)."""
@@ -358,9 +398,9 @@ class SimEvent(Message):
 
 
 ALL_MESSAGES: tuple[type[Message], ...] = (
-    Heartbeat, ServiceStatus, Odometry, WheelState, MotorState, MarkerObservation, Pose, PoseHistory, PathWindow,
-    Confidence, ClassifyRequest, ClassifyReply, Mission, MissionCancel, DynamicObstacle,
-    SteeringCommand, ControllerDiagnostics, PersonState, SimEvent,
+    Heartbeat, ServiceStatus, Odometry, WheelState, MotorState, MarkerObservation, Pose, InitialPose, PoseHistory,
+    PathWindow, Confidence, ClassifyRequest, ClassifyReply, Mission, MissionCancel, DynamicObstacle,
+    SteeringCommand, ControllerDiagnostics, SnapshotRequest, SnapshotReply, PersonState, SimEvent,
 )  # fmt: skip
 
 # ----------------------------------------------------------------------------- codec

@@ -260,6 +260,13 @@ class Bus:
         self._decls.append(sub)
         return sub
 
+    def subscribe_raw(self, key: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
+        """A subscriber that hands the callback every sample undecoded (the recorder); undeclared with the bus.
+        The callback must not raise and must not block (it runs on zenoh's thread)."""
+        sub = self.session.declare_subscriber(key, callback)
+        self._decls.append(sub)
+        return sub
+
     def queryable(self, key: str, callback: Callable[[zenoh.Query], None]) -> zenoh.Queryable:
         """Declare a queryable that is undeclared with the bus; the callback answers each query."""
         q = self.session.declare_queryable(key, callback)

@@ -43,9 +43,11 @@ class MarkerEKF:
         self.rejected = 0
         self.unknown = 0
 
-    def init(self, x: float, y: float, theta: float, sigma: float = 0.05) -> None:
+    def init(self, x: float, y: float, theta: float, sigma: float = 0.05, sigma_theta: float | None = None) -> None:
+        """Reset to (x, y, θ) with standard deviations ``sigma`` (x, y) and ``sigma_theta`` (default 2·sigma)."""
+        st = 2 * sigma if sigma_theta is None else sigma_theta
         self.x = np.array([x, y, theta], dtype=float)
-        self.P = np.diag([sigma**2, sigma**2, (sigma * 2) ** 2])
+        self.P = np.diag([sigma**2, sigma**2, st**2])
         self.initialised = True
 
     def predict(self, d_left: float, d_right: float) -> tuple[float, float]:

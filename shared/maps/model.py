@@ -218,6 +218,19 @@ class FloorMap:
         """Vectorised point-in-free-space test."""
         return shapely.contains_xy(self.free_space, np.asarray(x, float), np.asarray(y, float))
 
+    def position_problem(self, x: float, y: float) -> str | None:
+        """Why a walker cannot stand at (x, y): outside the map, inside an obstacle, or in no free space
+        (e.g. an enclosed area); None when (x, y) is in the free space."""
+        if bool(self.contains(x, y)):
+            return None
+        x0, y0, x1, y1 = self.bounds
+        if not (x0 < x < x1 and y0 < y < y1):
+            return f"({x:g}, {y:g}) is outside map {self.name!r} (bounds {x0:g}…{x1:g} × {y0:g}…{y1:g} m)"
+        pt = shapely.Point(x, y)
+        if not self.boundary_polygon.covers(pt) or (not self.obstacle_union.is_empty and self.obstacle_union.covers(pt)):
+            return f"({x:g}, {y:g}) is inside an obstacle or wall of map {self.name!r}"
+        return f"({x:g}, {y:g}) is not in the free space of map {self.name!r} (on a wall's edge?)"
+
     def in_danger_zone(self, x: float, y: float) -> bool:
         return any(Polygon(d.ring).covers(shapely.Point(x, y)) for d in self.danger_zones)
 

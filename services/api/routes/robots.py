@@ -1,5 +1,5 @@
-"""``/robots``: destinations (plan from the live pose → Mission on the bus), cancel, status,
-live event stream (SSE)."""
+"""``/robots``: destinations (plan from the live pose → Mission on the bus), cancel, the initial pose
+(→ InitialPose on the bus), incident snapshots (→ the recorder), status, live event stream (SSE)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,24 @@ import asyncio
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import StreamingResponse
 
 from services.api.context import ApiContext, ApiError
 from services.api.deps import get_ctx, require_token
-from services.api.schemas import CancelOut, DestinationIn, Ident, MissionOut, Problem, RobotInfo, RobotStatus
+from services.api.schemas import (
+    CancelOut,
+    DestinationIn,
+    Ident,
+    MissionOut,
+    PoseIn,
+    PoseOut,
+    Problem,
+    RobotInfo,
+    RobotStatus,
+    SnapshotIn,
+    SnapshotOut,
+)
 
 router = APIRouter(prefix="/robots", tags=["robots"])
 ERRORS: dict[int | str, dict[str, Any]] = {
@@ -56,6 +68,33 @@ def get_destination(robot_id: Ident, ctx: ApiContext = Depends(get_ctx)) -> dict
 def cancel_destination(robot_id: Ident, ctx: ApiContext = Depends(get_ctx)) -> dict[str, Any]:
     """Cancel the current mission (MissionCancel on the bus; the controller goes idle)."""
     return ctx.cancel_destination(robot_id)
+
+
+@router.post("/{robot_id}/pose", status_code=200, response_model=PoseOut,
+             responses={**ERRORS, 202: {"model": PoseOut, "description": "published; the localiser has not (yet) "
+                                        "published a pose from it (settings.api.pose_confirm_s)"}},
+             dependencies=[Depends(require_token)])  # fmt: skip
+def set_pose(robot_id: Ident, body: PoseIn, response: Response, ctx: ApiContext = Depends(get_ctx)) -> dict[str, Any]:
+    """Tell the localiser where the walker is (start from nothing: a map without floor markers).
+
+    Validated against the robot's map (422: in a wall or outside it), then published as an
+    ``InitialPose`` on ``humanav/<robot>/pose/initial``: the localiser resets its filter, the live path
+    restarts. 200 once the localiser has published a pose from it (``taken``), 202 when it has not
+    within ``settings.api.pose_confirm_s``; 409 while a mission is active (cancel it first).
+    """
+    taken, out = ctx.set_pose(robot_id, body)
+    if not taken:
+        response.status_code = 202
+    return out
+
+
+@router.post("/{robot_id}/snapshot", status_code=201, response_model=SnapshotOut,
+             responses={**ERRORS, 503: {"model": Problem, "description": "no recorder answered"}},
+             dependencies=[Depends(require_token)])  # fmt: skip
+def snapshot(robot_id: Ident, body: SnapshotIn | None = None, ctx: ApiContext = Depends(get_ctx)) -> dict[str, Any]:
+    """Incident snapshot: the recorder writes the last ``record.snapshot_s`` seconds of the bus to an MCAP
+    file under ``<record.dir>/snapshots/``. 503 when no recorder runs, 409 when it has snapshots off."""
+    return ctx.snapshot(robot_id, body or SnapshotIn())
 
 
 @router.get("/{robot_id}/status", response_model=RobotStatus, response_model_by_alias=True, responses=ERRORS)
