@@ -106,3 +106,48 @@ def test_click_on_the_map_sends_a_mission(harness, tmp_path):
     finally:
         stop.set()
         pub.join(1)
+
+
+def test_set_pose_on_the_page_starts_the_localiser(harness):
+    """Start from nothing: the cross map has no markers; 'Set pose', a click and a drag east on the page put
+    an InitialPose on the bus, the real localiser takes it and the page shows the walker there."""
+    from playwright.sync_api import sync_playwright
+
+    from shared.bus.messages import InitialPose
+
+    port = free_port()
+    harness.start("motor-bridge", env={"HUMANAV_MOTOR__DRIVER": "null"})
+    harness.start("localiser", "api", env={"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": TOKEN,
+                                           "HUMANAV_API__POSE_CONFIRM_S": "3"}, timeout=90)  # fmt: skip
+    initial = harness.collect(harness.keys.initial_pose, InitialPose)
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(f"http://127.0.0.1:{port}/")
+            page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+            assert "Set pose" in page.text_content("#s-pose")  # no pose yet: the page says what to do
+            page.fill("#token", TOKEN)
+            page.dispatch_event("#token", "change")
+            page.click("#set-pose")
+            box = page.locator("#canvas").bounding_box()
+            assert box is not None
+            info = page.evaluate("fetch('/maps/cross').then(r => r.json())")
+            x0, y0 = _to_page(box, info["bounds"], 2.0, 10.0)
+            x1, y1 = _to_page(box, info["bounds"], 3.0, 11.0)  # heading north-east: 45°
+            page.mouse.move(x0, y0)
+            page.mouse.down()
+            page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2)
+            page.mouse.move(x1, y1)
+            page.mouse.up()
+            m = initial.wait_for(timeout=30)
+            assert abs(m.x_m - 2.0) < 0.1 and abs(m.y_m - 10.0) < 0.1 and abs(m.theta_rad - 0.785) < 0.05
+            assert m.source == "api" and m.map_hash
+            page.wait_for_function("document.getElementById('message').textContent.includes('pose set')", timeout=30_000)
+            page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.0')", timeout=30_000)
+            assert errors == []
+        finally:
+            browser.close()
+    assert harness.status("localiser", pred=lambda s: s.counters.get("initial_pose.accepted", 0) == 1).info["epoch"] == "1"

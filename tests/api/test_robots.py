@@ -237,3 +237,75 @@ def test_patch_places_keeps_the_behavioural_map_usable(planning_client, bridge):
     assert info["matches_map"] is True
     r = client.post("/robots/walker1/destination", json={"place": "door"}, headers=AUTH)
     assert r.status_code == 201, r.text
+
+
+# ---------------------------------------------------------------------- initial pose and snapshots
+def test_set_pose_validates_publishes_and_waits_for_the_localiser(client, bridge):
+    from shared.bus.messages import InitialPose
+    from shared.maps.loading import load_map
+
+    bridge.localiser = True  # the fake localiser answers with a pose of a new epoch
+    r = client.post("/robots/walker1/pose", json={"x": 2.0, "y": 10.0, "theta": 7.0}, headers=AUTH)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["taken"] is True and body["map_id"] == "cross" and abs(body["theta"] - (7.0 - 2 * 3.141592653589793)) < 1e-9
+    assert body["pose"]["x"] == 2.0 and "epoch 1" in body["detail"]
+    sent = [m for m in bridge.published if isinstance(m, InitialPose)]
+    assert len(sent) == 1 and sent[0].source == "api" and sent[0].map_hash == load_map("cross").content_hash()
+    # not confirmed in time (no localiser): 202, with what to check
+    bridge.localiser = False
+    client.app.state.ctx.settings.api.pose_confirm_s = 0.05
+    r = client.post("/robots/walker1/pose", json={"x": 3.0, "y": 10.0, "theta": 0.0}, headers=AUTH)
+    assert r.status_code == 202 and r.json()["taken"] is False and "localiser" in r.json()["detail"]
+    assert len([m for m in bridge.published if isinstance(m, InitialPose)]) == 2
+
+
+@pytest.mark.parametrize("body, status, kind", [
+    ({"x": 4.0, "y": 4.0, "theta": 0.0}, 422, "bad_pose"),  # inside a block of the cross
+    ({"x": -5.0, "y": 10.0, "theta": 0.0}, 422, "bad_pose"),  # outside the map
+    ({"x": 2.0, "y": 10.0}, 422, "validation"),
+    ({"x": "2", "y": 10.0, "theta": 0.0}, 422, "validation"),
+    ({"x": True, "y": 10.0, "theta": 0.0}, 422, "validation"),
+    ({"x": 2.0, "y": 10.0, "theta": 0.0, "map_id": "nomap"}, 404, None),
+])  # fmt: skip
+def test_set_pose_refuses_what_the_map_or_schema_refuses(client, bridge, body, status, kind):
+    r = client.post("/robots/walker1/pose", json=body, headers=AUTH)
+    assert r.status_code == status, r.text
+    if kind:
+        assert r.json()["kind"] == kind
+    assert bridge.published == []
+
+
+def test_set_pose_needs_the_token_and_a_known_robot(client, bridge):
+    assert client.post("/robots/walker1/pose", json={"x": 2.0, "y": 10.0, "theta": 0.0}).status_code == 401
+    r = client.post("/robots/nobody/pose", json={"x": 2.0, "y": 10.0, "theta": 0.0}, headers=AUTH)
+    assert r.status_code == 404 and r.json()["kind"] == "unknown_robot"
+    assert bridge.published == []
+
+
+def test_set_pose_during_a_mission_is_409(planning_client, bridge):
+    feed(bridge, x=2.0, y=10.0)
+    assert planning_client.post("/robots/walker1/destination", json={"x": 18.0, "y": 10.0}, headers=AUTH).status_code == 201
+    r = planning_client.post("/robots/walker1/pose", json={"x": 2.0, "y": 10.0, "theta": 0.0}, headers=AUTH)
+    assert r.status_code == 409 and r.json()["kind"] == "mission_active" and "DELETE" in r.json()["detail"]
+    assert planning_client.delete("/robots/walker1/destination", headers=AUTH).status_code == 200
+    client = planning_client
+    client.app.state.ctx.settings.api.pose_confirm_s = 0.0
+    assert client.post("/robots/walker1/pose", json={"x": 2.0, "y": 10.0, "theta": 0.0}, headers=AUTH).status_code == 202
+
+
+def test_snapshot_asks_the_recorder(client, bridge):
+    from shared.bus.messages import SnapshotReply
+
+    r = client.post("/robots/walker1/snapshot", headers=AUTH)
+    assert r.status_code == 503 and r.json()["kind"] == "no_recorder" and "--record" in r.json()["detail"]
+    bridge.snapshot_reply = SnapshotReply(path="/d/snapshots/a.mcap", messages=12, start_s=1.0, end_s=31.0)
+    r = client.post("/robots/walker1/snapshot", json={"reason": "fall", "note": "she stopped"}, headers=AUTH)
+    assert r.status_code == 201 and r.json() == {"robot_id": "walker1", "path": "/d/snapshots/a.mcap", "messages": 12,
+                                                 "start_s": 1.0, "end_s": 31.0}  # fmt: skip
+    assert bridge.snapshot_requests[-1].reason == "fall" and bridge.snapshot_requests[-1].note == "she stopped"
+    bridge.snapshot_reply = SnapshotReply(error="snapshots are off (record.snapshot_s = 0)")
+    r = client.post("/robots/walker1/snapshot", headers=AUTH)
+    assert r.status_code == 409 and "snapshot_s" in r.json()["detail"]
+    assert client.post("/robots/walker1/snapshot").status_code == 401
+    assert client.post("/robots/walker1/snapshot", json={"reason": "a/b"}, headers=AUTH).status_code == 422

@@ -5,7 +5,8 @@
   const canvas = $("canvas"), g = canvas.getContext("2d");
   const COLOURS = { left: "31,119,180", right: "214,39,40", straight: "44,160,44" };
   const state = { robot: null, mapId: null, geo: null, cells: null, info: null, status: null,
-                  missionId: null, route: null, goal: null, es: null, view: null };
+                  missionId: null, route: null, goal: null, es: null, view: null,
+                  posing: false, drag: null, swallowClick: false };
 
   $("token").value = localStorage.getItem("humanav-token") || "";
   $("token").addEventListener("change", () => localStorage.setItem("humanav-token", $("token").value));
@@ -104,6 +105,13 @@
       g.strokeStyle = "#000"; g.lineWidth = 2 * px; g.beginPath();
       g.moveTo(X(x) - r, Y(y) - r); g.lineTo(X(x) + r, Y(y) + r); g.moveTo(X(x) + r, Y(y) - r); g.lineTo(X(x) - r, Y(y) + r); g.stroke();
     }
+    // the pose being set: where the walker stands and the heading dragged out from it
+    if (state.drag) {
+      const { x, y, x2, y2 } = state.drag, r = 6 * px;
+      g.strokeStyle = "#ff8c00"; g.fillStyle = "#ff8c00"; g.lineWidth = 3 * px;
+      g.beginPath(); g.arc(X(x), Y(y), r, 0, 2 * Math.PI); g.fill();
+      if (Math.hypot(x2 - x, y2 - y) > 0.05) { g.beginPath(); g.moveTo(X(x), Y(y)); g.lineTo(X(x2), Y(y2)); g.stroke(); }
+    }
     // walker
     const p = state.status && state.status.pose;
     if (p) {
@@ -121,7 +129,7 @@
     const mode = st.mode || (st.pose ? "idle" : "—");
     $("s-mode").innerHTML = `<span class="mode-${mode}">${mode}</span>` + (st.reason ? ` <small>${st.reason}</small>` : "");
     $("s-mission").textContent = st.mission ? `${st.mission.mission_id}${st.mission.place ? " → " + st.mission.place : ""}` : "none";
-    $("s-pose").textContent = st.pose ? `x ${fmt(st.pose.x)}  y ${fmt(st.pose.y)}  θ ${fmt(st.pose.theta)} (${fmt(st.pose.age_s, 1)} s)` : "no pose yet";
+    $("s-pose").textContent = st.pose ? `x ${fmt(st.pose.x)}  y ${fmt(st.pose.y)}  θ ${fmt(st.pose.theta)} (${fmt(st.pose.age_s, 1)} s)` : "no pose yet: press Set pose";
     $("s-cell").textContent = st.cell ? `(${st.cell.ix}, ${st.cell.iy}) ${st.ref_class || ""}` : "—";
     $("s-lambda").textContent = st.lambda === null ? "—" : `λ ${fmt(st.lambda)}  ε ${fmt(st.epsilon)}`;
     $("s-torque").textContent = st.torques ? `L ${fmt(st.torques.applied_left_nm)}  R ${fmt(st.torques.applied_right_nm)} N·m` : "—";
@@ -180,9 +188,44 @@
   }
   canvas.addEventListener("click", (ev) => {
     if (!state.view) return;
+    if (state.posing || state.swallowClick) { state.swallowClick = false; return; }
     const w = toWorld(ev);
     go({ x: Math.round(w.x * 100) / 100, y: Math.round(w.y * 100) / 100 });
   });
+  // ---------------------------------------------------------------- set pose: press, drag for the heading, release
+  function posing(on) {
+    state.posing = on; state.drag = null;
+    $("set-pose").setAttribute("aria-pressed", on ? "true" : "false");
+    $("set-pose").classList.toggle("active", on);
+    canvas.style.cursor = on ? "crosshair" : "";
+    if (on) message("click where the walker stands; drag towards its heading", true);
+    draw();
+  }
+  $("set-pose").addEventListener("click", () => posing(!state.posing));
+  canvas.addEventListener("pointerdown", (ev) => {
+    if (!state.posing || !state.view) return;
+    const w = toWorld(ev);
+    state.drag = { x: w.x, y: w.y, x2: w.x, y2: w.y };
+    canvas.setPointerCapture(ev.pointerId); draw();
+  });
+  canvas.addEventListener("pointermove", (ev) => {
+    if (!state.drag) return;
+    const w = toWorld(ev); state.drag.x2 = w.x; state.drag.y2 = w.y; draw();
+  });
+  canvas.addEventListener("pointerup", async (ev) => {
+    if (!state.drag) return;
+    const d = state.drag, len = Math.hypot(d.x2 - d.x, d.y2 - d.y);
+    const cur = state.status && state.status.pose;
+    const theta = len > 0.1 ? Math.atan2(d.y2 - d.y, d.x2 - d.x) : (cur ? cur.theta : 0);
+    state.swallowClick = true; posing(false);
+    const body = { x: Math.round(d.x * 100) / 100, y: Math.round(d.y * 100) / 100,
+                   theta: Math.round(theta * 1000) / 1000, map_id: state.mapId };
+    try {
+      const r = await api("POST", `/robots/${state.robot}/pose`, body);
+      message(r.taken ? `pose set: x ${fmt(r.x)} y ${fmt(r.y)} θ ${fmt(r.theta)}` : `pose sent, not yet taken: ${r.detail}`, true);
+    } catch (e) { message(`${e.status || ""} ${e.message}`, false); }
+  });
+  window.addEventListener("keydown", (ev) => { if (ev.key === "Escape" && state.posing) posing(false); });
   $("cancel").addEventListener("click", async () => {
     try { const r = await api("DELETE", `/robots/${state.robot}/destination`); message(`mission ${r.mission_id} cancelled`, true); }
     catch (e) { message(`${e.status || ""} ${e.message}`, false); }
