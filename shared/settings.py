@@ -400,7 +400,11 @@ def _known(section: str) -> list[str]:
 def _suggest(word: str, options: list[str]) -> str:
     import difflib
 
-    close = difflib.get_close_matches(word, options, n=1, cutoff=0.5)
+    def look(w: str) -> str:  # O for 0, l for 1: the typos difflib cannot tell apart
+        return w.lower().translate(str.maketrans("oli", "011"))
+
+    same = [o for o in options if look(o) == look(word)]
+    close = same or difflib.get_close_matches(word, options, n=1, cutoff=0.5)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 

@@ -41,3 +41,35 @@ def test_markdown_table_lists_every_section():
     md = settings_markdown()
     for sec in ("bus.robot_id", "controller.a0", "windows.n", "prm.density_per_m2", "motor.watchdog_s"):
         assert f"`{sec}`" in md
+
+
+def test_every_bad_field_is_one_line_naming_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("HUMANAV_CONTROLLER__A0", "abc")
+    monkeypatch.setenv("HUMANAV_MOTOR__RATE_HZ", "-1")
+    monkeypatch.setenv("HUMANAV_CONTROLLER__AO", "3")  # a typo of a field
+    monkeypatch.setenv("HUMANAV_CONTROLER__B0", "3")  # a typo of a section (pydantic-settings would ignore it)
+    monkeypatch.setenv("HUMANAV_LOG_LEVEL", "DEBUG")  # not a settings field: no "__", never an error
+    with pytest.raises(SettingsError) as e:
+        load_settings()
+    lines = e.value.problems
+    assert len(lines) == 4 and all("\n" not in ln for ln in lines), lines
+    by = {ln.split(":")[0]: ln for ln in lines}
+    assert "HUMANAV_CONTROLLER__A0='abc'" in by["controller.a0"] and "valid number" in by["controller.a0"]
+    assert "greater than 0" in by["motor.rate_hz"] and "HUMANAV_MOTOR__RATE_HZ='-1'" in by["motor.rate_hz"]
+    assert "unknown setting" in by["controller.ao"] and "did you mean 'a0'" in by["controller.ao"]
+    assert "unknown settings section 'controler'" in by["HUMANAV_CONTROLER__B0"] and "'controller'" in by["HUMANAV_CONTROLER__B0"]
+    for k in ("HUMANAV_CONTROLLER__A0", "HUMANAV_MOTOR__RATE_HZ", "HUMANAV_CONTROLLER__AO", "HUMANAV_CONTROLER__B0"):
+        monkeypatch.delenv(k)
+    f = tmp_path / "cfg.toml"
+    f.write_text("[record]\nsplit_s = 0\n")
+    monkeypatch.setenv("HUMANAV_CONFIG", str(f))
+    with pytest.raises(SettingsError) as e:
+        load_settings()
+    (line,) = e.value.problems
+    assert line.startswith("record.split_s: ") and str(f) in line
+
+
+def test_record_settings_defaults():
+    r = load_settings().record
+    assert r.keys == ["**"] and r.continuous and r.dir is None and r.snapshot_s == 30.0
+    assert set(r.snapshot_on) == {"disengaged", "degraded", "stale", "fault", "api"}
