@@ -28,6 +28,20 @@ def recordings_dir(settings) -> Path:  # type: ignore[no-untyped-def]
     return Path(settings.record.dir) if settings.record.dir else Path(settings.api.data_dir) / "recordings"
 
 
+def lower_priority(nice: int, log) -> None:  # type: ignore[no-untyped-def]
+    """The control loop first: every thread of this process (zenoh's, already running, included; on Linux a
+    nice value is per thread) and those it starts later get ``nice`` added to their nice value."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + nice))
+        except OSError as exc:
+            log.warning("cannot lower the priority of thread %d: %s", tid, exc)
+
+
 class Recorder(Service):
     name = "recorder"
     tick_hz = 2.0
@@ -39,6 +53,8 @@ class Recorder(Service):
         from shared.settings import REPO_ROOT
 
         cfg = self.settings.record
+        if cfg.nice:
+            lower_priority(cfg.nice, self.log)
         out = recordings_dir(self.settings)
         prefix = f"humanav/{self.keys.robot_id}/"
         exprs = [prefix + k.strip().lstrip("/") for k in cfg.keys if k.strip()]

@@ -315,6 +315,7 @@ class RecordSettings(_Section):
     )
     snapshot_min_interval_s: float = Field(10.0, ge=0, description="automatic snapshots of one kind at most this often (requests from the API always)")
     max_snapshots: int = Field(100, ge=1, description="snapshot files kept (oldest deleted)")
+    nice: int = Field(10, ge=0, le=19, description="the recorder's CPU priority (nice level): on a busy machine the control loop's processes come first, the queue absorbs the wait")
 
 
 class Settings(BaseSettings):

@@ -208,14 +208,21 @@ def _stderr(m: str) -> None:
     print(m, file=sys.stderr, flush=True)
 
 
+def _with_load(res: dict) -> dict:  # type: ignore[type-arg]
+    """The machine's load averages next to a timing result (a shared 2-core machine: say how busy it was)."""
+    import os
+
+    return {**res, "load_avg": [round(v, 2) for v in os.getloadavg()], "cpus": os.cpu_count()}
+
+
 def bench_record(args: argparse.Namespace) -> int:
     from services.launcher import LaunchError
     from services.reliability.common import ReliabilityError
     from services.reliability.recording import bus_throughput, writer_throughput
 
     try:
-        res = {"in_process": writer_throughput(args.messages),
-               "through_bus": bus_throughput(seconds=args.seconds, rate=args.rate, say=_stderr)}
+        res = _with_load({"in_process": writer_throughput(args.messages),
+                          "through_bus": bus_throughput(seconds=args.seconds, rate=args.rate, say=_stderr)})
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))
@@ -228,7 +235,8 @@ def bench_record_loop(args: argparse.Namespace) -> int:
     from services.reliability.recording import loop_with_and_without_recorder
 
     try:
-        res = loop_with_and_without_recorder(seconds=args.seconds, rounds=args.rounds, rate_hz=args.rate, say=_stderr)
+        res = _with_load(loop_with_and_without_recorder(seconds=args.seconds, rounds=args.rounds, rate_hz=args.rate,
+                                                         say=_stderr))  # fmt: skip
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))
@@ -241,7 +249,7 @@ def bench_replay(args: argparse.Namespace) -> int:
     from services.reliability.recording import replay_timing
 
     try:
-        res = replay_timing(seconds=args.seconds, say=_stderr)
+        res = _with_load(replay_timing(seconds=args.seconds, say=_stderr))
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))

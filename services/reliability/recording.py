@@ -199,3 +199,248 @@ def recorded_outputs(recording: Path) -> dict[str, list[Any]]:
             name, model = want[m.key]
             out[name].append(decode(m.data, model))
     return out
+
+
+# ---------------------------------------------------------------------- benchmarks
+def _payload_mix() -> list[tuple[str, bytes]]:
+    """One 100 Hz tick of the stack's traffic (the keys and messages the recorder sees most)."""
+    from shared.bus import messages as M
+    from shared.bus.fuzzing import example
+    from shared.bus.keys import Keys
+
+    k = Keys("walker1")
+    pairs = [(k.odometry, M.Odometry), (k.wheels, M.WheelState), (k.motor_state, M.MotorState), (k.pose, M.Pose),
+             (k.steering, M.SteeringCommand), (k.controller_diag, M.ControllerDiagnostics), (k.sim_person, M.PersonState),
+             (k.heartbeat("controller"), M.Heartbeat)]  # fmt: skip
+    return [(key, M.encode(example(model))) for key, model in pairs]
+
+
+def writer_throughput(messages: int = 200_000, *, compression: str = "zstd") -> dict[str, Any]:
+    """The recorder's core alone: ``messages`` samples (the stack's mix) offered at once, written to MCAP;
+    samples/s from the first offer to the last written (drops: none, the queue holds them all)."""
+    from shared.bus.recorder import RecorderCore
+    from shared.settings import RecordSettings
+    from services.harness import wait_until
+
+    mix = _payload_mix()
+    with tempfile.TemporaryDirectory(prefix="humanav-bench-record-") as d:
+        cfg = RecordSettings(queue_max=messages + 10, compression=compression, snapshot_s=30.0)
+        core = RecorderCore(cfg, d, "walker1").start()
+        t0 = time.perf_counter()
+        t_ns = time.time_ns()
+        for i in range(messages):
+            key, data = mix[i % len(mix)]
+            core.offer(key, data, t_ns + i * 1000)
+        t_offered = time.perf_counter()
+        if not wait_until(lambda: core.written >= messages, timeout=600, interval=0.005):
+            raise ReliabilityError(f"the recorder wrote {core.written} of {messages} samples in 600 s")
+        t1 = time.perf_counter()
+        core.stop()
+        size = sum(p.stat().st_size for p in Path(d).glob("*.mcap"))
+    return {"messages": messages, "seconds": round(t1 - t0, 3), "messages_per_s": round(messages / (t1 - t0)),
+            "offer_us": round((t_offered - t0) / messages * 1e6, 3), "dropped": core.dropped, "file_bytes": size,
+            "bytes_per_message": round(size / messages, 1), "compression": compression}  # fmt: skip
+
+
+def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, say: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Through the bus: this process publishes the stack's mix at ``rate`` samples/s for ``seconds`` (express
+    puts, DROP congestion control, as the services do) to a recorder process; what reached the recorder,
+    what it dropped, what is in its file."""
+    from services.harness import Harness, wait_until
+    from shared.bus.mcap_io import load_recording
+    from shared.bus.messages import ServiceStatus
+
+    say = _say(say)
+    mix = _payload_mix()
+    with tempfile.TemporaryDirectory(prefix="humanav-bench-record-") as d:
+        with Harness(env={"HUMANAV_RECORD__DIR": d, "HUMANAV_LOG_LEVEL": "WARNING"}) as h:
+            h.start("recorder", timeout=60)
+            assert h.bus is not None
+            wait_subscribed(h, [key for key, _ in mix])
+            import zenoh
+
+            pubs = {key: h.bus.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP, express=True)
+                    for key, _ in mix}  # fmt: skip
+            statuses = h.collect(h.keys.status("recorder"), ServiceStatus)
+            say(f"bench record: {rate:g} samples/s for {seconds:g} s through the bus")
+            n = 0
+            t0 = time.perf_counter()
+            period = 1.0 / rate
+            while True:
+                now = time.perf_counter()
+                if now - t0 >= seconds:
+                    break
+                due = int((now - t0) / period) + 1
+                while n < due:
+                    key, data = mix[n % len(mix)]
+                    pubs[key].put(data)
+                    n += 1
+            t_pub = time.perf_counter() - t0
+            done = statuses.wait_for(lambda s: s.counters.get("recorded", 0) + s.counters.get("dropped", 0) >= n
+                                     or time.perf_counter() - t0 > seconds + 20, timeout=seconds + 30)  # fmt: skip
+            for p in pubs.values():
+                p.undeclare()
+            h.stack.stop("recorder")
+            recorded = done.counters.get("recorded", 0)
+            dropped = done.counters.get("dropped", 0)
+        files = sorted(Path(d).glob("walker1-*.mcap"))
+        in_file = sum(1 for f in files for m in load_recording(f)[1] if m.key in pubs)
+    return {"published": n, "publish_rate": round(n / t_pub), "seconds": round(t_pub, 3), "recorded": recorded,
+            "dropped_by_recorder": dropped, "lost_in_transit": max(0, n - recorded - dropped), "in_file": in_file,
+            "written_per_s": round(in_file / t_pub)}  # fmt: skip
+
+
+def _latencies(states: list[Any]) -> tuple[list[float], int]:
+    lat = [m.cmd_latency_ms for m in states if m.cmd_latency_ms >= 0]
+    dropped = int(states[-1].dropped_total - states[0].dropped_total) if len(states) > 1 else 0
+    return lat, dropped
+
+
+def loop_with_and_without_recorder(*, seconds: float = 10.0, rounds: int = 2, rate_hz: float = 100.0,
+                                   say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+    """``bench loop``'s latency (odometry published → command received, as the motor bridge measures it)
+    in alternating phases without and with the recorder recording everything, on one stack during one
+    mission: rounds × (without, with), each ``seconds`` long; the recorder is started (and stopped) between
+    phases and measured only once alive."""
+    import numpy as np
+
+    from services.harness import Harness
+    from services.reliability.common import ONLINE
+    from shared.bus.messages import MotorState
+    from shared.guidance.missions import bench_mission
+    from shared.maps.loading import load_map
+
+    say = _say(say)
+    start, goal = (1.0, 10.0, 0.0), (10.0, 18.5)  # west arm → north arm: long enough for every phase
+    env = {"HUMANAV_MOTOR__DRIVER": "sim", "HUMANAV_MOTOR__RATE_HZ": str(rate_hz), "HUMANAV_CONTROLLER__TRIGGER": "pose",
+           "HUMANAV_MAPS__ACTIVE": "cross", "HUMANAV_LOCALISER__INITIAL_POSE": json.dumps(list(start)),
+           "HUMANAV_SIM__SCENARIO": json.dumps({"map": "cross", "start": list(start), "goal": list(goal),
+                                                "profile": "diligent", "yielding": 1.0}),
+           "HUMANAV_LOG_LEVEL": "WARNING"}  # fmt: skip
+    phases: list[dict[str, Any]] = []
+    pooled: dict[str, list[float]] = {"without": [], "with": []}
+    with tempfile.TemporaryDirectory(prefix="humanav-bench-record-loop-") as d, Harness(env=env) as h:
+        h.start(*ONLINE, timeout=120)
+        states = h.collect(h.keys.motor_state, MotorState)
+        mission, fallback = bench_mission(load_map("cross"), start[:2], goal, mission_id="bench", robot_id=h.keys.robot_id,
+                                          theta0=start[2])  # fmt: skip
+        h.publish(h.keys.mission, mission)
+        states.wait_for(lambda m: m.cmd_latency_ms >= 0, timeout=30)
+        time.sleep(2.0)  # warm-up, as bench loop
+        for r in range(rounds):
+            for which in ("without", "with"):
+                if which == "with":
+                    h.start("recorder", env={"HUMANAV_RECORD__DIR": d}, timeout=60)
+                n0 = len(states.messages)
+                t0 = time.monotonic()
+                time.sleep(seconds)
+                t1 = time.monotonic()
+                window = states.messages[n0:]
+                recorded = None
+                if which == "with":
+                    st = h.status("recorder")
+                    recorded = {k: st.counters.get(k, 0) for k in ("recorded", "dropped")}
+                    h.stack.stop("recorder")
+                lat, dropped = _latencies(window)
+                pooled[which] += lat
+                a = np.array(lat) if lat else np.zeros(1)
+                phases.append({"round": r, "recorder": which == "with", "p50_ms": round(float(np.percentile(a, 50)), 3),
+                               "p99_ms": round(float(np.percentile(a, 99)), 3), "max_ms": round(float(a.max()), 3),
+                               "samples": len(window), "rate_hz": round(len(window) / (t1 - t0), 2), "dropped": dropped,
+                               "recorder_counters": recorded})  # fmt: skip
+                say(f"loop {which} recorder: p99 {phases[-1]['p99_ms']} ms ({len(lat)} commands)")
+    out: dict[str, Any] = {"phases": phases, "seconds": seconds, "rounds": rounds, "fallback_mission": fallback}
+    for which, lat in pooled.items():
+        a = np.array(lat) if lat else np.zeros(1)
+        out[which] = {"p50_ms": round(float(np.percentile(a, 50)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3),
+                      "max_ms": round(float(a.max()), 3), "commands": len(lat)}  # fmt: skip
+    out["p99_difference_ms"] = round(out["with"]["p99_ms"] - out["without"]["p99_ms"], 3)
+    return out
+
+
+def synthetic_recording(path: Path, seconds: float = 20.0, seed: int = 0) -> int:
+    """A recording with the stack's rhythm (odometry and wheels at 100 Hz with 0.2 ms jitter, markers at
+    15 Hz, six heartbeats at 20 Hz); returns the number of messages."""
+    import numpy as np
+
+    from shared.bus import messages as M
+    from shared.bus.keys import Keys
+    from shared.bus.mcap_io import RecordingWriter
+
+    rng = np.random.default_rng(seed)
+    k = Keys("walker1")
+    t0 = time.time() - 3600
+    events: list[tuple[float, str, bytes]] = []
+    for i in range(int(seconds * 100)):
+        t = t0 + i * 0.01 + float(rng.normal(0, 0.0002))
+        events.append((t, k.odometry, M.encode(M.Odometry(seq=i, dt_s=0.01, d_left_m=0.006, d_right_m=0.006, stamp_s=t))))
+        events.append((t + 0.00005, k.wheels, M.encode(M.WheelState(seq=i, alpha_left_rad=0.0, alpha_right_rad=0.0, stamp_s=t))))
+    for i in range(int(seconds * 15)):
+        t = t0 + i / 15 + 0.003
+        events.append((t, k.markers, M.encode(M.MarkerObservation(marker_id=1, dx_m=0.5, dy_m=0.0, dtheta_rad=0.0, stamp_s=t))))
+    for j, svc in enumerate(("motor-bridge", "localiser", "reconstructor", "classifier", "controller", "api")):
+        for i in range(int(seconds * 20)):
+            t = t0 + i * 0.05 + j * 0.0071
+            events.append((t, k.heartbeat(svc), M.encode(M.Heartbeat(service=svc, pid=1, seq=i, stamp_s=t))))
+    events.sort()
+    w = RecordingWriter(path)
+    for i, (t, key, data) in enumerate(events):
+        w.write(key, data, int(t * 1e9), int(t * 1e9), i + 1)
+    w.close()
+    return len(events)
+
+
+def replay_timing(*, seconds: float = 20.0, say: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """``humanav replay --rate 1`` of :func:`synthetic_recording` to this process's subscriber: the spacing
+    of consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) and the drift from the schedule."""
+    import numpy as np
+
+    from services.harness import Harness
+
+    say = _say(say)
+    with tempfile.TemporaryDirectory(prefix="humanav-bench-replay-") as d, Harness(env={"HUMANAV_LOG_LEVEL": "WARNING"}) as h:
+        path = Path(d) / "synthetic.mcap"
+        n = synthetic_recording(path, seconds)
+        from shared.bus.mcap_io import load_recording
+
+        log = {(m.key, m.sequence): m.log_ns for m in load_recording(path)[1]}
+        rx: list[tuple[int, str, bytes]] = []
+        assert h.bus is not None
+
+        def on_sample(s: Any) -> None:
+            rx.append((time.perf_counter_ns(), str(s.key_expr), s.payload.to_bytes()))
+
+        h.bus.subscribe_raw(f"humanav/{h.keys.robot_id}/**", on_sample)
+        say(f"bench replay: {n} messages over {seconds:g} s at rate 1")
+        cmd = [sys.executable, "-m", "services.cli", "replay", str(path), "--rate", "1", "--keys",
+               "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp"]  # fmt: skip
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds * 3 + 60,
+                             env={**os.environ, **h.stack.env_for()})  # fmt: skip
+        if out.returncode != 0:
+            raise ReliabilityError(f"humanav replay failed: {out.stderr[-2000:]}")
+        from services.harness import wait_until
+
+        wait_until(lambda: len(rx) >= n, timeout=10)
+        summary = json.loads(out.stdout.strip().splitlines()[-1])
+    # recorded order = the order sent; match each received sample to its recorded log time by (key, position)
+    by_key: dict[str, list[int]] = {}
+    for (key, _seq), t in sorted(log.items(), key=lambda kv: kv[1]):
+        by_key.setdefault(key, []).append(t)
+    seen: dict[str, int] = {}
+    pairs = []
+    for t_rx, key, _data in rx:
+        i = seen.get(key, 0)
+        seen[key] = i + 1
+        if i < len(by_key.get(key, [])):
+            pairs.append((by_key[key][i], t_rx))
+    pairs.sort()
+    lg = np.array([p[0] for p in pairs], dtype=np.int64)
+    r = np.array([p[1] for p in pairs], dtype=np.int64)
+    spacing = np.abs(np.diff(r) - np.diff(lg)) / 1e6
+    drift = ((r - r[0]) - (lg - lg[0])) / 1e6
+    drift -= np.median(drift)
+    return {"messages": n, "received": len(rx), "spacing_error_p50_ms": round(float(np.percentile(spacing, 50)), 4),
+            "spacing_error_p99_ms": round(float(np.percentile(spacing, 99)), 4),
+            "spacing_error_max_ms": round(float(spacing.max()), 4),
+            "schedule_error_p99_ms": round(float(np.percentile(np.abs(drift), 99)), 4),
+            "replayer_late_p99_ms": summary.get("late_p99_ms"), "seconds": seconds}  # fmt: skip

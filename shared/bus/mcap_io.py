@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,6 +72,60 @@ class _DirectStream:
             self._fd = -1
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+
+
+def _fast_writer_class() -> Any:
+    """The ``mcap`` library's Writer with a batch ``add_messages``: the same records, indexes and statistics
+    as ``add_message`` one by one (a test checks the files are byte-identical), in a few µs per message
+    instead of ~15 (the per-field method calls of the generic path). It reaches into the Writer's private
+    state; if a future ``mcap`` lays that out differently, ``add_messages`` falls back to ``add_message``."""
+    from mcap.records import MessageIndex
+    from mcap.writer import Writer
+
+    class FastWriter(Writer):
+        def add_messages(self, items: list[tuple[int, int, bytes, int, int]]) -> None:
+            try:
+                cb = self._Writer__chunk_builder  # type: ignore[attr-defined]
+                st = self._Writer__statistics  # type: ignore[attr-defined]
+                limit = self._Writer__chunk_size  # type: ignore[attr-defined]
+                finalize = self._Writer__maybe_finalize_chunk  # type: ignore[attr-defined]
+                buf = cb.record_writer._buffer
+                counts = st.channel_message_counts
+            except AttributeError:
+                for cid, log, data, pub, seq in items:
+                    self.add_message(cid, log_time=log, data=data, publish_time=pub, sequence=seq)
+                return
+            pack = _MESSAGE_HEAD.pack
+            for cid, log, data, pub, seq in items:
+                if st.message_count == 0:
+                    st.message_start_time = log
+                elif log < st.message_start_time:
+                    st.message_start_time = log
+                if log > st.message_end_time:
+                    st.message_end_time = log
+                counts[cid] += 1
+                st.message_count += 1
+                if cb.num_messages == 0:
+                    cb.message_start_time = log
+                elif log < cb.message_start_time:
+                    cb.message_start_time = log
+                if log > cb.message_end_time:
+                    cb.message_end_time = log
+                mi = cb.message_indices.get(cid)
+                if not mi:
+                    mi = cb.message_indices[cid] = MessageIndex(channel_id=cid, records=[])
+                mi.records.append((log, buf.tell()))
+                cb.num_messages += 1
+                buf.write(pack(5, 22 + len(data), cid, seq, log, pub))
+                buf.write(data)
+                if buf.tell() > limit:
+                    finalize()
+                    buf = cb.record_writer._buffer  # a new buffer after the chunk
+
+    return FastWriter
+
+
 def _compression(name: str) -> Any:
     from mcap.writer import CompressionType
 
@@ -100,12 +155,10 @@ class RecordingWriter:
 
     def __init__(self, path: str | Path, *, compression: str = "zstd", chunk_bytes: int = 1_000_000,
                  message_encoding: str = MSGPACK, metadata: Mapping[str, Mapping[str, str]] | None = None) -> None:  # fmt: skip
-        from mcap.writer import Writer
-
         self.path = Path(path)
         self.message_encoding = message_encoding
         self._stream = _DirectStream(self.path)
-        self._writer = Writer(self._stream, chunk_size=chunk_bytes, compression=_compression(compression))  # type: ignore[arg-type]
+        self._writer = _fast_writer_class()(self._stream, chunk_size=chunk_bytes, compression=_compression(compression))
         self._writer.start(profile=PROFILE, library=LIBRARY)
         for name, data in (metadata or {}).items():
             self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
@@ -151,6 +204,20 @@ class RecordingWriter:
         self._writer.add_message(self.channel(key, source), log_time=log_ns, data=data, publish_time=publish_ns,
                                  sequence=sequence & 0xFFFFFFFF)  # fmt: skip
         self.messages += 1
+
+    def write_batch(self, items: list[tuple[str, bytes, int, int, int]]) -> None:
+        """Many ``(key, data, log_ns, publish_ns, sequence)`` at once (the recorder's fast path)."""
+        chans = self._channels
+        rows: list[tuple[int, int, bytes, int, int]] = []
+        for key, data, log_ns, pub_ns, seq in items:
+            cid = chans.get(key)
+            if cid is None:  # a new channel's records go where its first message goes, as with write()
+                self._writer.add_messages(rows)
+                rows = []
+                cid = self.channel(key)
+            rows.append((cid, log_ns, data, pub_ns, seq & 0xFFFFFFFF))
+        self._writer.add_messages(rows)
+        self.messages += len(items)
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})

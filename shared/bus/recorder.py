@@ -18,13 +18,14 @@ from __future__ import annotations
 import contextlib
 import logging
 import re
+import struct
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import msgpack
 
@@ -37,9 +38,17 @@ SNAPSHOT_DIR = "snapshots"
 _SAFE = re.compile(r"[^A-Za-z0-9_.\-]+")
 
 
+_STAMP_KEY = b"\xa7stamp_s\xcb"  # msgpack: the 7-character key, then a float64
+_F64 = struct.Struct(">d")
+
+
 def publish_stamp_ns(payload: bytes, default: int) -> int:
     """The message's own ``stamp_s`` (ns), read from the head of its msgpack map (humanav messages put
     ``schema``, ``robot_id``, ``stamp_s`` first); ``default`` when it has none."""
+    i = payload.find(_STAMP_KEY, 0, 128)
+    if i >= 0 and len(payload) >= i + 17:
+        v = _F64.unpack_from(payload, i + 9)[0]
+        return int(v * 1e9) if 0 <= v < 1e11 else default
     try:
         up = msgpack.Unpacker(raw=False, max_buffer_size=max(len(payload), 1))
         up.feed(payload)
@@ -60,8 +69,9 @@ def utc_name(t_ns: int) -> str:
     return time.strftime("%Y%m%dT%H%M%S", time.gmtime(t)) + f"{int(t_ns % 1_000_000_000 / 1_000_000):03d}Z"
 
 
-@dataclass(frozen=True)
-class Sample:
+class Sample(NamedTuple):
+    """One recorded sample (kept as a plain tuple on the hot path: log_ns, key, data, seq, publish_ns)."""
+
     log_ns: int
     key: str
     data: bytes
@@ -97,7 +107,7 @@ class RecorderCore:
         self.metadata = {k: dict(v) for k, v in (metadata or {}).items()}
         self.counters = counters
         self.clock_ns = clock_ns
-        self._q: deque[Sample] = deque()
+        self._q: deque[tuple[int, str, bytes, int]] = deque()
         self._lock = threading.Lock()
         self._seq: dict[str, int] = {}
         self.offered = 0
@@ -135,7 +145,7 @@ class RecorderCore:
                 if self.counters is not None:
                     self.counters.inc("dropped")
                 return False
-            self._q.append(Sample(t, key, data, seq))
+            self._q.append((t, key, data, seq))
         return True
 
     # ------------------------------------------------------------------ lifecycle
@@ -195,22 +205,25 @@ class RecorderCore:
 
     def _drain(self) -> None:
         q = self._q
-        cfg = self.cfg
+        continuous = self.cfg.continuous
+        ring = self._ring_s > 0
+        stamp = publish_stamp_ns
         while q:
             with self._lock:
                 batch = list(q)
                 q.clear()
-            for s in batch:
-                s = Sample(s.log_ns, s.key, s.data, s.seq, publish_stamp_ns(s.data, s.log_ns))
-                if cfg.continuous:
-                    f = self._current_file(s.log_ns)
-                    f.write(s.key, s.data, s.log_ns, s.publish_ns, s.seq)
-                self.written += 1
-                if self._ring_s > 0:
-                    self._remember(s)
-                self._watch(s)
+            rows = [Sample(s[0], s[1], s[2], s[3], stamp(s[2], s[0])) for s in batch]
+            if continuous:
+                self._current_file(rows[0].log_ns).write_batch([(k, d, t, p, n) for t, k, d, n, p in rows])
+            self.written += len(rows)
+            for r in rows:
+                if ring:
+                    self._remember(r)
+                k = r[1]
+                if k.endswith(("/controller/diag", "/motor/state")):
+                    self._watch(r)
             if self.counters is not None:
-                self.counters.inc("recorded", len(batch))
+                self.counters.inc("recorded", len(rows))
 
     def _housekeeping(self) -> None:
         f = self._file
@@ -361,8 +374,7 @@ class RecorderCore:
                                               "seconds": str(self._ring_s), "messages": str(len(samples))}}  # fmt: skip
         w = RecordingWriter(tmp, compression=self.cfg.compression, chunk_bytes=self.cfg.chunk_bytes, metadata=meta)
         try:
-            for s in samples:
-                w.write(s.key, s.data, s.log_ns, s.publish_ns, s.seq)
+            w.write_batch([(s.key, s.data, s.log_ns, s.publish_ns, s.seq) for s in samples])
         finally:
             w.close()
         os.replace(tmp, path)

@@ -131,3 +131,18 @@ def test_not_an_mcap_file_is_a_clear_error(tmp_path):
 def test_settings_metadata_hides_secrets():
     d = redact({"bus": {"password": "pw", "user": "u"}, "api": {"token": "t", "port": 1}, "x": [{"token": ""}]})
     assert d == {"bus": {"password": "***", "user": "u"}, "api": {"token": "***", "port": 1}, "x": [{"token": ""}]}
+
+
+def test_the_batch_path_writes_the_same_bytes_as_the_library(tmp_path):
+    rows = [(key, PAYLOADS[model], 10**18 + i * 997, 10**18 - i, i + 1)
+            for i in range(3000) for model, key in list(TOPIC_KEYS.items())[i % 3: i % 3 + 2]]  # fmt: skip
+    one, batch = tmp_path / "one.mcap", tmp_path / "batch.mcap"
+    w = RecordingWriter(one, chunk_bytes=30_000)
+    for r in rows:
+        w.write(*r)  # mcap's own Writer.add_message, message by message
+    w.close()
+    w = RecordingWriter(batch, chunk_bytes=30_000)
+    for i in range(0, len(rows), 77):
+        w.write_batch(rows[i:i + 77])
+    w.close()
+    assert one.read_bytes() == batch.read_bytes()
