@@ -167,6 +167,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from shared.settings import get_settings
 
     _recording(args.file)
+    if args.rate < 0:
+        raise CLIError(f"--rate must be ≥ 0 (0 = as fast as possible), not {args.rate:g}")
     if args.robot is not None:
         try:
             Keys(args.robot)
