@@ -59,10 +59,25 @@ def model_for_key(key: str) -> type[M.Message] | None:
     return _BY_PREFIX.get(head) if rest and "/" not in rest else None
 
 
+def _inline(node: Any, defs: dict[str, Any]) -> Any:
+    if isinstance(node, dict):
+        ref = node.get("$ref")
+        if isinstance(ref, str) and ref.startswith("#/$defs/"):
+            target = _inline(defs[ref.removeprefix("#/$defs/")], defs)
+            return {**target, **{k: _inline(v, defs) for k, v in node.items() if k != "$ref"}}
+        return {k: _inline(v, defs) for k, v in node.items() if k != "$defs"}
+    if isinstance(node, list):
+        return [_inline(v, defs) for v in node]
+    return node
+
+
 @lru_cache(maxsize=None)
 def json_schema(model: type[M.Message]) -> dict[str, Any]:
-    """The pydantic JSON Schema of ``model`` as its msgpack/JSON maps are keyed (aliases: ``schema``, ``lambda``)."""
-    schema = model.model_json_schema(by_alias=True, mode="serialization")
+    """The pydantic JSON Schema of ``model`` as its msgpack/JSON maps are keyed (aliases: ``schema``, ``lambda``),
+    self-contained: nested models (a Mission's cells) inlined, no ``$ref`` (viewers that read a channel's
+    schema, Foxglove among them, need no reference resolution; no humanav model is recursive)."""
+    raw = model.model_json_schema(by_alias=True, mode="serialization")
+    schema = _inline(raw, raw.get("$defs", {}))
     schema.setdefault("$schema", "https://json-schema.org/draft/2020-12/schema")
     return schema
 

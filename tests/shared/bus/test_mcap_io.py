@@ -55,8 +55,9 @@ def test_catalog_knows_every_published_topic():
     assert model_for_key(K.initial_pose) is M.InitialPose and model_for_key("humanav/walker1/nothing") is None
     assert model_for_key("other/walker1/pose") is None and model_for_key(K.heartbeat("x") + "/y") is None
     assert set(topic_models().values()) | {M.Heartbeat, M.ServiceStatus} >= set(TOPIC_KEYS)
-    for model in M.ALL_MESSAGES:  # every example validates against its model's JSON Schema
+    for model in M.ALL_MESSAGES:  # every example validates against its model's JSON Schema, which has no $ref
         jsonschema.Draft202012Validator(json_schema(model)).validate(M.to_dict(example(model)))
+        assert "$ref" not in json.dumps(json_schema(model))
 
 
 def test_recording_has_channels_schemas_times_sequences_and_metadata(tmp_path):
