@@ -17,12 +17,15 @@ MUTATING = [
     ("post", "/maps/cross/behavioural-maps/active/activate"),
     ("post", "/robots/walker1/destination"),
     ("delete", "/robots/walker1/destination"),
+    ("post", "/robots/walker1/pose"),
+    ("post", "/robots/walker1/snapshot"),
 ]
+BODIES = {"destination": {"x": 1, "y": 1}, "pose": {"x": 2.0, "y": 10.0, "theta": 0.0}}
 
 
 @pytest.mark.parametrize(("method", "path"), MUTATING)
 def test_mutating_endpoints_need_the_token(client, method, path):
-    r = client.request(method.upper(), path, json={"x": 1, "y": 1} if "destination" in path else None)
+    r = client.request(method.upper(), path, json=BODIES.get(path.rsplit("/", 1)[-1]))
     assert r.status_code == 401, (method, path, r.text)
     assert "bearer token" in r.json()["detail"] and r.headers["www-authenticate"] == "Bearer"
     r = client.request(method.upper(), path, headers={"Authorization": "Bearer wrong"})
