@@ -242,10 +242,45 @@ def writer_throughput(messages: int = 200_000, *, compression: str = "zstd") -> 
             "bytes_per_message": round(size / messages, 1), "compression": compression}  # fmt: skip
 
 
+# a subscriber that does nothing but count (zenoh and msgpack only): the bus's own ceiling on this machine
+_NULL_SUBSCRIBER = r"""
+import json, sys, threading, zenoh
+endpoint, key = sys.argv[1:3]
+c = zenoh.Config()
+c.insert_json5("mode", '"client"'); c.insert_json5("connect/endpoints", json.dumps([endpoint]))
+c.insert_json5("listen/endpoints", "[]"); c.insert_json5("scouting/multicast/enabled", "false")
+s = zenoh.open(c)
+n = [0]
+sub = s.declare_subscriber(key, lambda smp: n.__setitem__(0, n[0] + 1))
+print("ready", flush=True)
+sys.stdin.readline()
+print(n[0], flush=True)
+sub.undeclare()
+s.close()
+"""
+
+
+def _publish(pubs: dict[str, Any], mix: list[tuple[str, bytes]], rate: float, seconds: float) -> tuple[int, float]:
+    n = 0
+    t0 = time.perf_counter()
+    period = 1.0 / rate
+    while True:
+        now = time.perf_counter()
+        if now - t0 >= seconds:
+            break
+        due = int((now - t0) / period) + 1
+        while n < due:
+            key, data = mix[n % len(mix)]
+            pubs[key].put(data)
+            n += 1
+    return n, time.perf_counter() - t0
+
+
 def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, say: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Through the bus: this process publishes the stack's mix at ``rate`` samples/s for ``seconds`` (express
     puts, DROP congestion control, as the services do) to a recorder process; what reached the recorder,
-    what it dropped, what is in its file."""
+    what it dropped, what is in its file. Then the same to a subscriber process that only counts (zenoh
+    alone): what the bus itself delivers to one Python subscriber on this machine."""
     from services.harness import Harness, wait_until
     from shared.bus.mcap_io import load_recording
     from shared.bus.messages import ServiceStatus
@@ -263,31 +298,33 @@ def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, say: Callabl
                     for key, _ in mix}  # fmt: skip
             statuses = h.collect(h.keys.status("recorder"), ServiceStatus)
             say(f"bench record: {rate:g} samples/s for {seconds:g} s through the bus")
-            n = 0
-            t0 = time.perf_counter()
-            period = 1.0 / rate
-            while True:
-                now = time.perf_counter()
-                if now - t0 >= seconds:
-                    break
-                due = int((now - t0) / period) + 1
-                while n < due:
-                    key, data = mix[n % len(mix)]
-                    pubs[key].put(data)
-                    n += 1
-            t_pub = time.perf_counter() - t0
+            n, t_pub = _publish(pubs, mix, rate, seconds)
+            t0 = time.perf_counter() - t_pub
             done = statuses.wait_for(lambda s: s.counters.get("recorded", 0) + s.counters.get("dropped", 0) >= n
                                      or time.perf_counter() - t0 > seconds + 20, timeout=seconds + 30)  # fmt: skip
-            for p in pubs.values():
-                p.undeclare()
             h.stack.stop("recorder")
             recorded = done.counters.get("recorded", 0)
             dropped = done.counters.get("dropped", 0)
+            # the same traffic to a subscriber that only counts
+            null = subprocess.Popen([sys.executable, "-c", _NULL_SUBSCRIBER, h.endpoint, f"humanav/{h.keys.robot_id}/**"],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)  # fmt: skip
+            assert null.stdin is not None and null.stdout is not None
+            null.stdout.readline()
+            wait_subscribed(h, [key for key, _ in mix])
+            n_null, t_null = _publish(pubs, mix, rate, seconds)
+            time.sleep(1.0)  # let the last samples land before asking for the count
+            null.stdin.write("\n")
+            null.stdin.flush()
+            got_null = int(null.stdout.readline())
+            null.wait(10)
+            for p in pubs.values():
+                p.undeclare()
         files = sorted(Path(d).glob("walker1-*.mcap"))
         in_file = sum(1 for f in files for m in load_recording(f)[1] if m.key in pubs)
     return {"published": n, "publish_rate": round(n / t_pub), "seconds": round(t_pub, 3), "recorded": recorded,
             "dropped_by_recorder": dropped, "lost_in_transit": max(0, n - recorded - dropped), "in_file": in_file,
-            "written_per_s": round(in_file / t_pub)}  # fmt: skip
+            "written_per_s": round(in_file / t_pub),
+            "null_subscriber": {"published": n_null, "received": got_null, "received_per_s": round(got_null / t_null)}}  # fmt: skip
 
 
 def _latencies(states: list[Any]) -> tuple[list[float], int]:
