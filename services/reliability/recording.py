@@ -321,8 +321,9 @@ def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, say: Callabl
                 p.undeclare()
         files = sorted(Path(d).glob("walker1-*.mcap"))
         in_file = sum(1 for f in files for m in load_recording(f)[1] if m.key in pubs)
-    return {"published": n, "publish_rate": round(n / t_pub), "seconds": round(t_pub, 3), "recorded": recorded,
-            "dropped_by_recorder": dropped, "lost_in_transit": max(0, n - recorded - dropped), "in_file": in_file,
+    # recorded counts every sample (the services' heartbeats and statuses too); in_file only the bench's traffic
+    return {"published": n, "publish_rate": round(n / t_pub), "seconds": round(t_pub, 3), "recorded_all_keys": recorded,
+            "dropped_by_recorder": dropped, "lost_in_transit": max(0, n - in_file - dropped), "in_file": in_file,
             "written_per_s": round(in_file / t_pub),
             "null_subscriber": {"published": n_null, "received": got_null, "received_per_s": round(got_null / t_null)}}  # fmt: skip
 
