@@ -122,7 +122,8 @@ def retarget(key: str, robot: str | None) -> str:
 
 
 def wait_until(target: float, stop: threading.Event | None = None) -> None:
-    """Sleep then spin until ``time.perf_counter() >= target`` (≈ 0.1 ms late at worst, unloaded)."""
+    """Sleep until 1.5 ms before ``target`` (``time.perf_counter``), then spin: a sleep's wake-up comes a
+    scheduler slice late on a busy machine, a spin does not (it costs the CPU of those last 1.5 ms)."""
     while True:
         rem = target - time.perf_counter()
         if rem <= 0:
@@ -134,8 +135,7 @@ def wait_until(target: float, stop: threading.Event | None = None) -> None:
                     return
             else:
                 time.sleep(rem - 0.0015)
-        elif rem > 0.0004:
-            time.sleep(0.0002)
+        # the last 2 ms: spin (a sleep's wake-up is late by a scheduler slice on a busy machine)
 
 
 @dataclass
