@@ -70,6 +70,11 @@ class Recorder(Service):
                         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())},
             "settings": settings_metadata(self.settings),
         }  # fmt: skip
+        from shared.bus.catalog import json_schema
+        from shared.bus.messages import ALL_MESSAGES
+
+        for model in ALL_MESSAGES:  # the channels' schemas now, not while the first samples arrive
+            json_schema(model)
         self.core = RecorderCore(cfg, out, self.keys.robot_id, metadata=meta, counters=self.counters).start()
         offer = self.core.offer
         clock = time.time_ns

@@ -30,7 +30,6 @@ from typing import Any, NamedTuple
 import msgpack
 
 from shared.bus.mcap_io import RecordingWriter, is_complete, recover
-from shared.bus.messages import ControllerDiagnostics, DecodeError, MotorState, decode
 
 log = logging.getLogger("humanav.recorder")
 
@@ -188,7 +187,7 @@ class RecorderCore:
     def _run(self) -> None:
         try:
             while True:
-                self._wake.wait(0.01)
+                self._wake.wait(0.05)  # batches of ~50 ms: the cost per sample, not per wake-up
                 self._wake.clear()
                 stopping = self._stop.is_set()
                 self._drain()
@@ -287,25 +286,21 @@ class RecorderCore:
             self._ring_bytes -= len(r.popleft().data)
 
     def _watch(self, s: Sample) -> None:
-        """Incidents: a transition out of the healthy state (controller guiding, motor bridge ok)."""
-        topic = s.key.split("/", 2)[-1]
-        if topic == "controller/diag":
-            model: Any = ControllerDiagnostics
-            healthy, bad = "guiding", {"disengaged": "disengaged", "degraded": "degraded"}
-        elif topic == "motor/state":
-            model = MotorState
-            healthy, bad = "ok", {"stale": "stale", "fault": "fault"}
-        else:
-            return
+        """Incidents: a transition out of the healthy state (controller guiding, motor bridge ok). Only the one
+        field is read (msgpack, no model validation: the recorder is not the message's consumer)."""
+        diag = s.key.endswith("/controller/diag")
+        field, healthy, bad = ("mode", "guiding", ("disengaged", "degraded")) if diag else ("state", "ok", ("stale", "fault"))
         try:
-            msg = decode(s.data, model)
-        except DecodeError:
+            state = msgpack.unpackb(s.data, raw=False, strict_map_key=False).get(field)
+        except Exception:  # noqa: BLE001 - not a message: not an incident either
             return
-        state = msg.mode if topic == "controller/diag" else msg.state
+        if not isinstance(state, str):
+            return
+        topic = "controller/diag" if diag else "motor/state"
         prev = self._modes.get(topic)
         self._modes[topic] = state
         if prev == healthy and state in bad:
-            self._trigger(bad[state], f"{topic}: {prev} → {state}", s.log_ns, automatic=True)
+            self._trigger(state, f"{topic}: {prev} → {state}", s.log_ns, automatic=True)
 
     def _trigger(self, reason: str, note: str, t_ns: int, *, automatic: bool) -> SnapshotInfo | None:
         cfg = self.cfg
