@@ -56,6 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", default=None, metavar="NEW_ID", help="publish for this robot id (keys and robot_id)")
     p.add_argument("--no-restamp", action="store_true",
                    help="publish the bytes unchanged (receivers reject old stamps); default: stamps moved to now")
+    p.add_argument("--realtime", action="store_true",
+                   help="run under SCHED_FIFO (needs the privilege): punctual wake-ups, no spinning")
     p.add_argument("--json", action="store_true", help="summary JSON on the last line")
     p.set_defaults(func=cmd_replay)
 
@@ -75,6 +77,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=bench_record_loop)
     p = sub.add_parser("replay", help="replay timing at rate 1: received spacing vs recorded spacing (ms)")
     p.add_argument("--seconds", type=float, default=20.0, help="length of the synthetic recording")
+    p.add_argument("--realtime", action="store_true", help="replay with `humanav replay --realtime`")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_replay)
 
@@ -162,7 +165,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     from shared.bus.keys import KeyError_, Keys
     from shared.bus.mcap_io import RecordingError, load_recording
-    from shared.bus.replay import Replayer, ReplayError, select
+    from shared.bus.replay import Replayer, ReplayError, realtime, select
     from shared.bus.session import BusError, open_bus
     from shared.settings import get_settings
 
@@ -182,6 +185,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if not sel.messages:
         raise CLIError(f"nothing to replay in {args.file} (keys {args.keys or 'all'}, from {args.start} s); "
                        f"skipped: {sel.skipped or 'none'}")  # fmt: skip
+    spin_s = 0.0015
+    if args.realtime:
+        why = realtime()
+        if why is None:
+            spin_s = 0.0
+        else:
+            print(f"replay: cannot run real-time ({why}); sleeping then spinning instead", file=sys.stderr)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -193,7 +203,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         with open_bus(get_settings().bus, wait_s=10.0) as bus:
             try:
                 rep = Replayer(sel.messages, rate=args.rate, restamp=not args.no_restamp, robot=args.robot,
-                               loop=args.loop, session=bus.session)  # fmt: skip
+                               loop=args.loop, session=bus.session, spin_s=spin_s)  # fmt: skip
             except ReplayError as exc:
                 raise CLIError(str(exc)) from exc
             stats = rep.run(stop)
@@ -251,7 +261,7 @@ def bench_replay(args: argparse.Namespace) -> int:
     from services.reliability.recording import replay_timing
 
     try:
-        res = _with_load(replay_timing(seconds=args.seconds, say=_stderr))
+        res = _with_load(replay_timing(seconds=args.seconds, realtime=args.realtime, say=_stderr))
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))

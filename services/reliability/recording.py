@@ -428,7 +428,7 @@ def synthetic_recording(path: Path, seconds: float = 20.0, seed: int = 0) -> int
     return len(events)
 
 
-def replay_timing(*, seconds: float = 20.0, say: Callable[[str], None] | None = None) -> dict[str, Any]:
+def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callable[[str], None] | None = None) -> dict[str, Any]:
     """``humanav replay --rate 1`` of :func:`synthetic_recording` to this process's subscriber: the spacing
     of consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) and the drift from the schedule."""
     import numpy as np
@@ -451,7 +451,7 @@ def replay_timing(*, seconds: float = 20.0, say: Callable[[str], None] | None = 
         h.bus.subscribe_raw(f"humanav/{h.keys.robot_id}/**", on_sample)
         say(f"bench replay: {n} messages over {seconds:g} s at rate 1")
         cmd = [sys.executable, "-m", "services.cli", "replay", str(path), "--rate", "1", "--keys",
-               "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp"]  # fmt: skip
+               "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp"] + (["--realtime"] if realtime else [])  # fmt: skip
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds * 3 + 60,
                              env={**os.environ, **h.stack.env_for()})  # fmt: skip
         if out.returncode != 0:
@@ -481,4 +481,5 @@ def replay_timing(*, seconds: float = 20.0, say: Callable[[str], None] | None = 
             "spacing_error_p99_ms": round(float(np.percentile(spacing, 99)), 4),
             "spacing_error_max_ms": round(float(spacing.max()), 4),
             "schedule_error_p99_ms": round(float(np.percentile(np.abs(drift), 99)), 4),
-            "replayer_late_p99_ms": summary.get("late_p99_ms"), "seconds": seconds}  # fmt: skip
+            "replayer_late_p99_ms": summary.get("late_p99_ms"), "seconds": seconds, "realtime": realtime,
+            "replayer_stderr": out.stderr.strip()[-300:]}  # fmt: skip

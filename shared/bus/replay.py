@@ -16,6 +16,7 @@ replayed controller heartbeat would stand in for a controller that is not there)
 
 from __future__ import annotations
 
+import os
 import re
 import threading
 import time
@@ -121,21 +122,32 @@ def retarget(key: str, robot: str | None) -> str:
     return key if old is None else f"{PREFIX}/{robot}/{key.split('/', 2)[2]}"
 
 
-def wait_until(target: float, stop: threading.Event | None = None) -> None:
-    """Sleep until 1.5 ms before ``target`` (``time.perf_counter``), then spin: a sleep's wake-up comes a
-    scheduler slice late on a busy machine, a spin does not (it costs the CPU of those last 1.5 ms)."""
+def wait_until(target: float, stop: threading.Event | None = None, spin_s: float = 0.0015) -> None:
+    """Sleep until ``spin_s`` before ``target`` (``time.perf_counter``), then spin: a sleep's wake-up comes a
+    scheduler slice late on a busy machine, a spin does not (it costs the CPU of those last ``spin_s``). Under
+    a real-time scheduling policy (``humanav replay --realtime``) a wake-up is punctual and ``spin_s`` can be 0."""
     while True:
         rem = target - time.perf_counter()
         if rem <= 0:
             return
-        if rem > 0.002:
+        if rem > spin_s + 0.0005:
             if stop is not None:
-                stop.wait(rem - 0.0015)
+                stop.wait(rem - spin_s)
                 if stop.is_set():
                     return
             else:
-                time.sleep(rem - 0.0015)
-        # the last 2 ms: spin (a sleep's wake-up is late by a scheduler slice on a busy machine)
+                time.sleep(rem - spin_s)
+        elif spin_s <= 0:
+            time.sleep(rem)
+
+
+def realtime() -> str | None:
+    """Switch this process to SCHED_FIFO (priority 10); None on success, else why not (not permitted …)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # type: ignore[attr-defined]
+        return None
+    except (AttributeError, OSError) as exc:
+        return f"{type(exc).__name__}: {exc}"
 
 
 @dataclass
@@ -160,7 +172,7 @@ class Replayer:
 
     def __init__(self, messages: Sequence[RecordedMessage], *, rate: float = 1.0, restamp: bool = True,
                  robot: str | None = None, loop: bool = False, put: Callable[[str, bytes], None] | None = None,
-                 session: Any = None) -> None:  # fmt: skip
+                 session: Any = None, spin_s: float = 0.0015) -> None:  # fmt: skip
         if rate < 0:
             raise ReplayError(f"rate must be ≥ 0 (0 = as fast as possible), not {rate}")
         if put is None and session is None:
@@ -170,6 +182,7 @@ class Replayer:
         self.restamp = restamp
         self.robot = robot
         self.loop = loop
+        self.spin_s = spin_s
         self._session = session
         self._pubs: dict[str, Any] = {}
         self._put = put or self._session_put
@@ -222,7 +235,7 @@ class Replayer:
                 target = t0 + offset
                 shift = (wall0 + offset) - m.log_ns / 1e9 if self.restamp else None
                 data = rewrite(m.data, shift_s=shift, robot=self.robot)
-                wait_until(target, stop)
+                wait_until(target, stop, self.spin_s)
                 self._put(key, data)
                 st.late_ms.append((time.perf_counter() - target) * 1e3)
             else:
