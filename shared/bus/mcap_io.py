@@ -303,6 +303,9 @@ def read_recording(path: str | Path, info: Recording | None = None) -> Iterator[
     with open(path, "rb") as f:
         head = f.read(len(MAGIC))
         if head != MAGIC:
+            if MAGIC.startswith(head):  # empty or cut within the magic: a file just opened, nothing in it yet
+                info.error = "no data yet" if not head else "cut within the file's magic"
+                return
             raise RecordingError(f"{path}: not an MCAP file (it starts with {head[:8]!r})")
         f.seek(0)
         records = StreamReader(f, validate_crcs=True).records

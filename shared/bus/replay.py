@@ -212,7 +212,9 @@ class Replayer:
         try:
             while not stop.is_set() and self.messages:
                 self._once(stop)
-                st.loops += 1
+                if stop.is_set():
+                    break
+                st.loops += 1  # loops played to the end
                 if not self.loop:
                     break
         finally:

@@ -91,3 +91,30 @@ def test_a_kill_9_leaves_a_readable_file_up_to_its_last_chunk(harness, tmp_path)
     harness.start("recorder", env=env)  # the next start completes the leftover in place
     assert wait_until(lambda: is_complete(f), timeout=15)
     assert len([m for m in load_recording(f)[1] if m.key == harness.keys.sim_event]) == 500
+
+
+@pytest.mark.integration
+def test_humanav_record_in_the_foreground_records_the_chosen_keys(harness, tmp_path):
+    import subprocess
+    import sys
+
+    from shared.bus.messages import Heartbeat
+
+    out_dir = tmp_path / "fg"
+    proc = subprocess.Popen([sys.executable, "-m", "services.cli", "record", "--keys", "sim/event", "--dir", str(out_dir),
+                             "--snapshot-s", "0"], env=harness.stack.env_for(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        harness.stack.wait_alive(["recorder"], timeout=60)
+        wait_subscribed(harness, harness.keys.sim_event)
+        _events(harness, 20, "f")
+        harness.publish(harness.keys.heartbeat("other"), Heartbeat(service="other", pid=1, seq=1))
+        assert wait_until(lambda: bool(list(out_dir.glob("*.mcap"))) and
+                          len(load_recording(next(out_dir.glob("*.mcap")))[1]) >= 20, timeout=15)  # fmt: skip
+    finally:
+        proc.terminate()
+        assert proc.wait(20) == 0
+    (f,) = list(out_dir.glob("walker1-*.mcap"))
+    info, msgs = load_recording(f)
+    assert info.complete and {m.key for m in msgs} == {harness.keys.sim_event}  # only what was asked
+    assert info.metadata["humanav"]["keys"] == "humanav/walker1/sim/event"

@@ -127,6 +127,9 @@ def test_not_an_mcap_file_is_a_clear_error(tmp_path):
     p.write_bytes(b"hello world, not mcap")
     with pytest.raises(RecordingError, match="not an MCAP file"):
         load_recording(p)
+    p.write_bytes(b"")  # a file the recorder has just opened
+    info, msgs = load_recording(p)
+    assert msgs == [] and not info.complete and info.error == "no data yet"
 
 
 def test_settings_metadata_hides_secrets():

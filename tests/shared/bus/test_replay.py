@@ -77,3 +77,19 @@ def test_schedule_keeps_the_spacing_divided_by_the_rate_and_restamps_to_now():
 def test_bad_rate_is_refused():
     with pytest.raises(ReplayError, match="rate"):
         Replayer([], rate=-1, put=lambda k, d: None)
+
+
+def test_loop_starts_again_until_stopped():
+    import threading
+
+    msgs = [msg(K.odometry, 1000.0 + 0.001 * i) for i in range(10)]
+    stop = threading.Event()
+    sent: list[bytes] = []
+
+    def put(_k: str, d: bytes) -> None:
+        sent.append(d)
+        if len(sent) == 25:
+            stop.set()
+
+    st = Replayer(msgs, rate=0, loop=True, restamp=False, put=put).run(stop)
+    assert st.sent == 25 and st.loops == 2 and sent[10:20] == sent[:10]  # the third loop was stopped midway
