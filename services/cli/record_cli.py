@@ -67,6 +67,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--messages", type=int, default=200_000, help="samples written by the in-process run")
     p.add_argument("--seconds", type=float, default=5.0, help="duration of the through-the-bus run")
     p.add_argument("--rate", type=float, default=30_000.0, help="samples/s offered through the bus")
+    p.add_argument("--nice", type=int, default=None, help="the recorder's nice level (default record.nice)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_record)
     p = sub.add_parser("record-loop", help="bench loop p99 without and with the recorder, alternating, same run")
@@ -234,7 +235,8 @@ def bench_record(args: argparse.Namespace) -> int:
 
     try:
         res = _with_load({"in_process": writer_throughput(args.messages),
-                          "through_bus": bus_throughput(seconds=args.seconds, rate=args.rate, say=_stderr)})
+                          "through_bus": bus_throughput(seconds=args.seconds, rate=args.rate, nice=args.nice,
+                                                        say=_stderr)})  # fmt: skip
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))

@@ -276,7 +276,8 @@ def _publish(pubs: dict[str, Any], mix: list[tuple[str, bytes]], rate: float, se
     return n, time.perf_counter() - t0
 
 
-def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, say: Callable[[str], None] | None = None) -> dict[str, Any]:
+def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, nice: int | None = None,
+                   say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
     """Through the bus: this process publishes the stack's mix at ``rate`` samples/s for ``seconds`` (express
     puts, DROP congestion control, as the services do) to a recorder process; what reached the recorder,
     what it dropped, what is in its file. Then the same to a subscriber process that only counts (zenoh
@@ -288,7 +289,10 @@ def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, say: Callabl
     say = _say(say)
     mix = _payload_mix()
     with tempfile.TemporaryDirectory(prefix="humanav-bench-record-") as d:
-        with Harness(env={"HUMANAV_RECORD__DIR": d, "HUMANAV_LOG_LEVEL": "WARNING"}) as h:
+        env = {"HUMANAV_RECORD__DIR": d, "HUMANAV_LOG_LEVEL": "WARNING"}
+        if nice is not None:
+            env["HUMANAV_RECORD__NICE"] = str(nice)
+        with Harness(env=env) as h:
             h.start("recorder", timeout=60)
             assert h.bus is not None
             wait_subscribed(h, [key for key, _ in mix])
@@ -324,7 +328,7 @@ def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, say: Callabl
     # recorded counts every sample (the services' heartbeats and statuses too); in_file only the bench's traffic
     return {"published": n, "publish_rate": round(n / t_pub), "seconds": round(t_pub, 3), "recorded_all_keys": recorded,
             "dropped_by_recorder": dropped, "lost_in_transit": max(0, n - in_file - dropped), "in_file": in_file,
-            "written_per_s": round(in_file / t_pub),
+            "written_per_s": round(in_file / t_pub), "recorder_nice": nice,
             "null_subscriber": {"published": n_null, "received": got_null, "received_per_s": round(got_null / t_null)}}  # fmt: skip
 
 
