@@ -43,8 +43,8 @@ def _say(say: Callable[[str], None] | None) -> Callable[[str], None]:
 def record_run(out_dir: Path, *, walk_to_x: float = 10.0, timeout: float = 90.0, log_dir: Path | None = None,
                say: Callable[[str], None] | None = None) -> Path:  # fmt: skip
     """Record a simulated mission until the person has walked past ``walk_to_x``; the recording's path."""
-    from services.harness import Harness
-    from shared.bus.messages import InitialPose, PersonState
+    from services.harness import Harness, wait_until
+    from shared.bus.messages import ControllerDiagnostics, InitialPose, PersonState, Pose
     from shared.guidance.missions import bench_mission
     from shared.maps.loading import load_map
 
@@ -58,17 +58,15 @@ def record_run(out_dir: Path, *, walk_to_x: float = 10.0, timeout: float = 90.0,
         h.start("recorder", timeout=60)
         h.start("motor-bridge", *GUIDANCE, timeout=120)
         truth = h.collect(h.keys.sim_person, PersonState)
-        from services.harness import wait_until
-
         # the pose, then the mission, as a user would send them; the recorder sees both
-        poses = h.collect(h.keys.pose, _pose_model())
+        poses = h.collect(h.keys.pose, Pose)
         h.publish(h.keys.initial_pose, InitialPose(x_m=START[0], y_m=START[1], theta_rad=START[2], source="test"))
         poses.wait_for(lambda p: p.epoch == 1, timeout=20)
         mission, fallback = bench_mission(load_map("cross"), START[:2], GOAL, mission_id="replay-test",
                                           robot_id=h.keys.robot_id, theta0=START[2])  # fmt: skip
         if fallback:
             raise ReliabilityError(f"no behavioural-map route for the replay run: {fallback}")
-        diags = h.collect(h.keys.controller_diag, _diag_model())
+        diags = h.collect(h.keys.controller_diag, ControllerDiagnostics)
         if not wait_until(lambda: (h.publish(h.keys.mission, mission) or True) and any(
                 d.mission_id == mission.mission_id for d in diags.messages), timeout=20, interval=0.2):  # fmt: skip
             raise ReliabilityError("the controller never took the mission")
@@ -81,18 +79,6 @@ def record_run(out_dir: Path, *, walk_to_x: float = 10.0, timeout: float = 90.0,
     if len(files) != 1:
         raise ReliabilityError(f"expected one recording in {rec_dir}, found {len(files)}")
     return files[0]
-
-
-def _pose_model() -> Any:
-    from shared.bus.messages import Pose
-
-    return Pose
-
-
-def _diag_model() -> Any:
-    from shared.bus.messages import ControllerDiagnostics
-
-    return ControllerDiagnostics
 
 
 def wait_subscribed(h: Any, keys: Sequence[str], timeout: float = 20.0) -> None:

@@ -49,7 +49,7 @@ def test_info_export_and_recover(recording, tmp_path, capsys):
     (["replay", "{rec}", "--rate", "-2"], "rate"),
     (["record", "export", "NOFILE.mcap", "--json", "x.mcap"], "no such recording"),
 ])  # fmt: skip
-def test_replay_and_export_refusals(recording, argv, says, capsys, tmp_path, monkeypatch):  # noqa: D103
+def test_replay_and_export_refusals(recording, argv, says, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     argv = [a.replace("{rec}", str(recording[0])) for a in argv]
     assert main(argv) == 2
