@@ -6,7 +6,9 @@
   body documents ``400`` (a body that cannot be parsed: not UTF-8, not JSON) and ``413`` (over
   ``settings.api.max_upload_bytes``);
 - multipart fields are what multipart can carry: an optional file is a ``binary`` string (never ``null``),
-  an optional text field a string; a map upload's parts name the media types the importers read.
+  an optional text field a string; a map upload's parts name the media types the importers read;
+- links (:data:`LINKS`) say which response names which resource: a build's 202 is a *job* (its id goes
+  to ``…/jobs/{job_id}``), the job's ``artefact_id`` the behavioural map, an upload's ``id`` the map.
 
 :class:`AllowedMethods` (ASGI middleware) answers ``OPTIONS`` on any API path with ``204`` and an ``Allow``
 header listing every method of that path, and puts the same complete list in the ``Allow`` header of a
@@ -44,8 +46,49 @@ def _not_null(prop: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: (method, path, status) of a response → its OpenAPI links: name → (method, path, parameters)
+LINKS: dict[tuple[str, str, str], dict[str, tuple[str, str, dict[str, str]]]] = {
+    ("post", "/maps", "201"): {
+        "map": ("get", "/maps/{map_id}", {"map_id": "$response.body#/id"}),
+        "geojson": ("get", "/maps/{map_id}/geojson", {"map_id": "$response.body#/id"}),
+        "behavioural_maps": ("get", "/maps/{map_id}/behavioural-maps", {"map_id": "$response.body#/id"}),
+    },
+    ("post", "/maps/{map_id}/behavioural-maps", "202"): {  # a build job, not a behavioural map (yet)
+        "job": ("get", "/maps/{map_id}/behavioural-maps/jobs/{job_id}",
+                {"map_id": "$request.path.map_id", "job_id": "$response.body#/id"}),
+        "cancel": ("delete", "/maps/{map_id}/behavioural-maps/jobs/{job_id}",
+                   {"map_id": "$request.path.map_id", "job_id": "$response.body#/id"}),
+    },
+    ("get", "/maps/{map_id}/behavioural-maps/jobs/{job_id}", "200"): {  # once the job is done
+        "artefact": ("get", "/maps/{map_id}/behavioural-maps/{bmap_id}",
+                     {"map_id": "$request.path.map_id", "bmap_id": "$response.body#/artefact_id"}),
+    },
+    ("post", "/robots/{robot_id}/destination", "201"): {
+        "mission": ("get", "/robots/{robot_id}/destination", {"robot_id": "$request.path.robot_id"}),
+        "cancel": ("delete", "/robots/{robot_id}/destination", {"robot_id": "$request.path.robot_id"}),
+    },
+    ("post", "/robots/{robot_id}/pose", "200"): {
+        "status": ("get", "/robots/{robot_id}/status", {"robot_id": "$request.path.robot_id"}),
+    },
+}  # fmt: skip
+
+
+def _add_links(schema: dict[str, Any]) -> None:
+    paths = schema.get("paths", {})
+    for (method, path, status), links in LINKS.items():
+        resp = paths.get(path, {}).get(method, {}).get("responses", {}).get(status)
+        if resp is None:
+            continue
+        out = resp.setdefault("links", {})
+        for name, (m, p, params) in links.items():
+            op = paths.get(p, {}).get(m)
+            if op is not None:
+                out[name] = {"operationId": op["operationId"], "parameters": params}
+
+
 def complete(schema: dict[str, Any]) -> dict[str, Any]:
     """The additions described in the module docstring, in place; returns ``schema``."""
+    _add_links(schema)
     comps = schema.setdefault("components", {}).setdefault("schemas", {})
     comps.setdefault("Problem", {"title": "Problem", "type": "object", "required": ["detail"],
                                  "properties": {"detail": {"title": "Detail"},

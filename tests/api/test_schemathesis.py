@@ -114,6 +114,12 @@ def test_every_operation_documents_its_errors(app):
     body = doc["components"]["schemas"][form["schema"]["$ref"].rsplit("/", 1)[-1]]
     assert body["properties"]["image"]["format"] == "binary" and "anyOf" not in body["properties"]["image"]
     assert "text/plain" in form["encoding"]["file"]["contentType"]
+    build = doc["paths"]["/maps/{map_id}/behavioural-maps"]["post"]["responses"]["202"]["links"]
+    assert build["job"]["parameters"] == {"map_id": "$request.path.map_id", "job_id": "$response.body#/id"}
+    ops = {op["operationId"] for item in doc["paths"].values() for op in item.values()}
+    links = [lk for item in doc["paths"].values() for op in item.values() for r in op["responses"].values()
+             for lk in r.get("links", {}).values()]  # fmt: skip
+    assert len(links) >= 9 and all(lk["operationId"] in ops for lk in links)
 
 
 def test_options_and_405_list_every_method_of_the_path(app):
