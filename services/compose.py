@@ -51,10 +51,11 @@ PUBLISHES: dict[str, tuple[str, ...]] = {
     "classifier": ("confidence",),
     "perception": ("obstacles",),
     "controller": ("steering", "controller_diag"),
-    "api": ("mission", "mission_cancel"),
+    "api": ("mission", "mission_cancel", "initial_pose"),
 }
 #: service → Keys attribute names of the queryables it may declare (and reply on).
-QUERYABLES: dict[str, tuple[str, ...]] = {"classifier": ("classify",), "localiser": ("pose_history",)}
+QUERYABLES: dict[str, tuple[str, ...]] = {"classifier": ("classify",), "localiser": ("pose_history",),
+                                          "recorder": ("record_snapshot",)}
 #: topics no deployed service publishes (test tools): nobody may put them here.
 UNOWNED: tuple[str, ...] = ()
 #: read-only user: ``humanav ps`` / ``health`` from the host, a router-to-router peer.
@@ -368,6 +369,8 @@ def _service_compose(spec: ServiceSpec) -> dict[str, Any]:
     }
     if spec.ports:
         svc["ports"] = [_port(p, spec.name) for p in spec.ports]
+    if spec.profile:  # optional: only with `docker compose --profile <profile> up`
+        svc["profiles"] = [spec.profile]
     return svc
 
 
@@ -474,7 +477,7 @@ def render_compose(services: Sequence[ServiceSpec] = SERVICES) -> str:
 _ACL_NOTE = (
     "\nUser/password auth (dictionary file = the compose secret, made by `humanav secrets`) and\n"
     "ACL: only the controller puts steering, only the motor bridge odometry/wheels/motor state,\n"
-    "only the api missions, only perception obstacles; everyone subscribes; each service puts\n"
+    "only the api missions and initial poses, only perception obstacles; everyone subscribes; each service puts\n"
     "its own heartbeat/status and declares its own liveliness token. Listens on loopback;\n"
     "compose adds -l tcp/0.0.0.0:7447 (the compose network) and publishes the port on 127.0.0.1 only."
 )

@@ -316,10 +316,14 @@ def test_no_private_names_from_other_modules() -> None:
 
 
 # ---------------------------------------------------------------------- module size
+#: one home by design (the design card): every message model in one module, every parameter in one module
+ONE_HOME = ("shared.bus.messages", "shared.settings")
+
+
 def test_shared_modules_are_a_few_hundred_lines() -> None:
     long = []
     for m in MODULES.values():
-        if m.name.split(".")[0] != "shared":
+        if m.name.split(".")[0] != "shared" or m.name in ONE_HOME:
             continue
         text = m.path.read_text(encoding="utf-8")
         n = text.count("\n")

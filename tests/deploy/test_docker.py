@@ -122,26 +122,6 @@ def engine(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Engine]:
 class Image:
     tag: str
     size_bytes: int
-    pose_endpoint: bool
-
-
-_POSE_CHECK = """
-import importlib, pkgutil, services.api.routes as pkg
-found = False
-for info in pkgutil.iter_modules(pkg.__path__):
-    router = getattr(importlib.import_module(f"services.api.routes.{info.name}"), "router", None)
-    for route in getattr(router, "routes", []):
-        found |= getattr(route, "path", "") == "/robots/{robot_id}/pose" and "POST" in getattr(route, "methods", set())
-print("pose-endpoint:", found)
-"""
-
-
-def image_has_pose_endpoint(engine: Engine, tag: str) -> bool:
-    """FEATURE CHECK — the only one in this test; remove once ``POST /robots/{id}/pose`` is merged (then always
-    True: the override no longer sets ``localiser.initial_pose`` and the pose always goes through the API)."""
-    out = engine("run", "--rm", "--entrypoint", "python", tag, "-c", _POSE_CHECK, timeout=120).stdout
-    assert "pose-endpoint:" in out, out
-    return "pose-endpoint: True" in out
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +147,7 @@ def image(engine: Engine, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         assert out.returncode == 0, f"deploy/build-image.sh failed ({log}):\n{_tail(out.stdout + out.stderr, 60)}"
         size = int(engine("image", "inspect", "-f", "{{.Size}}", tag).stdout)
         TIMINGS["image_mb"] = round(size / 1e6)
-        yield Image(tag, size, image_has_pose_endpoint(engine, tag))
+        yield Image(tag, size)
     finally:
         engine("rmi", "-f", tag, check=False)
         if made_base:
@@ -241,14 +221,12 @@ def _status(state: dict[str, Any]) -> str:
     return (state.get("Health") or {}).get("Status", state.get("Status", "?"))
 
 
-def _test_override(users_file: Path, pose_endpoint: bool) -> dict[str, Any]:
-    """What the test changes on top of compose.yaml + deploy/compose.local.yaml: the users secret in tmp_path, a
-    simulated person on the cross map (waiting for START_FILE) and, until the API sets poses, the localiser's
-    documented initial-pose setting."""
+def _test_override(users_file: Path) -> dict[str, Any]:
+    """What the test changes on top of compose.yaml + deploy/compose.local.yaml: the users secret in tmp_path and a
+    simulated person on the cross map (waiting for START_FILE). The localiser starts from nothing: the cross map has
+    no markers, the initial pose comes through the API (``POST /robots/{id}/pose``)."""
     scenario = {"map": "cross", "start": list(START), "goal": list(GOAL), "profile": "diligent", "start_file": START_FILE}
     services: dict[str, Any] = {"motor-bridge": {"environment": {"HUMANAV_SIM__SCENARIO": json.dumps(scenario)}}}
-    if not pose_endpoint:
-        services["localiser"] = {"environment": {"HUMANAV_LOCALISER__INITIAL_POSE": json.dumps(list(START))}}
     return {"services": services, "secrets": {compose.USERS_SECRET: {"file": str(users_file)}}}
 
 
@@ -261,7 +239,7 @@ def stack(engine: Engine, image: Image, tmp_path_factory: pytest.TempPathFactory
     with env_file.open("a") as fh:
         fh.write(f"HUMANAV_IMAGE={image.tag}\nHUMANAV_API_PORT={api_port}\nHUMANAV_BUS_PORT={bus_port}\n")
     override = tmp / "compose.test.yaml"
-    override.write_text(yaml.safe_dump(_test_override(users_file, image.pose_endpoint), sort_keys=False))
+    override.write_text(yaml.safe_dump(_test_override(users_file), sort_keys=False))
     dotenv = compose.read_env_file(env_file)
     passwords = {u: dotenv[compose.password_var(u)] for u in compose.acl_users()}
     s = Stack(engine, image, f"humanavtest{secrets.token_hex(4)}",
@@ -369,13 +347,12 @@ def ops(stack: Stack) -> Iterator[Recorder]:
 
 
 def _post_pose(stack: Stack, ops: Recorder) -> None:
-    """The initial pose: through the API when the image has ``POST /robots/{id}/pose`` (see
-    image_has_pose_endpoint), else the localiser started with it (the test override). Either way it is on the bus."""
-    if stack.image.pose_endpoint:
-        body = {"x": START[0], "y": START[1], "theta": START[2]}
-        r = httpx.post(f"{stack.api}/robots/{ROBOT}/pose", json=body, timeout=30,
-                       headers={"Authorization": f"Bearer {stack.token}"})  # fmt: skip
-        assert r.status_code in (200, 201, 202), r.text
+    """The initial pose through the API, as a user starting from nothing would; then it is on the bus."""
+    body = {"x": START[0], "y": START[1], "theta": START[2]}
+    assert httpx.post(f"{stack.api}/robots/{ROBOT}/pose", json=body, timeout=30).status_code == 401
+    r = httpx.post(f"{stack.api}/robots/{ROBOT}/pose", json=body, timeout=30,
+                   headers={"Authorization": f"Bearer {stack.token}"})  # fmt: skip
+    assert r.status_code in (200, 202), r.text
 
     def at_start() -> bool:
         p = ops.snapshot("poses")
