@@ -18,6 +18,7 @@ demo: $(STAMP)
 	$(BIN)/humanav demo
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 # Docker image without Docker Hub or the PyTorch index (PyPI + Debian only): deploy/README.md "Offline build"

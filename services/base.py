@@ -20,9 +20,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from shared.bus.session import Bus, Counters, open_bus
 from shared.bus.keys import Keys
 from shared.bus.messages import Heartbeat, ServiceStatus
+from shared.bus.session import Bus, Counters, open_bus
 from shared.settings import Settings, get_settings
 
 LOG_FORMAT = "%(asctime)s %(levelname)-7s %(name)s: %(message)s"
@@ -107,7 +107,8 @@ def run_service(cls: type[Service], settings: Settings | None = None, *, name: s
     counters = Counters()
     started = time.monotonic()
     try:
-        with open_bus(settings.bus, keys=keys, counters=counters, wait_s=float(os.environ.get("HUMANAV_BUS_WAIT_S", "60"))) as bus:
+        wait_s = float(os.environ.get("HUMANAV_BUS_WAIT_S", "60"))
+        with open_bus(settings.bus, keys=keys, counters=counters, wait_s=wait_s) as bus:
             ctx = ServiceContext(settings=settings, bus=bus, keys=keys, counters=counters, stop=stop, log=log)
             svc = cls(ctx)
             hb_pub = bus.publisher(keys.heartbeat(svc_name), Heartbeat)

@@ -10,12 +10,13 @@ single window goes through the model's numpy fast path.
 from __future__ import annotations
 
 import time
+
 import numpy as np
 import zenoh
 
 from services.base import Service
-from shared.guidance.confidence import window_confidence
 from shared.bus.messages import ClassifyReply, ClassifyRequest, Confidence, DecodeError, PathWindow, decode, encode
+from shared.guidance.confidence import window_confidence
 
 
 class ClassifierService(Service):

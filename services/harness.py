@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 from services.launcher import Child, Stack
-from shared.bus.session import Bus, TypedPublisher, open_bus
 from shared.bus.keys import Keys
 from shared.bus.messages import Message
+from shared.bus.session import Bus, TypedPublisher, open_bus
 from shared.settings import BusSettings
 
 M = TypeVar("M", bound=Message)

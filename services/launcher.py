@@ -154,8 +154,8 @@ class Stack:
         The watching session logs in as ``user`` / ``password`` (default: the stack's own
         ``HUMANAV_BUS__USER`` / ``HUMANAV_BUS__PASSWORD``, none on an open router); behind an
         ACL router that user must be allowed to read liveliness (``ops`` is)."""
-        from shared.bus.session import open_bus
         from shared.bus.keys import Keys
+        from shared.bus.session import open_bus
         from shared.settings import BusSettings
 
         wanted = set(names)

@@ -24,9 +24,9 @@ from collections import deque
 import zenoh
 
 from services.base import Service
+from shared.bus.messages import InitialPose, MarkerObservation, Odometry, Pose, PoseHistory, encode
 from shared.common.angles import wrap
 from shared.guidance.localisation import EKFParams, MarkerEKF
-from shared.bus.messages import InitialPose, MarkerObservation, Odometry, Pose, PoseHistory, encode
 
 
 class Localiser(Service):

@@ -355,7 +355,8 @@ def test_the_checker_reads_function_level_submodule_and_private_imports(tmp_path
     found = {(i.target, i.private) for i in imports_of(Module("services.cli.fake_area", f, False))}
     assert found == {
         ("shared.planning.prm", None), ("services.cli", None), ("shared.maps.model", "_rings_needing_full_check"),
-        ("shared.maps.loading", None), ("services.cli.core", None), ("shared.planning.prm", "_CHECKERS"), ("shared.bus.keys", None),
+        ("shared.maps.loading", None), ("services.cli.core", None), ("shared.planning.prm", "_CHECKERS"),
+        ("shared.bus.keys", None),
     }  # fmt: skip
     assert _ignored(Import("services.cli.core", "services.cli", 1))  # a module → its package
     assert _ignored(Import("services.cli", "services.cli.core", 1))  # a package → its own submodule

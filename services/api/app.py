@@ -38,7 +38,8 @@ def create_app(
     store: Store | None = None,
     job_target: str = DEFAULT_TARGET,
 ) -> FastAPI:
-    """Build the app (the caller closes it: ``app.state.ctx.close()``). ``bus_bridge`` None = no bus (:class:`NullBridge`); ``store`` None = open
+    """Build the app (the caller closes it: ``app.state.ctx.close()``). ``bus_bridge`` None = no bus
+    (:class:`NullBridge`); ``store`` None = open
     ``settings.api.data_dir``. Bundled maps are registered at first start (``api.register_bundled``)."""
     settings = settings or get_settings()
     owns: list[Any] = []

@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from shared.maps.model import FloorMap
 from shared.behaviour.windows import CLASSES
+from shared.maps.model import FloorMap
 
 
 def geometry_key(fmap: FloorMap) -> str:

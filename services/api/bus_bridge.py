@@ -2,7 +2,8 @@
 
 :class:`BusBridge` subscribes (for every robot, by wildcard) to ``pose``, ``controller/diag``,
 ``motor/state``, ``confidence``, ``status/*`` and the liveliness tokens ``alive/*``, keeps the
-latest of each per robot in a :class:`RobotStates`, publishes :class:`Mission` / :class:`MissionCancel` on ``humanav/<robot>/mission``
+latest of each per robot in a :class:`RobotStates`, publishes :class:`Mission` / :class:`MissionCancel` on
+``humanav/<robot>/mission``
 and ``…/mission/cancel`` and :class:`InitialPose` on ``…/pose/initial``, and asks the recorder for
 snapshots (a query on ``…/record/snapshot``).
 

@@ -17,8 +17,8 @@ from services.api.bmap_access import BmapCache, geometry_key
 from services.api.bus_bridge import Bridge
 from services.api.jobs import JobManager
 from services.api.store import ArtefactRecord, Conflict, NotFound, Store, StoreError
-from shared.maps.model import FloorMap, MapError
 from shared.bus.messages import InitialPose, MissionCancel, SnapshotRequest
+from shared.maps.model import FloorMap, MapError
 from shared.settings import Settings
 
 log = logging.getLogger("humanav.api")
@@ -156,7 +156,8 @@ class ApiContext:
         st = self.bridge.states.get(robot_id)
         if st is None or not (st.seen or st.configured):
             known = ", ".join(self.bridge.states.robots()) or "none"
-            raise ApiError(404, f"unknown robot {robot_id!r}: not configured (api.robots) and never seen on the bus (known: {known})", "unknown_robot")
+            raise ApiError(404, f"unknown robot {robot_id!r}: not configured (api.robots) and never seen on the bus "
+                                f"(known: {known})", "unknown_robot")
         return st
 
     def robot_map_id(self, robot_id: str, requested: str | None) -> str:
@@ -279,7 +280,7 @@ class ApiContext:
                                        "age_s": round(time.monotonic() - now.pose_rx, 3)}  # fmt: skip
         detail = (f"the localiser took the pose (epoch {p.epoch})" if taken and p is not None else
                   f"published on humanav/{robot_id}/pose/initial; no pose from it within {self.settings.api.pose_confirm_s:g} s "
-                  "(is the localiser running, on this map? it counts rejections in its status: initial_pose.rejected.*)")  # fmt: skip
+                  "(is the localiser running, on this map? it counts rejections in its status: initial_pose.rejected.*)")
         return taken, {"robot_id": robot_id, "map_id": map_id, "x": float(body.x), "y": float(body.y), "theta": theta,
                        "taken": taken, "pose": pose, "detail": detail}  # fmt: skip
 

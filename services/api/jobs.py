@@ -100,8 +100,8 @@ def _progress_bars(progress: Progress) -> Any:
 def build_bmap_target(fmap: Any, params: dict[str, Any], out_dir: Path, progress: Progress) -> BuildResult:
     """Build a behavioural map of ``fmap`` with the classifier named in params (default: settings)."""
     from services.api.bmap_access import geometry_key, summarise
-    from shared.bmap import build as bm
     from shared.behaviour.classifier import load_model
+    from shared.bmap import build as bm
     from shared.settings import get_settings
 
     settings = get_settings()

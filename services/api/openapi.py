@@ -92,7 +92,7 @@ def complete(schema: dict[str, Any]) -> dict[str, Any]:
     comps = schema.setdefault("components", {}).setdefault("schemas", {})
     comps.setdefault("Problem", {"title": "Problem", "type": "object", "required": ["detail"],
                                  "properties": {"detail": {"title": "Detail"},
-                                                "kind": {"anyOf": [{"type": "string"}, {"type": "null"}], "title": "Kind"}}})  # fmt: skip
+                                                "kind": {"anyOf": [{"type": "string"}, {"type": "null"}], "title": "Kind"}}})
     for path_item in schema.get("paths", {}).values():
         for method, op in path_item.items():
             if method not in _METHODS:

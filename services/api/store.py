@@ -278,7 +278,8 @@ class Store:
 
     def set_meta(self, key: str, value: str) -> None:
         with self.tx() as c:
-            c.execute("INSERT INTO meta(key, value) VALUES(?, ?) ON CONFLICT(key) DO UPDATE SET value=excluded.value", (key, value))
+            c.execute("INSERT INTO meta(key, value) VALUES(?, ?) ON CONFLICT(key) DO UPDATE SET value=excluded.value",
+                      (key, value))
 
     # ------------------------------------------------------------------ maps
     def list_maps(self) -> list[MapRecord]:
@@ -359,7 +360,8 @@ class Store:
         users = self.active_missions(map_id=map_id)
         if users:
             who = ", ".join(f"{m.robot_id} (mission {m.id})" for m in users)
-            raise Conflict(f"map {map_id!r} is used by the current mission of {who}; cancel it first (DELETE /robots/<id>/destination)")
+            raise Conflict(f"map {map_id!r} is used by the current mission of {who}; cancel it first "
+                           "(DELETE /robots/<id>/destination)")
         running = [j for j in self.list_jobs(map_id) if j.state not in FINAL_JOB_STATES]
         if running:
             raise Conflict(f"map {map_id!r} has a running build job {running[0].id}; cancel it first")

@@ -214,7 +214,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="expected calibration error on held-out windows (ambiguous band included); "
                        "temperature scaling")
     p.add_argument("--model", default=None)
-    p.add_argument("--fit", default="synthetic+pedestrians", choices=("synthetic", "pedestrians", "synthetic+pedestrians", "none"),
+    p.add_argument("--fit", default="synthetic+pedestrians",
+                   choices=("synthetic", "pedestrians", "synthetic+pedestrians", "none"),
                    help="windows the temperature is fitted on (default: synthetic calibration paths and ETH/UCY, equal weight)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--paths", type=int, default=300, help="synthetic calibration paths (calib seed namespace)")

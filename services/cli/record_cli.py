@@ -24,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "record", help="record the bus to MCAP files (the recorder service in the foreground); export, info, recover",
         description="Without a subcommand: run the recorder (as `humanav run recorder`) until Ctrl-C.",
     )
-    p.add_argument("--keys", default=None, help="comma-separated key expressions under humanav/<robot>/ (default record.keys: **)")
+    p.add_argument("--keys", default=None,
+                   help="comma-separated key expressions under humanav/<robot>/ (default record.keys: **)")
     p.add_argument("--dir", default=None, help="output directory (default record.dir or <api.data_dir>/recordings)")
     p.add_argument("--no-continuous", action="store_true", help="incident snapshots only, no rolling files")
     p.add_argument("--snapshot-s", type=float, default=None, help="seconds kept for incident snapshots (0 = none)")
@@ -196,7 +197,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    say = (lambda m: print(m, file=sys.stderr, flush=True))
+    def say(m: str) -> None:
+        print(m, file=sys.stderr, flush=True)
+
     span = (sel.messages[-1].log_ns - sel.messages[0].log_ns) / 1e9
     say(f"replay: {len(sel.messages)} messages over {span:.2f} s at rate {args.rate:g}"
         f"{' (looping)' if args.loop else ''}{'' if info.complete else ' (recording cut short)'}")  # fmt: skip

@@ -31,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"comma-separated: behavioural, baseline, fixed-lambda (default: {','.join(DEFAULT_CONTROLLERS)}; "
                    f"with --scenario: {','.join(SCENARIO_CONTROLLERS)})")
     p.add_argument("--scenario", default=None,
-                   help="other people in the world (shared.sim.scenario.SCENARIOS): crossing (one crosses the walker's path as it gets there), crowd "
+                   help="other people in the world (shared.sim.scenario.SCENARIOS): crossing (one crosses the walker's "
+                   "path as it gets there), crowd "
                    "(that one, a real THÖR3 person crossing, a real ETH/UCY person coming the other way); profiles "
                    f"default to {','.join(SCENARIO_PROFILES)}; with --people N each person meets them at other times "
                    "and places")
@@ -82,7 +83,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     try:
         if args.tracks:
             if len(_names(args.map)) != 1 or args.profiles or args.people != 1 or args.scenario:
-                raise DemoError("--tracks takes one --map (the one they were recorded in) and no --profiles / --people / --scenario")
+                raise DemoError("--tracks takes one --map (the one they were recorded in) and no --profiles / --people "
+                                "/ --scenario")
             specs = plan_track_specs(_names(args.map)[0], args.tracks, settings,
                                      controllers=_names(args.controllers) if args.controllers else DEFAULT_CONTROLLERS)
         else:

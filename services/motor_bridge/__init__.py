@@ -22,7 +22,6 @@ from collections import deque
 
 from services.base import Service
 from services.motor_bridge.drivers import Driver, make_driver
-from shared.common.angles import wrap
 from shared.bus.messages import (
     LaserScan,
     MarkerObservation,
@@ -34,6 +33,7 @@ from shared.bus.messages import (
     SteeringCommand,
     WheelState,
 )
+from shared.common.angles import wrap
 
 
 class MotorBridge(Service):

@@ -211,11 +211,11 @@ def api_kill_trials(trials: int, *, seed: int = 0, max_delay_s: float = 1.5, tmp
                     fn = lambda m=target: httpx.post(f"{base}/maps/{m}/behavioural-maps", json={"seed": 1}, headers=auth,  # noqa: E731
                                                      timeout=60)
 
-                def call(f: Callable[[], Any] = fn) -> None:
+                def call(f: Callable[[], Any] = fn, out: list[Any] = result) -> None:
                     try:
-                        result.append(f().status_code)
+                        out.append(f().status_code)
                     except httpx.HTTPError as exc:
-                        result.append(type(exc).__name__)
+                        out.append(type(exc).__name__)
 
                 t = threading.Thread(target=call, daemon=True)
                 t.start()
@@ -240,7 +240,8 @@ def api_kill_trials(trials: int, *, seed: int = 0, max_delay_s: float = 1.5, tmp
                     h.start("api", timeout=120)
                     maps = {m["id"] for m in httpx.get(f"{base}/maps", timeout=30).json()}
                     if not set(before.maps) - mutable <= maps:
-                        out["problems"].append(f"trial {i}: restarted API does not list {sorted(set(before.maps) - mutable - maps)}")
+                        lost = sorted(set(before.maps) - mutable - maps)
+                        out["problems"].append(f"trial {i}: restarted API does not list {lost}")
                         out["inconsistent"] += 1
                     victims = sorted(m for m in maps if m.startswith("victim"))
                 except Exception as exc:  # noqa: BLE001

@@ -14,7 +14,7 @@ from services.reliability.common import api_env
 
 
 def api_load(base_url: str, token: str, *, robot_id: str = "walker1", clients: int = 50, seconds: float = 30.0,
-             destination_every: int = 10, places: Sequence[str] = ("east", "north"), map_id: str = "cross") -> dict[str, Any]:  # fmt: skip
+             destination_every: int = 10, places: Sequence[str] = ("east", "north"), map_id: str = "cross") -> dict[str, Any]:
     """``clients`` concurrent clients for ``seconds``: GET status, and every ``destination_every``-th request of a
     client a POST destination (0 = none). Errors = transport errors and any status ≥ 400."""
     import asyncio

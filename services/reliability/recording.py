@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -204,9 +203,9 @@ def _payload_mix() -> list[tuple[str, bytes]]:
 def writer_throughput(messages: int = 200_000, *, compression: str = "zstd") -> dict[str, Any]:
     """The recorder's core alone: ``messages`` samples (the stack's mix) offered at once, written to MCAP;
     samples/s from the first offer to the last written (drops: none, the queue holds them all)."""
+    from services.harness import wait_until
     from shared.bus.recorder import RecorderCore
     from shared.settings import RecordSettings
-    from services.harness import wait_until
 
     mix = _payload_mix()
     with tempfile.TemporaryDirectory(prefix="humanav-bench-record-") as d:
@@ -268,7 +267,7 @@ def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, nice: int | 
     puts, DROP congestion control, as the services do) to a recorder process; what reached the recorder,
     what it dropped, what is in its file. Then the same to a subscriber process that only counts (zenoh
     alone): what the bus itself delivers to one Python subscriber on this machine."""
-    from services.harness import Harness, wait_until
+    from services.harness import Harness
     from shared.bus.mcap_io import load_recording
     from shared.bus.messages import ServiceStatus
 
@@ -315,7 +314,7 @@ def bus_throughput(*, seconds: float = 5.0, rate: float = 30_000.0, nice: int | 
     return {"published": n, "publish_rate": round(n / t_pub), "seconds": round(t_pub, 3), "recorded_all_keys": recorded,
             "dropped_by_recorder": dropped, "lost_in_transit": max(0, n - in_file - dropped), "in_file": in_file,
             "written_per_s": round(in_file / t_pub), "recorder_nice": nice,
-            "null_subscriber": {"published": n_null, "received": got_null, "received_per_s": round(got_null / t_null)}}  # fmt: skip
+            "null_subscriber": {"published": n_null, "received": got_null, "received_per_s": round(got_null / t_null)}}
 
 
 def _latencies(states: list[Any]) -> tuple[list[float], int]:
@@ -441,7 +440,7 @@ def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callabl
         h.bus.subscribe_raw(f"humanav/{h.keys.robot_id}/**", on_sample)
         say(f"bench replay: {n} messages over {seconds:g} s at rate 1")
         cmd = [sys.executable, "-m", "services.cli", "replay", str(path), "--rate", "1", "--keys",
-               "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp"] + (["--realtime"] if realtime else [])  # fmt: skip
+               "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp"] + (["--realtime"] if realtime else [])
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds * 3 + 60,
                              env={**os.environ, **h.stack.env_for()})  # fmt: skip
         if out.returncode != 0:

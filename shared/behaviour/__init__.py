@@ -1,1 +1,2 @@
-"""The behaviour block: path windows, labels, datasets, the networks, training, the classifier, live reconstruction, real tracks."""
+"""The behaviour block: path windows, labels, datasets, the networks, training, the classifier and its calibration,
+live reconstruction, real tracks."""

@@ -330,7 +330,8 @@ def load_model(name_or_path: str | Path | None = None, threads: int | None = Non
     if meta.get("format") != FORMAT_VERSION:
         raise ClassifierError(f"model {d}: format {meta.get('format')}, expected {FORMAT_VERSION}")
     if list(meta.get("features", [])) != list(FEATURES) or list(meta.get("classes", [])) != list(CLASSES):
-        raise ClassifierError(f"model {d}: feature/class order {meta.get('features')}/{meta.get('classes')} differs from {FEATURES}/{CLASSES}")
+        raise ClassifierError(f"model {d}: feature/class order {meta.get('features')}/{meta.get('classes')} differs from "
+                              f"{FEATURES}/{CLASSES}")
     try:
         net = BehaviourNet(NetConfig.from_json(meta["net_config"]))
         state = torch.load(wpath, map_location="cpu", weights_only=True)
@@ -362,7 +363,7 @@ def rmse_report(clf: Classifier, windows: np.ndarray) -> dict[str, float]:
     rec = clf.reconstruct(windows)
     err = (rec.astype(np.float64) - windows.astype(np.float64)) ** 2
     r = np.sqrt(err.mean(axis=(0, 2)))
-    return {f: float(v) for f, v in zip(FEATURES, r)}
+    return {f: float(v) for f, v in zip(FEATURES, r, strict=False)}
 
 
 def evaluate(clf: Classifier, windows: np.ndarray, labels: np.ndarray) -> dict[str, Any]:

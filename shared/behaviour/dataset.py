@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from shared.common.files import save_npz_atomic
 from shared.behaviour.labels import AMBIGUOUS, LEFT, RIGHT, STRAIGHT, class_counts, window_labels
-from shared.planning.sampling import LABEL_UNKNOWN, PathSet, SampledPath
 from shared.behaviour.windows import CLASSES, FEATURES, sliding_windows
+from shared.common.files import save_npz_atomic
+from shared.planning.sampling import LABEL_UNKNOWN, PathSet, SampledPath
 
 TRAIN, VAL, TEST = 0, 1, 2
 SPLITS = ("train", "val", "test")
@@ -231,7 +231,7 @@ class WindowDataset:
         if m == 0:
             raise DatasetError(
                 f"cannot balance the {SPLITS[split]} split: class counts "
-                f"{ {c: len(p) for c, p in zip(CLASSES, per)} }"
+                f"{ {c: len(p) for c, p in zip(CLASSES, per, strict=False)} }"
             )
         out = np.concatenate([np.sort(rng.choice(p, m, replace=False)) for p in per])
         return np.sort(out)
@@ -316,7 +316,7 @@ def build_dataset(paths: PathSet, cfg: DatasetConfig, map_hash: str | None = Non
     path_split = split_paths(paths.labels, cfg.split, cfg.split_seed)
     rng = np.random.default_rng(cfg.rotation_seed)
     chunks_w, chunks_l, chunks_p = [], [], []
-    for i, (p, lab) in enumerate(zip(paths.paths, paths.labels)):
+    for i, (p, lab) in enumerate(zip(paths.paths, paths.labels, strict=False)):
         copies = [p]
         if cfg.rotation == "random":
             phis = rng.uniform(0.0, 2 * np.pi, size=cfg.rotation_copies)

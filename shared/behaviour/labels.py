@@ -29,8 +29,8 @@ from typing import Literal
 
 import numpy as np
 
-from shared.common.angles import wrap_array
 from shared.behaviour.windows import CLASSES
+from shared.common.angles import wrap_array
 
 LEFT, RIGHT, STRAIGHT = 0, 1, 2
 AMBIGUOUS = -1

@@ -154,7 +154,7 @@ def segments(track: Track, max_gap: float, max_dt: float) -> list[tuple[np.ndarr
     step = np.hypot(np.diff(x), np.diff(y))
     br = np.flatnonzero((step > max_gap) | (np.diff(t) > max_dt)) + 1
     bounds = np.concatenate([[0], br, [len(t)]])
-    return [(t[a:b], x[a:b], y[a:b]) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    return [(t[a:b], x[a:b], y[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=False) if b > a]
 
 
 def thin(x: np.ndarray, y: np.ndarray, min_step: float) -> np.ndarray:
@@ -196,7 +196,7 @@ def track_windows(
     """classify-track's reconstruction: a fresh path, one window per pose that completes one."""
     rec.reset()
     out = []
-    for ti, xi, yi in zip(t, x, y):
+    for ti, xi, yi in zip(t, x, y, strict=False):
         w = rec.push(ti, xi, yi)
         if w is not None:
             out.append(w)

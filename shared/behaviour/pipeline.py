@@ -267,8 +267,13 @@ def calibrate_model(model: str | None = None, *, fit: str = "synthetic+pedestria
 
     from shared.behaviour.calibration import apply_temperature, expected_calibration_error, fit_temperature, window_targets
     from shared.behaviour.classifier import METADATA_FILE
-    from shared.behaviour.pedestrians import (PedestrianDataError, dataset_files, read_thor_tracks, read_tracks,
-                                              thor3_root)  # fmt: skip
+    from shared.behaviour.pedestrians import (
+        PedestrianDataError,
+        dataset_files,
+        read_thor_tracks,
+        read_tracks,
+        thor3_root,  # fmt: skip
+    )
     from shared.common.files import atomic_write_text
 
     if fit not in ("synthetic", "pedestrians", "synthetic+pedestrians", "none"):
@@ -310,7 +315,7 @@ def calibrate_model(model: str | None = None, *, fit: str = "synthetic+pedestria
         cal = expected_calibration_error(apply_temperature(probs[k], temperature), targets[k]) if len(probs[k]) else raw
         report["sets"][k] = {"windows": raw["windows"], "ambiguous_windows": int(amb.sum()), "ece_raw": raw["ece"],
                              "ece_calibrated": cal["ece"], "fitted_on": k in (
-                                 ["synthetic_calibration"] * ("synthetic" in fit) + ["eth_ucy"] * ("pedestrians" in fit))}  # fmt: skip
+                                 ["synthetic_calibration"] * ("synthetic" in fit) + ["eth_ucy"] * ("pedestrians" in fit))}
     if write:
         d = Path(clf.meta["_dir"])
         meta = json.loads((d / METADATA_FILE).read_text(encoding="utf-8"))

@@ -88,7 +88,8 @@ class PathReconstructor:
         self.pause_m = max(5 * self.min_step, 0.25)
         if self.n < 2 or self.ds <= 0 or self.min_step < 0 or self.max_gap <= 0 or self.max_dt <= 0:
             raise ReconstructionError(
-                f"invalid parameters: n={self.n}, ds={self.ds}, min_step={self.min_step}, max_gap={self.max_gap}, max_dt={self.max_dt}"
+                f"invalid parameters: n={self.n}, ds={self.ds}, min_step={self.min_step}, max_gap={self.max_gap}, "
+                f"max_dt={self.max_dt}"
             )
         half = max(1, int(round(span / (2 * self.ds))))
         self.half = half
@@ -228,7 +229,7 @@ def reconstruct_track(
     rec = reconstructor or PathReconstructor()
     rec.reset()
     out: list[Window] = []
-    for ti, xi, yi in zip(t, x, y):
+    for ti, xi, yi in zip(t, x, y, strict=False):
         if all_windows:
             out.extend(rec.push_all(ti, xi, yi))
         else:

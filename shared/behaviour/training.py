@@ -291,7 +291,8 @@ def train(
                 xb = x_lab[bi]
                 xn = net.normalise(xb)
                 z = net.encoder(xn)
-                loss = ce(net.head(z), y_tr[bi]) + cfg.finetune_recon_weight * torch.mean((net.decoder(z) - xn) ** 2 * (1.0 if lw is None else lw))
+                recon = torch.mean((net.decoder(z) - xn) ** 2 * (1.0 if lw is None else lw))
+                loss = ce(net.head(z), y_tr[bi]) + cfg.finetune_recon_weight * recon
                 opt3.zero_grad(set_to_none=True)
                 loss.backward()
                 opt3.step()

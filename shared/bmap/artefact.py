@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 
 from shared.behaviour.windows import CLASSES
-from shared.common.files import NpzError, load_npz, save_npz_atomic
 from shared.bmap.grid import SquareGrid, grid_from_json
 from shared.bmap.modes import MODE_FIELDS, Mode
+from shared.common.files import NpzError, load_npz, save_npz_atomic
 from shared.maps.model import FloorMap
 
 __all__ = [

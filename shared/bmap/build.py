@@ -283,10 +283,10 @@ def build_behavioural_map(
         "min_samples_per_cell": int(min_samples),
         "min_windows_reachable": int(rc.min()) if len(rc) else 0,
         "median_windows_reachable": float(np.median(rc)) if len(rc) else 0.0,
-        "uncovered": [[int(a), int(b)] for a, b in zip(*grid.unflat(uncovered[:200]))],
+        "uncovered": [[int(a), int(b)] for a, b in zip(*grid.unflat(uncovered[:200]), strict=False)],
         "paths": int(n_paths),
         "failed_aimed_paths": int(planner.failed),
-        "unplannable_cells": [[int(a), int(b)] for a, b in zip(*grid.unflat(np.asarray(unplannable, np.int64)))],
+        "unplannable_cells": [[int(a), int(b)] for a, b in zip(*grid.unflat(np.asarray(unplannable, np.int64)), strict=False)],
         "windows": int(len(rec.cell)),
         "rounds": rounds,
     }

@@ -64,7 +64,7 @@ def circular_modes(theta: np.ndarray, merge_rad: float, bins: int = 72) -> np.nd
     offs = np.arange(-half, half + 1)
     kern = np.exp(-0.5 * (offs / sigma) ** 2)
     d = np.zeros(bins)
-    for o, k in zip(offs, kern):
+    for o, k in zip(offs, kern, strict=False):
         d += k * np.roll(h, o)
     idx = np.arange(bins)
     left, right = np.roll(d, 1), np.roll(d, -1)

@@ -92,7 +92,7 @@ def aimed_pairs(
     rows = []
     owner: list[int] = []
     lo, hi = near_m
-    for c, k in zip(targets, want):
+    for c, k in zip(targets, want, strict=False):
         gp = reach.points[int(c)]
         goals = gp[rng.integers(0, len(gp), int(k))]
         centre = grid.center(int(c))
@@ -103,7 +103,7 @@ def aimed_pairs(
             near = ring if len(ring) else near
         if len(near) == 0:
             near = np.arange(len(cells))
-        for goal, sc in zip(goals, cells[near[rng.integers(0, len(near), int(k))]]):
+        for goal, sc in zip(goals, cells[near[rng.integers(0, len(near), int(k))]], strict=False):
             sp = reach.points[int(sc)]
             start = sp[rng.integers(0, len(sp))]
             rows.append((start[0], start[1], goal[0], goal[1]))

@@ -66,7 +66,7 @@ def cluster_modes(
         order = np.argsort(key, kind="stable")
         ks, starts = np.unique(key[order], return_index=True)
         ends = np.append(starts[1:], len(order))
-        for kk, a, b in zip(ks, starts, ends):
+        for kk, a, b in zip(ks, starts, ends, strict=False):
             sel = order[a:b]
             cell, c = int(kk // 3), int(kk % 3)
             total = int(cell_total[cell])

@@ -46,7 +46,7 @@ def plot_behavioural_map(bmap: BehaviouralMap, fmap: FloorMap, ax: Any = None, r
         rp = shapely.get_coordinates(shapely.point_on_surface(free_parts[~inside]))
         if len(rp) == int((~inside).sum()):
             anchor[cells[~inside]] = rp
-        for cell, geom in zip(cells, free_parts):  # each cell's free part: the square minus walls
+        for cell, geom in zip(cells, free_parts, strict=False):  # each cell's free part: the square minus walls
             share = bmap.class_counts[cell, dom[cell]] / tot[cell]
             colour = to_rgba(CLASS_COLOURS[CLASSES[dom[cell]]], alpha=0.15 + 0.35 * share)
             add_polygon_patches(ax, geom, facecolor=colour, edgecolor=(0, 0, 0, 0.15), linewidth=0.3, zorder=2)

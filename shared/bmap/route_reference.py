@@ -44,13 +44,13 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
+from shared.behaviour.windows import CLASSES
 from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError, model_identity
 from shared.bmap.circular import angle_diff
-from shared.bmap.records import path_windows_in_cells
 from shared.bmap.grid import cell_index
+from shared.bmap.records import path_windows_in_cells
 from shared.maps.model import FloorMap, MapError
 from shared.planning.sampling import SampledPath
-from shared.behaviour.windows import CLASSES
 
 ROUTE_ERROR_KINDS = ("in_wall", "outside", "unreachable", "unknown_place")
 MAX_ROUTE_POINTS = 2000
@@ -187,7 +187,8 @@ class RouteReference:
             "type": "Feature",
             "geometry": {
                 "type": "LineString",
-                "coordinates": [[round(float(x), 4), round(float(y), 4)] for x, y in zip(self.path.x[idx], self.path.y[idx])],
+                "coordinates": [[round(float(x), 4), round(float(y), 4)]
+                                for x, y in zip(self.path.x[idx], self.path.y[idx], strict=False)],
             },
             "properties": props,
         }

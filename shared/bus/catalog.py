@@ -9,7 +9,7 @@ which is what an MCAP channel carries as its ``jsonschema`` schema.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 from shared.bus import messages as M
@@ -71,7 +71,7 @@ def _inline(node: Any, defs: dict[str, Any]) -> Any:
     return node
 
 
-@lru_cache(maxsize=None)
+@cache
 def json_schema(model: type[M.Message]) -> dict[str, Any]:
     """The pydantic JSON Schema of ``model`` as its msgpack/JSON maps are keyed (aliases: ``schema``, ``lambda``),
     self-contained: nested models (a Mission's cells) inlined, no ``$ref`` (viewers that read a channel's

@@ -114,7 +114,8 @@ class MotorState(Message):
     applied_right_nm: Torque
     last_command_seq: int = -1
     rejected: int = Field(0, ge=0)
-    cmd_latency_ms: Finite = Field(-1.0, description="odometry publication → command reception, for a command accepted since the last state; -1 if none")
+    cmd_latency_ms: Finite = Field(
+        -1.0, description="odometry publication → command reception, for a command accepted since the last state; -1 if none")
     matched_total: int = Field(0, ge=0, description="commands traced back to an odometry sample")
     dropped_total: int = Field(0, ge=0, description="odometry samples skipped by the command stream")
 

@@ -274,7 +274,7 @@ class Guidance:
         bref = geo.reference(x, y, th, detour=False) if ref.source == "detour" else ref  # the behavioural map's (ε)
         in_danger = geo.in_danger_zone(x, y)
         diag.update(cell_ix=ref.ix, cell_iy=ref.iy, ref_class=ref.cls, theta_ref_rad=wrap(ref.theta),
-                    kappa_ref_1pm=max(-100.0, min(100.0, ref.kappa)), deviation_m=ref.deviation, in_danger_zone=in_danger)  # fmt: skip
+                    kappa_ref_1pm=max(-100.0, min(100.0, ref.kappa)), deviation_m=ref.deviation, in_danger_zone=in_danger)
         # ---- exceptions: disengagement after strong opposition (never in a danger zone)
         dt = 0.0 if st.last_t is None else max(0.0, min(0.2, now - st.last_t))
         st.last_t = now

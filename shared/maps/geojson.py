@@ -18,7 +18,8 @@ marker     Point                        ``id`` (integer, required, unique), ``th
 ========== ============================ =====================================================
 
 Rings are closed (first position repeated last, to within ``settings.maps.ring_closure_tolerance_m``:
-see :mod:`shared.maps.rings`); a position is ``[x, y]`` (a third value is ignored). Top-level foreign members ``name`` (string) and ``meta`` (object of strings)
+see :mod:`shared.maps.rings`); a position is ``[x, y]`` (a third value is ignored). Top-level foreign members
+``name`` (string) and ``meta`` (object of strings)
 carry the map name and metadata. :func:`to_geojson` writes exactly this, so
 ``read_geojson(to_geojson(m)) == m`` with the same ``content_hash``.
 """

@@ -289,7 +289,7 @@ def union_disjoint_groups(polys: list[Any]) -> Polygon | MultiPolygon:
             i = parent[i]
         return i
 
-    for a, b in zip(left.tolist(), right.tolist()):
+    for a, b in zip(left.tolist(), right.tolist(), strict=False):
         if a != b:
             ra, rb = find(a), find(b)
             if ra != rb:
@@ -331,7 +331,7 @@ def rings_needing_full_check(rings: tuple[Ring, ...]) -> list[int]:
             ok = shapely.is_valid(polys) & (shapely.area(polys) > 0) & ring_finite
         except Exception:  # noqa: BLE001 - anything odd gets the detailed check
             return list(range(len(rings)))
-        suspect.extend(i for i, o in zip(good, ok) if not o)
+        suspect.extend(i for i, o in zip(good, ok, strict=False) if not o)
     return sorted(suspect)
 
 

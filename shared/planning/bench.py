@@ -7,8 +7,8 @@ import time
 from typing import Any
 
 from shared.maps.model import FloorMap
-from shared.planning.path_sets import generate_paths
 from shared.planning.free_space import clear_checker_cache
+from shared.planning.path_sets import generate_paths
 from shared.planning.prm import PRM
 
 

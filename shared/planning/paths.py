@@ -35,10 +35,11 @@ import shapely
 import shapely.affinity
 from shapely.geometry import Point, Polygon, box
 
-from shared.planning.fitting import FitStats, fit_collision_free
 from shared.maps.model import FloorMap
+from shared.planning.fitting import FitStats, fit_collision_free
 from shared.planning.prm import PRM, PRMError
 from shared.planning.sampling import CLASSES, LABEL_UNKNOWN, PathSet, SampledPath
+
 _MAX_ATTEMPTS = 25
 
 

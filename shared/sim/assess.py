@@ -265,7 +265,8 @@ def summarise(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> dict[st
     out: dict[str, Any] = {"tracks": len(results), "assessed": len(ok), "errors": sum("error" in r for r in results),
                            "skipped": sum("skipped" in r for r in results), "controllers": {}}
     for law in laws:
-        rows = [r["controllers"][law] for r in ok if law in r["controllers"] and r["controllers"][law]["intervention"] is not None]
+        rows = [r["controllers"][law] for r in ok
+                if law in r["controllers"] and r["controllers"][law]["intervention"] is not None]
         secs = [r["assessed_s"] for r in ok if law in r["controllers"] and r["controllers"][law]["intervention"] is not None]
 
         def mean(key: str, rows: list[dict[str, Any]] = rows) -> float | None:
@@ -314,7 +315,7 @@ def load_track(path: str, fmap: Any) -> RecordedTrack:
     if out.any():
         i = int(np.argmax(out))
         raise AssessError(f"{path}:{int(lines[i])}: ({x[i]:g}, {y[i]:g}) is outside map {fmap.name!r} "
-                          f"(bounds {tuple(round(v, 2) for v in fmap.bounds)}): is it the map these tracks were recorded in?")  # fmt: skip
+                          f"(bounds {tuple(round(v, 2) for v in fmap.bounds)}): is it the map these tracks were recorded in?")
     if not bool(fmap.contains(float(x[0]), float(y[0]))):
         raise AssessError(f"{path}:{int(lines[0])}: the track starts at ({x[0]:g}, {y[0]:g}), inside a wall or obstacle of "
                           f"map {fmap.name!r}")  # fmt: skip

@@ -8,7 +8,8 @@ worst case for it: nobody makes way).
 - **scripted** — walks straight at ``speed_mps`` through a crossing point: ``at`` ([x, y]) or the point
   ``route_s_m`` along the person's own path (moved ``lateral_m`` to its left), passing it at ``t_s``. Its
   direction is ``heading_rad`` or, when that is None, across the person's path, coming from ``side``. It
-  walks ``length_m`` (centred on the crossing point) or, by default, from wall to wall; it is present only while it walks (it steps out of a
+  walks ``length_m`` (centred on the crossing point) or, by default, from wall to wall; it is present only while
+  it walks (it steps out of a
   door or a side corridor and leaves by another).
 - **recorded** — a real person's track (THÖR3 ``thor3``, ``eth_ucy/<scene>``, or a file path: ``.csv`` in the
   THÖR3 layout ``time_s, person_id, x_m, y_m, …``, ``.txt`` in the ETH/UCY layout ``frame id x y``) moved

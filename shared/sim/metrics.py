@@ -150,7 +150,8 @@ def run_metrics(rec: RunRecord, perception_threshold_nm: float = 0.5,
         out.update(intervention_fraction=None, intervention_at=None, mean_abs_torque_nm=None, rms_torque_nm=None,
                    max_torque_nm=None, max_torque_step_nm=None)
     tr = rec.truth[rec.truth[:, 0] <= end] if len(rec.truth) else rec.truth
-    out["max_route_distance_m"] = round(float(_route_distance(rec.route, tr[:, 1:3]).max()), 3) if len(tr) and len(rec.route) >= 2 else None
+    out["max_route_distance_m"] = (round(float(_route_distance(rec.route, tr[:, 1:3]).max()), 3)
+                                   if len(tr) and len(rec.route) >= 2 else None)
     dg = rec.diag[rec.diag[:, 0] <= end] if len(rec.diag) else rec.diag
     dis = mode_code("disengaged")
     if len(dg):

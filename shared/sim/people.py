@@ -16,7 +16,8 @@ forward speed. Per control step (:meth:`Person.act`):
    their effort, with s = min(1, |τ_m| / feel_nm): a yielding person relaxes,
    τ_p ← (1 − yielding · s) τ_p (yielding = 1 lets the wheels be steered entirely); a forcing
    person pushes harder, τ_p ← (1 + forcing · s) τ_p. Nobody yields into a wall: while
-   keeping the walker off one (see 4.) the person pushes against the torque, τ_p ← (1 + max(forcing, 1) · s) τ_p. A yielding person whose intent is a
+   keeping the walker off one (see 4.) the person pushes against the torque, τ_p ← (1 + max(forcing, 1) · s) τ_p. A
+   yielding person whose intent is a
    wrong exit is also *persuaded*: the felt opposition accumulates
    (c += yielding · s · dt / convince_s) and at c ≥ 1 they give up their wrong goal and walk
    to the mission goal (their own new path, planned from where they are).

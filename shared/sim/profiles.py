@@ -66,7 +66,8 @@ class Profile:
         known = {f.name for f in fields(cls)}
         bad = sorted(set(d) - known)
         if bad:
-            raise ProfileError(f"profile {name!r}: unknown parameter(s) {', '.join(bad)}; known: {', '.join(sorted(known - {'name'}))}")
+            raise ProfileError(f"profile {name!r}: unknown parameter(s) {', '.join(bad)}; "
+                               f"known: {', '.join(sorted(known - {'name'}))}")
         try:
             return cls(name=name, **{k: v for k, v in d.items() if k != "name"})
         except TypeError as exc:
@@ -112,7 +113,8 @@ def load_profiles(settings: Any = None) -> dict[str, Profile]:
 def get_profile(name: str, settings: Any = None) -> Profile:
     profs = load_profiles(settings)
     if name not in profs:
-        raise ProfileError(f"unknown person profile {name!r}; known: {', '.join(sorted(profs))} (add one in settings.sim.profiles)")
+        raise ProfileError(f"unknown person profile {name!r}; known: {', '.join(sorted(profs))} "
+                           "(add one in settings.sim.profiles)")
     return profs[name]
 
 

@@ -52,7 +52,7 @@ def open_floor_map(name: str, xs: np.ndarray, ys: np.ndarray, margin: float = 2.
     y0, y1 = float(np.min(ys)) - margin, float(np.max(ys)) + margin
     ring = ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0))
     return validate_map(FloorMap(name=name, boundary=ring, boundary_explicit=True,
-                                 meta=(("source", "open floor: recorded extent + margin"), ("margin_m", f"{margin:g}"))))  # fmt: skip
+                                 meta=(("source", "open floor: recorded extent + margin"), ("margin_m", f"{margin:g}"))))
 
 
 def import_tracks(src: str | Path, fmt: str, out_dir: str | Path, *, min_length_m: float = 4.0,

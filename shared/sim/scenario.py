@@ -137,7 +137,8 @@ class SimWorld:
         try:
             path, own_goal = intended_path(self.profile, self.fmap, (sx, sy), self.goal, wrong_goal=wrong, theta0=theta0,
                                            person=scenario.seed, track=scenario.track,
-                                           body_clearance_m=settings.walker.body_radius_m + settings.walker.body_offset_m + self.profile.wall_margin_m)
+                                           body_clearance_m=(settings.walker.body_radius_m + settings.walker.body_offset_m
+                                                             + self.profile.wall_margin_m))
         except Exception as exc:  # noqa: BLE001 - PathError / MapError with a reason
             raise ScenarioError(f"no intended path for profile {self.profile.name!r}: {exc}") from None
         self.intended = path

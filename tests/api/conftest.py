@@ -41,12 +41,10 @@ def client(api_settings: Settings, bridge: FakeBridge) -> Iterator[TestClient]:
 @pytest.fixture(scope="session")
 def cross_bmap_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A behavioural map of the bundled cross map: the shipped one if it fits, else built once (~5 s)."""
-    from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError, default_bmap_path
-    from shared.bmap.build import build_behavioural_map
     from shared.behaviour.classifier import load_model
+    from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError, default_bmap_path, model_identity
+    from shared.bmap.build import build_behavioural_map
     from shared.maps.loading import load_map
-
-    from shared.bmap.artefact import model_identity
 
     fmap = load_map("cross")
     model = load_model("default")
@@ -90,8 +88,8 @@ def rooms(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
     """A 12 x 6 m box: a 1 m block at (4, 3), a full-height divider at x 8…8.5 (the right room is
     cut off), and its behavioural map (built once)."""
     from shared import maps as map_io
-    from shared.bmap.build import build_behavioural_map
     from shared.behaviour.classifier import load_model
+    from shared.bmap.build import build_behavioural_map
 
     def poly(x0: float, y0: float, x1: float, y1: float, kind: str) -> dict[str, Any]:
         ring = [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]

@@ -133,8 +133,8 @@ def test_new_walls_make_the_bmap_stale(client):
     import json
 
     from shared import maps as map_io
-    from shared.maps.loading import load_map
     from shared.bus.messages import Pose
+    from shared.maps.loading import load_map
 
     gj = map_io.to_geojson(load_map("cross"))
     wall = next(f for f in gj["features"] if f["properties"]["kind"] == "obstacle")

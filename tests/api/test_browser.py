@@ -23,7 +23,8 @@ SHOT = Path(os.environ.get("HUMANAV_SCREENSHOT_DIR", Path(__file__).resolve().pa
 pytestmark = [
     pytest.mark.integration,
     pytest.mark.slow,
-    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason=f"Debian chromium not installed at {CHROMIUM} (apt-get install chromium)"),
+    pytest.mark.skipif(not Path(CHROMIUM).exists(),
+                       reason=f"Debian chromium not installed at {CHROMIUM} (apt-get install chromium)"),
 ]
 
 

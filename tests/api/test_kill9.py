@@ -33,7 +33,7 @@ def _big_geojson() -> bytes:
     wall = next(f for f in gj["features"] if f["properties"]["kind"] == "wall")
     ring = wall["geometry"]["coordinates"][0]
     fine = []
-    for (x0, y0), (x1, y1) in zip(ring, ring[1:]):
+    for (x0, y0), (x1, y1) in zip(ring, ring[1:], strict=False):
         for i in range(5_000):
             t = i / 5_000
             fine.append([x0 + t * (x1 - x0), y0 + t * (y1 - y0)])

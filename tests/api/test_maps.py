@@ -8,6 +8,7 @@ from shared import maps as map_io
 from shared.maps.loading import load_map
 from tests.api.conftest import AUTH
 
+
 def block(x0, y0, x1, y1):
     return f"5\n{x0} {y0}\n{x1} {y0}\n{x1} {y1}\n{x0} {y1}\n{x0} {y0}\n"
 

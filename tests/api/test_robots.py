@@ -7,9 +7,9 @@ import time
 
 import pytest
 
+from shared import maps as map_io
 from shared.bus.keys import Keys
 from shared.bus.messages import Confidence, ControllerDiagnostics, Mission, MissionCancel, MotorState, Pose
-from shared import maps as map_io
 from tests.api.conftest import AUTH, install_bmap
 
 

@@ -59,7 +59,8 @@ def test_localiser_takes_a_good_initial_pose_and_rejects_bad_ones(harness):
     try:
         st = statuses.wait_for(lambda s: s.counters.get("rejected.pose/initial", 0) >= len(bad) + 2, timeout=10)
     except HarnessTimeout:
-        raise AssertionError(f"not every bad initial pose counted: {statuses.messages[-1].counters if statuses.messages else None}") from None
+        last = statuses.messages[-1].counters if statuses.messages else None
+        raise AssertionError(f"not every bad initial pose counted: {last}") from None
     c = st.counters
     assert c.get("initial_pose.rejected.position") == 2 and c.get("initial_pose.rejected.map") == 1
     assert c.get("initial_pose.rejected.old") == 1 and c.get("initial_pose.rejected.future") == 1

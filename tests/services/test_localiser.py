@@ -10,10 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from shared.guidance.localisation import EKFParams, MarkerEKF
 from shared.bus.messages import PersonState, Pose
-from shared.sim.scenario import make_world
+from shared.guidance.localisation import EKFParams, MarkerEKF
 from shared.settings import load_settings
+from shared.sim.scenario import make_world
 
 
 def ekf_for(world, settings):

@@ -40,7 +40,8 @@ def _artefact(ctx: ApiContext, map_id: str, bmap_id: str) -> ArtefactRecord:
     if bmap_id == "active":
         rec = ctx.store.get_map(map_id)
         if rec.active_bmap_id is None:
-            raise ApiError(404, f"map {map_id!r} has no active behavioural map; build one with POST /maps/{map_id}/behavioural-maps")
+            raise ApiError(404, f"map {map_id!r} has no active behavioural map; build one with "
+                                f"POST /maps/{map_id}/behavioural-maps")
         bmap_id = rec.active_bmap_id
     return ctx.store.get_artefact(bmap_id, map_id)
 

@@ -7,8 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.factories import KIT_PEDESTRIANS
-
 from shared.behaviour.classifier import load_model
 from shared.behaviour.dataset import clothoid_path
 from shared.behaviour.pedestrians import (
@@ -20,6 +18,7 @@ from shared.behaviour.pedestrians import (
     segments,
     thin,
 )
+from tests.factories import KIT_PEDESTRIANS
 
 DATA = KIT_PEDESTRIANS / "eth_ucy"
 
@@ -36,7 +35,8 @@ def synthetic_file(tmp_path: Path) -> Path:
     f = tmp_path / "synthetic.txt"
     with f.open("w") as fh:
         _write_track(fh, 1, clothoid_path([(4.0, 0, 0), (1.0, 0, 0.6), (2.0, 0.6, 0.6), (1.0, 0.6, 0), (4.0, 0, 0)], ds=0.01))
-        _write_track(fh, 2, clothoid_path([(4.0, 0, 0), (1.0, 0, -0.6), (2.0, -0.6, -0.6), (1.0, -0.6, 0), (4.0, 0, 0)], ds=0.01, theta0=2.0))
+        legs = [(4.0, 0, 0), (1.0, 0, -0.6), (2.0, -0.6, -0.6), (1.0, -0.6, 0), (4.0, 0, 0)]
+        _write_track(fh, 2, clothoid_path(legs, ds=0.01, theta0=2.0))
         _write_track(fh, 3, clothoid_path([(12.0, 0, 0)], ds=0.01, theta0=-1.0))
     return f
 

@@ -56,7 +56,7 @@ def test_noisy_10hz_clothoid_kappa_within_tolerance(seed: int) -> None:
 def test_low_rate_2_5hz_gives_windows() -> None:
     rec = PathReconstructor()
     t, x, y = _poses(2.5, 1.2, 0.01)
-    per_pose = [len(rec.push_all(*p)) for p in zip(t, x, y)]
+    per_pose = [len(rec.push_all(*p)) for p in zip(t, x, y, strict=False)]
     assert max(per_pose) >= 4  # 0.48 m per pose → several samples, hence several windows
     ek, _ = _errors(reconstruct_track(t, x, y, PathReconstructor()))
     assert np.sqrt(np.mean(ek**2)) < 0.2
@@ -65,7 +65,7 @@ def test_low_rate_2_5hz_gives_windows() -> None:
 def test_window_format_and_first_window_delay() -> None:
     rec = PathReconstructor(n=12, ds=0.1, smooth_span=1.0)
     first = None
-    for t, x, y in zip(*_poses(10, 1.0, 0.0)):
+    for t, x, y in zip(*_poses(10, 1.0, 0.0), strict=False):
         w = rec.push(t, x, y)
         if w is not None:
             first = w

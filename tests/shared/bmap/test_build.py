@@ -89,4 +89,5 @@ def test_the_block_has_no_import_cycle() -> None:
     assert package_import_cycle("shared.bmap") is None
     for m in ("circular", "records", "modes", "artefact", "coverage"):
         assert "shared.bmap.build" not in module_imports(f"shared.bmap.{m}")  # the build sits on top
-    assert {i for i in module_imports("shared.bmap.circular") if i.startswith("shared.") and not i.startswith("shared.common")} == set()
+    deps = {i for i in module_imports("shared.bmap.circular") if i.startswith("shared.")}
+    assert {i for i in deps if not i.startswith("shared.common")} == set()

@@ -11,7 +11,6 @@ import pytest
 from shared.bmap.artefact import BehaviouralMap, BehaviouralMapError, model_identity
 from shared.bmap.circular import angle_diff, circular_mean
 from shared.bmap.grid import cell_index
-from shared.maps.model import FloorMap
 from shared.bmap.route_reference import (
     MAX_ROUTE_POINTS,
     ROUTE_ERROR_KINDS,
@@ -19,6 +18,7 @@ from shared.bmap.route_reference import (
     RouteReference,
     route_reference,
 )
+from shared.maps.model import FloorMap
 from shared.planning.sampling import PathSet, SampledPath
 from tests.factories import REPO, FakeModel, sq
 
@@ -99,8 +99,8 @@ def test_near_route_cells_inherit_the_nearest_route_reference(cross) -> None:
 
 
 def test_accepted_modes_are_the_goal_directed_modes_of_each_cell(cross) -> None:
-    from shared.settings import get_settings
     from shared.behaviour.windows import CLASSES
+    from shared.settings import get_settings
 
     bm, fmap, model = cross
     cfg = get_settings().bmap
@@ -146,7 +146,7 @@ def test_mission_and_geojson(cross) -> None:
     assert decode(encode(m), Mission) == m
     # the controller's cheap lookup finds a reference for every route point
     refs = {(c.ix, c.iy): c for c in m.cells}
-    for x, y in zip(m.route_x_m, m.route_y_m):
+    for x, y in zip(m.route_x_m, m.route_y_m, strict=False):
         assert cell_index(x, y, m.origin_x_m, m.origin_y_m, m.cell_m) in refs
     gj = rr.to_geojson()
     assert gj["type"] == "Feature" and gj["geometry"]["type"] == "LineString"

@@ -1,6 +1,6 @@
 import pytest
 
-from shared.bus.keys import Keys, KeyError_
+from shared.bus.keys import KeyError_, Keys
 
 
 def test_key_shapes():

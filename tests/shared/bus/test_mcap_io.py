@@ -33,7 +33,7 @@ K = Keys("walker1")
 TOPIC_KEYS = {M.Odometry: K.odometry, M.WheelState: K.wheels, M.MotorState: K.motor_state, M.Pose: K.pose,
               M.InitialPose: K.initial_pose, M.Confidence: K.confidence, M.SteeringCommand: K.steering,
               M.ControllerDiagnostics: K.controller_diag, M.Mission: K.mission, M.PathWindow: K.window,
-              M.Heartbeat: K.heartbeat("controller"), M.ServiceStatus: K.status("controller"), M.SimEvent: K.sim_event}  # fmt: skip
+              M.Heartbeat: K.heartbeat("controller"), M.ServiceStatus: K.status("controller"), M.SimEvent: K.sim_event}
 
 
 PAYLOADS = {model: M.encode(example(model)) for model in TOPIC_KEYS}

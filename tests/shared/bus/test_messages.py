@@ -9,7 +9,6 @@ from shared.bus import messages as M
 from shared.bus.fuzzing import example
 from shared.bus.messages import ALL_MESSAGES, DecodeError, decode, encode
 
-
 sample = example
 
 
@@ -24,7 +23,9 @@ def test_round_trip(model):
 @pytest.mark.parametrize("model", ALL_MESSAGES, ids=lambda m: m.__name__)
 def test_models_are_frozen(model):
     m = sample(model)
-    with pytest.raises(Exception):
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="frozen"):
         m.robot_id = "x"  # type: ignore[misc]
 
 
@@ -84,8 +85,11 @@ msgpack_values = st.recursive(
 )
 
 
+FIELDS = ["schema", "seq", "torque_left_nm", "features", "n", "cells", "robot_id", "x"]
+
+
 @settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow])
-@given(st.dictionaries(st.sampled_from(["schema", "seq", "torque_left_nm", "features", "n", "cells", "robot_id", "x"]), msgpack_values))
+@given(st.dictionaries(st.sampled_from(FIELDS), msgpack_values))
 def test_wrong_shape_maps_only_raise_decode_error(d):
     payload = msgpack.packb(d)
     for model in ALL_MESSAGES:

@@ -31,7 +31,8 @@ def test_straight_mission_geometry():
     assert (m.mission_id, m.robot_id, m.map_hash) == ("s", "walker2", "")
     assert (m.goal_x_m, m.goal_y_m) == (18.0, 10.0)
     assert (m.route_x_m[0], m.route_y_m[0], m.route_x_m[-1], m.route_y_m[-1]) == (2.0, 10.0, 18.0, 10.0)
-    steps = [math.hypot(b - a, d - c) for a, b, c, d in zip(m.route_x_m, m.route_x_m[1:], m.route_y_m, m.route_y_m[1:])]
+    pairs = zip(m.route_x_m, m.route_x_m[1:], m.route_y_m, m.route_y_m[1:], strict=False)
+    steps = [math.hypot(b - a, d - c) for a, b, c, d in pairs]
     assert len(m.route_x_m) == 80 and max(steps) - min(steps) < 1e-9 and 0.2 <= steps[0] < 0.21
     assert set(m.route_theta_rad) == {0.0} and set(m.route_kappa_1pm) == {0.0}
     # one straight reference along the heading in every 1 m cell the route crosses

@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from pyclothoids import Clothoid
 
 from shared.common.angles import wrap
+from shared.maps.model import FloorMap
 from shared.planning.clothoid_spline import G2Spline, SplineError
 from shared.planning.fitting import fit_collision_free, shortcut
-from shared.maps.model import FloorMap
 
 
 def cross_map() -> FloorMap:

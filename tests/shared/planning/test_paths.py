@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from shared.behaviour.windows import CLASSES
 from shared.maps.model import FloorMap
 from shared.planning.paths import (
     GenerationStats,
@@ -18,7 +19,6 @@ from shared.planning.paths import (
     plan_path,
 )
 from shared.planning.sampling import PathSet
-from shared.behaviour.windows import CLASSES
 
 
 def _sq(x0: float, y0: float) -> tuple[tuple[float, float], ...]:

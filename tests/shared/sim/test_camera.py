@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from shared.sim.camera import CameraParams, FloorCamera
 from shared.guidance.localisation import EKFParams, MarkerEKF
 from shared.maps.model import Marker
+from shared.sim.camera import CameraParams, FloorCamera
 
 EXACT = CameraParams(range_m=1.0, fov_rad=1.2, dropout=0.0, sigma_m=0.0, sigma_rad=0.0, rate_hz=10.0, offset_m=0.35)
 

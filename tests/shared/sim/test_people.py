@@ -8,10 +8,10 @@ import pytest
 from shared.bus.messages import Mission, Pose, WheelState
 from shared.guidance.guidance import Guidance, GuidanceInputs
 from shared.planning.paths import plan_path
+from shared.settings import load_settings
 from shared.sim.people import Person
 from shared.sim.profiles import Profile, ProfileError, get_profile, load_profiles
 from shared.sim.scenario import DEMO_SCENARIOS, make_world, resolve_point, run_offline
-from shared.settings import load_settings
 from shared.sim.walker_model import WalkerState
 
 CROSS = DEMO_SCENARIOS["cross"]

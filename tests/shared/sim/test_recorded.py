@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from shared.behaviour.tracks import read_track_csv
 from shared.maps.loading import read_map
 from shared.sim.assess import RecordedTrack
 from shared.sim.recorded import RecordedError, import_tracks, open_floor_map, wrong_goals
-
-import numpy as np
 
 
 def test_eth_ucy_import_writes_tracks_and_an_open_floor_around_them(tmp_path) -> None:

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from shared.maps.loading import load_map
-from shared.sim.scenario import SimWorld
-from shared.settings import SimScenario, load_settings
 from shared.guidance.kinematics import ackermann_angles, central_angle
+from shared.maps.loading import load_map
+from shared.settings import SimScenario, load_settings
+from shared.sim.scenario import SimWorld
 from shared.sim.walker_model import Walker, WalkerParams, WalkerState, Walls
 
 
