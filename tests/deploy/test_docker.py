@@ -50,7 +50,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(180
 
 ROBOT = "walker1"
 BASE_IMAGE = "humanav-base:bookworm"
-CONTAINERS = [compose.ROUTER_SERVICE] + [s.name for s in SERVICES]
+CONTAINERS = [compose.ROUTER_SERVICE] + [s.name for s in SERVICES]  # optional ones too: the test asks for their profiles
+PROFILES = sorted({s.profile for s in SERVICES if s.profile})  # the recorder's ``record``
 START = (4.0, 10.0, 0.0)  # cross map, west arm (the demo's start); the person walks to GOAL
 GOAL = (10.0, 16.0)
 START_FILE = "/data/sim-start"  # the simulated person waits for it (at most 60 s), created once the mission is on
@@ -172,7 +173,8 @@ class Stack:
 
     def compose(self, *args: str, timeout: float = 180, check: bool = True) -> subprocess.CompletedProcess[str]:
         files = [a for f in self.files for a in ("-f", str(f))]
-        cmd = [self.engine.compose, "-p", self.project, "--env-file", str(self.env_file), *files, *args]
+        profiles = [a for p in PROFILES for a in ("--profile", p)]
+        cmd = [self.engine.compose, "-p", self.project, "--env-file", str(self.env_file), *files, *profiles, *args]
         return _run(cmd, timeout=timeout, check=check, env=_clean_env())
 
     @property
