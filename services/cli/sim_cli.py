@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -80,13 +81,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from shared.sim.metrics import table
 
     settings = get_settings()
+    skipped: list[dict[str, str]] = []
     try:
         if args.tracks:
             if len(_names(args.map)) != 1 or args.profiles or args.people != 1 or args.scenario:
                 raise DemoError("--tracks takes one --map (the one they were recorded in) and no --profiles / --people "
                                 "/ --scenario")
-            specs = plan_track_specs(_names(args.map)[0], args.tracks, settings,
+            specs = plan_track_specs(_names(args.map)[0], args.tracks, settings, skipped=skipped,
                                      controllers=_names(args.controllers) if args.controllers else DEFAULT_CONTROLLERS)
+            for sk in skipped:
+                print(f"skipped {sk['file']}: {sk['reason']}", file=sys.stderr)
+            if not specs:
+                raise DemoError(f"no track the walker can walk ({len(skipped)} skipped)")
         else:
             specs = plan_specs(_names(args.map), settings, profiles=_names(args.profiles) if args.profiles else None,
                                controllers=_names(args.controllers) if args.controllers else None, seed=args.seed,
@@ -99,6 +105,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if result is None:
         return 1
     runs, summ = result["runs"], result["summary"]
+    if args.tracks:
+        summ["skipped_tracks"] = skipped
     good = [r for r in runs if "error" not in r]
     print(table(good) if good else "no successful run")
     for r in runs:

@@ -110,15 +110,21 @@ def _check_controllers(ctrls: Sequence[str]) -> None:
 
 
 def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
-                     controllers: Sequence[str] = DEFAULT_CONTROLLERS) -> list[RunSpec]:  # fmt: skip
+                     controllers: Sequence[str] = DEFAULT_CONTROLLERS,
+                     skipped: list[dict[str, str]] | None = None) -> list[RunSpec]:  # fmt: skip
     """Closed loop with recorded people: per track file (``t,x,y``) and controller a run of the ``track`` profile —
     the person walks the recorded path as their own intention (:func:`shared.sim.intent.recorded_path`: smoothed, and
     moved off the walls by the walker's body where the person came closer) from its first point, heading along it,
-    to its last point, which is also the mission's goal; person k = the k-th file. Raises :class:`DemoError`."""
+    to its last point, which is also the mission's goal; person k = the k-th file. A walk the walker cannot make —
+    its start and end not joined on the roadmap its body fits (``sim.replan_clearance_m``: the person walked out of
+    a nook a walker does not fit through) — is planned for no controller and listed in ``skipped`` (file, reason).
+    Raises :class:`DemoError`."""
     import numpy as np
 
     from shared.behaviour.tracks import TrackError, read_track_csv
     from shared.maps.loading import load_map
+    from shared.planning.paths import get_prm
+    from shared.planning.prm import PRMError
     from shared.sim.intent import recorded_path
     from shared.sim.profiles import ProfileError, get_profile
 
@@ -139,6 +145,13 @@ def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
         except (TrackError, ProfileError) as exc:
             raise DemoError(str(exc)) from None
         pts = np.column_stack([path.x, path.y])
+        if settings.sim.replan_clearance_m > 0:
+            try:
+                get_prm(fmap, clearance=settings.sim.replan_clearance_m).shortest_path(pts[0], pts[-1])
+            except PRMError as exc:
+                if skipped is not None:
+                    skipped.append({"file": str(f), "reason": f"the walker does not fit from start to end: {exc}"})
+                continue
         if len(pts) > MAX_TRACK_POINTS:
             pts = pts[np.linspace(0, len(pts) - 1, MAX_TRACK_POINTS).round().astype(int)]
         j = min(len(path.s) - 1, int(np.searchsorted(path.s, 0.5)))  # heading: towards the path 0.5 m on

@@ -138,7 +138,8 @@ class SimWorld:
             path, own_goal = intended_path(self.profile, self.fmap, (sx, sy), self.goal, wrong_goal=wrong, theta0=theta0,
                                            person=scenario.seed, track=scenario.track,
                                            body_clearance_m=(settings.walker.body_radius_m + settings.walker.body_offset_m
-                                                             + self.profile.wall_margin_m))
+                                                             + self.profile.wall_margin_m),
+                                           bridge=lambda a, b, th: self._plan_to(a[0], a[1], th, b))
         except Exception as exc:  # noqa: BLE001 - PathError / MapError with a reason
             raise ScenarioError(f"no intended path for profile {self.profile.name!r}: {exc}") from None
         self.intended = path

@@ -8,6 +8,7 @@ import pytest
 from services.demo.plan import DemoError, plan_track_specs
 from shared.behaviour.tracks import write_track_csv
 from shared.settings import load_settings
+from tests.factories import KIT
 
 
 def _track(tmp_path, name="walk.csv"):
@@ -45,3 +46,18 @@ def test_a_track_person_reaches_their_goal_with_our_guidance_in_process(tmp_path
     ours = next(r for r in res["runs"] if r["controller"] == "behavioural")
     assert ours["goal_reached"] and ours["collisions"] == 0 and ours["intervention_fraction"] < 0.2
     assert "intervention_ratio_track" in res["summary"]
+
+
+@pytest.mark.skipif(not (KIT / "data/pedestrians/thor3/thor3_map.yaml").is_file(), reason="kit's THÖR3 room not present")
+def test_a_walk_out_of_a_nook_the_walker_does_not_fit_is_skipped_for_every_controller(tmp_path) -> None:
+    """THÖR3: a person walked out of the nook at (4.0, 8.8), whose exit is narrower than the walker's body: no
+    controller gets that run, and it is listed with the reason; a walk the walker can make is planned."""
+    room = str(KIT / "data/pedestrians/thor3/thor3_map.yaml")
+    nook = write_track_csv(tmp_path / "nook.csv", np.linspace(0, 12, 30), np.linspace(3.995, 0.984, 30),
+                           np.linspace(8.806, 4.166, 30))  # fmt: skip
+    fine = write_track_csv(tmp_path / "fine.csv", np.linspace(0, 10, 30), np.linspace(-2.0, 2.0, 30), np.full(30, 0.5))
+    skipped: list[dict[str, str]] = []
+    specs = plan_track_specs(room, [str(nook), str(fine)], load_settings(), controllers=["behavioural", "baseline"],
+                             skipped=skipped)  # fmt: skip
+    assert [s.scenario["track_file"] for s in specs] == [str(fine)] * 2
+    assert [s["file"] for s in skipped] == [str(nook)] and "does not fit" in skipped[0]["reason"]

@@ -237,3 +237,36 @@ def test_track_profile_needs_a_track():
 
     with pytest.raises(ProfileError, match="scenario gives none"):
         intended_path(get_profile("track"), load_map("cross"), (4, 10), (10, 16))
+
+
+def test_a_walk_through_a_gap_the_walker_does_not_fit_goes_round_it():
+    """Two rooms joined by a 0.5 m neck (the walker's free space does not pass it) and a 3 m wide passage further
+    north: the stretch through the neck is replaced by the bridge, a walk that stays in the free space is kept."""
+    import shapely
+
+    from shared.sim.intent import bridge_narrows
+
+    free = shapely.union_all([shapely.box(0, 0, 4, 4), shapely.box(6, 0, 10, 4), shapely.box(3, 6, 7, 9),
+                              shapely.box(3, 3, 4, 7), shapely.box(6, 3, 7, 7)])  # fmt: skip
+    x = np.linspace(1.0, 9.0, 81)
+    y = np.full_like(x, 2.0)  # straight east through x ∈ (4, 6), where ``free`` has no way
+    calls = []
+
+    def bridge(a, b, th):
+        calls.append((a, b, th))
+        ax, bx = a[0], b[0]
+        pts = [(ax, a[1]), (3.5, 2.0), (3.5, 7.5), (6.5, 7.5), (6.5, 2.0), (bx, b[1])]
+        line = shapely.LineString(pts)
+        d = np.linspace(0, line.length, int(line.length / 0.1) + 1)
+        q = np.array([line.interpolate(v).coords[0] for v in d])
+        return type("P", (), {"x": q[:, 0], "y": q[:, 1]})
+
+    bx, by = bridge_narrows(x, y, free, bridge)
+    assert len(calls) == 1 and calls[0][0] == pytest.approx((4.0, 2.0)) and calls[0][1] == pytest.approx((6.0, 2.0))
+    assert calls[0][2] == pytest.approx(0.0)
+    assert shapely.covered_by(shapely.LineString(np.column_stack([bx, by])), free.buffer(0.1))
+    assert (bx[0], by[0]) == (1.0, 2.0) and (bx[-1], by[-1]) == (9.0, 2.0)
+    assert (np.hypot(np.diff(bx), np.diff(by)) > 1e-3).all()  # no repeated point where the bridge joins
+    ix, iy = np.linspace(1.0, 3.5, 26), np.full(26, 2.0)
+    kx, ky = bridge_narrows(ix, iy, free, bridge)  # inside all along: kept as walked, no bridge asked for
+    assert len(calls) == 1 and np.array_equal(kx, ix) and np.array_equal(ky, iy)
