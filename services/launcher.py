@@ -76,6 +76,7 @@ class Stack:
         self.log_dir = log_dir
         self.router_config = str(router_config)
         self.children: dict[str, Child] = {}
+        self.signalled: set[str] = set()  # children sent a signal through :meth:`signal` (their exit is expected)
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ env
@@ -135,7 +136,9 @@ class Stack:
         return child
 
     def start_router(self, extra_env: Mapping[str, str] | None = None) -> Child:
-        argv = [sys.executable, "-m", "services.cli", "router", "--config", self.router_config, "--listen", self.endpoint]
+        argv = [sys.executable, "-m", "services.cli", "router", "--listen", self.endpoint]
+        if Path(self.router_config).is_file():  # an installed package has no deploy/: the router's built-in settings
+            argv[4:4] = ["--config", self.router_config]
         return self._spawn("router", argv, self.env_for(extra_env))
 
     def start_service(
@@ -188,6 +191,7 @@ class Stack:
 
     def signal(self, name: str, sig: int) -> None:
         c = self.children[name]
+        self.signalled.add(name)
         with contextlib.suppress(ProcessLookupError):
             os.kill(c.pid, sig)
 

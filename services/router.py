@@ -26,10 +26,17 @@ def run_router(config: str | None = None, listen: list[str] | None = None) -> in
 
     setup_logging()
     settings = get_settings()
-    config = config or str(DEFAULT_CONFIG)
+    # an installed (non-editable) package has no deploy/ directory: the file's settings, built in
+    builtin = not config and not DEFAULT_CONFIG.is_file()
+    config = config or ("" if builtin else str(DEFAULT_CONFIG))
     if listen is None and os.environ.get("HUMANAV_ROUTER_LISTEN"):
         listen = [e for e in os.environ["HUMANAV_ROUTER_LISTEN"].split(",") if e]
+    if builtin and not listen:
+        listen = ["tcp/127.0.0.1:7447"]
     cfg = make_config(settings.bus, mode="router", config_file=config, listen=listen)
+    if builtin:
+        cfg.insert_json5("scouting/gossip/enabled", "true")
+        cfg.insert_json5("timestamping/enabled", '{"router": true, "peer": true, "client": false}')
     session = open_session(cfg)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -37,7 +44,8 @@ def run_router(config: str | None = None, listen: list[str] | None = None) -> in
     keys = Keys(settings.bus.robot_id)
     try:
         tok = session.liveliness().declare_token(keys.alive(TOKEN_NAME))
-        print(f"router up (pid {os.getpid()}), config {config}, listen {listen or 'from file'}", file=sys.stderr, flush=True)
+        print(f"router up (pid {os.getpid()}), config {config or '(built in)'}, listen {listen or 'from file'}",
+              file=sys.stderr, flush=True)
         while not stop.is_set():
             stop.wait(0.5)
         tok.undeclare()

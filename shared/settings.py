@@ -240,7 +240,9 @@ class WalkerSettings(_Section):
 
 
 class MotorSettings(_Section):
-    driver: Literal["sim", "null", "hardware"] = Field("sim", description="motor bridge driver")
+    # a str, not a Literal: a driver registered with services.motor_bridge.drivers.register_driver, or
+    # "package.module:factory" (imported and registered by the motor bridge); unknown names fail at start-up
+    driver: str = Field("sim", pattern=r"^[A-Za-z_][\w.-]*(:[A-Za-z_][\w.]*)?$", description="motor bridge driver")
     rate_hz: float = Field(100.0, gt=0, description="odometry publication rate")
     watchdog_s: float = Field(0.1, gt=0, description="no fresh command for this long → zero torque")
     max_command_age_s: float = Field(0.2, gt=0, description="older commands are rejected")

@@ -1,13 +1,12 @@
-"""Shared fixtures. ``harness``: a router on a free loopback port + helpers (services.harness)."""
+"""Shared fixtures. ``harness``: the plugin's ``humanav_harness`` (services/pytest_plugin.py, services.harness)."""
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from services import pytest_plugin
 from services.harness import Harness
 
 REPO = Path(__file__).resolve().parents[1]
@@ -22,13 +21,18 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.slow)
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """The fixtures live in the package's pytest plugin (entry point ``pytest11: humanav``); registered here when
+    the entry point is not loaded (a venv installed before it existed, ``PYTEST_DISABLE_PLUGIN_AUTOLOAD``)."""
+    if not config.pluginmanager.is_registered(pytest_plugin):
+        config.pluginmanager.register(pytest_plugin, "humanav")
+
+
 @pytest.fixture
-def harness(tmp_path: Path) -> Iterator[Harness]:
-    """A fresh router (loopback, free port) and a client session; services via ``harness.start``."""
-    env = {"HUMANAV_LOG_LEVEL": os.environ.get("HUMANAV_LOG_LEVEL", "INFO"), "HUMANAV_API__DATA_DIR": str(tmp_path / "data")}
-    h = Harness(env=env, log_dir=tmp_path / "logs")
-    with h:
-        yield h
+def harness(humanav_harness: Harness) -> Harness:
+    """The plugin's ``humanav_harness``: a fresh router (loopback, free port), a client session, services via
+    ``harness.start``; logs in ``<tmp_path>/humanav-logs``."""
+    return humanav_harness
 
 
 @pytest.fixture

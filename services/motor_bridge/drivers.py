@@ -12,6 +12,8 @@ need nothing else; registration is one-way — a driver module imports this one 
 - ``hardware``: the place for the real walker's driver. Implement :class:`Driver` for the
   FriWalk's motor controller (serial device ``motor.hardware_device``) in a module and
   register it with :func:`register_driver("hardware", factory)`; see deploy/README.md.
+- ``package.module:factory``: any other driver, imported by the motor bridge (:func:`import_driver`) — what
+  ``Harness.start("motor-bridge", driver=MyDriver)`` sets (docs/testing-against-the-bus.md).
 """
 
 from __future__ import annotations
@@ -109,15 +111,39 @@ _FACTORIES: dict[str, Callable[[Settings], Driver]] = {
 
 
 def register_driver(name: str, factory: Callable[[Settings], Driver]) -> None:
+    """Make ``factory(settings)`` the driver named ``name`` (``motor.driver = name``), in this process."""
     _FACTORIES[name] = factory
 
 
+def import_driver(spec: str) -> Callable[[Settings], Driver]:
+    """``package.module:factory`` (a class or function taking the settings) → the factory, imported and
+    registered under ``spec``: ``motor.driver = "mypkg.drivers:MyDriver"`` needs no registration code."""
+    import importlib
+
+    mod_name, _, attr = spec.partition(":")
+    try:
+        obj: object = importlib.import_module(mod_name)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"motor driver {spec!r}: cannot import it ({type(exc).__name__}: {exc}); the module must be"
+                         " importable by the motor-bridge process (installed, or on its PYTHONPATH)") from exc
+    if not callable(obj):
+        raise ValueError(f"motor driver {spec!r} is not callable (a Driver class or a factory(settings) -> Driver)")
+    register_driver(spec, obj)  # type: ignore[arg-type]
+    return obj  # type: ignore[return-value]
+
+
 def make_driver(settings: Settings) -> Driver:
-    """The registered driver named ``motor.driver``, built from the settings."""
+    """The registered driver named ``motor.driver`` (or ``package.module:factory``, imported), built from the settings."""
     name = settings.motor.driver
     try:
         factory = _FACTORIES[name]
     except KeyError:
-        hint = " (importing services.motor_bridge.sim_driver registers 'sim')" if name == "sim" else ""
-        raise ValueError(f"unknown motor driver {name!r}; known: {', '.join(_FACTORIES)}{hint}") from None
+        if ":" in name:
+            factory = import_driver(name)
+        else:
+            hint = " (importing services.motor_bridge.sim_driver registers 'sim')" if name == "sim" else ""
+            raise ValueError(f"unknown motor driver {name!r}; known: {', '.join(_FACTORIES)}{hint}"
+                             " (or give 'package.module:factory')") from None
     return factory(settings)
