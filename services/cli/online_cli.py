@@ -1,5 +1,6 @@
-"""Online-service benchmarks: ``humanav bench loop`` (services/reliability/loop.py) and ``humanav bench
-faults`` (the issue 10 fault matrix, services/reliability/faults.py)."""
+"""Online-service benchmarks: ``humanav bench loop`` (services/reliability/loop.py), ``humanav bench
+faults`` (the issue 10 fault matrix, services/reliability/faults.py) and ``humanav bench harness`` (the test
+harness's start-up and teardown per test, services/reliability/harness_bench.py)."""
 
 from __future__ import annotations
 
@@ -40,6 +41,12 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--logs", default=None, help="keep the services' logs in this directory")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_faults)
+
+    p = sub.add_parser("harness", help="test-harness cost per test: fresh router + services alive, then all stopped (s)")
+    p.add_argument("--services", default="motor-bridge,controller", help="comma-separated services started per trial")
+    p.add_argument("--trials", type=int, default=5)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=bench_harness)
 
 
 def _stderr(m: str) -> None:
@@ -83,3 +90,19 @@ def bench_faults(args: argparse.Namespace) -> int:
                   f"{r['note']}", file=sys.stderr)  # fmt: skip
     print(json.dumps(res))
     return 0 if res["bad_commands_applied"] == 0 and not res["crashes"] else 1
+
+
+def bench_harness(args: argparse.Namespace) -> int:
+    """Harness start-up / teardown per test (services.reliability.harness_bench); JSON on the last line."""
+    from services.launcher import LaunchError
+    from services.reliability.harness_bench import harness_startup
+
+    if args.trials < 1:
+        raise CLIError("--trials must be ≥ 1")
+    names = [s.strip() for s in args.services.split(",") if s.strip()]
+    try:
+        res = harness_startup(names, trials=args.trials, say=None if args.json else _stderr)
+    except LaunchError as exc:
+        raise CLIError(str(exc)) from exc
+    print(json.dumps(res))
+    return 0
