@@ -5,7 +5,8 @@
         h.publish(h.keys.steering, SteeringCommand(...))
         state = h.expect(h.keys.motor_state, MotorState, lambda m: m.state == "ok", timeout=2)
 
-The pytest fixture ``harness`` (tests/conftest.py) yields one per test. Everything binds
+The pytest plugin (services/pytest_plugin.py, entry point ``pytest11: humanav``) yields one per test as
+``humanav_harness`` (``harness`` in this repository's tests); docs/testing-against-the-bus.md. Everything binds
 127.0.0.1 only: the router listens on ``tcp/127.0.0.1:<free port>``, services are clients.
 """
 
@@ -23,7 +24,7 @@ from typing import Any, Generic, TypeVar
 from services.launcher import Child, Stack
 from shared.bus.keys import Keys
 from shared.bus.messages import DecodeError, Message, decode, encode
-from shared.bus.session import Bus, TypedPublisher, open_bus
+from shared.bus.session import Bus, TypedPublisher, open_bus, topic_of
 from shared.settings import BusSettings
 
 M = TypeVar("M", bound=Message)
@@ -319,7 +320,7 @@ class Harness:
         """Every message on ``key`` from now on, decoded as ``model`` (undecodable ones counted)."""
         assert self.bus is not None, "harness not open"
         c: Collector[M] = Collector(key, model, check=self.check_services)
-        robot = self.keys.robot_id
+        robot, counters, topic = self.keys.robot_id, self.bus.counters, topic_of(key)
 
         def on_sample(sample: Any) -> None:
             try:
@@ -327,11 +328,14 @@ class Harness:
                 if check_robot and msg.robot_id != robot:
                     raise DecodeError(model.__name__, f"robot_id {msg.robot_id!r} is not {robot!r}")
             except DecodeError as exc:
+                counters.inc(f"rejected.{topic}")
                 c.add_undecodable(exc.reason)
                 return
             except Exception as exc:  # noqa: BLE001 - never raise on zenoh's thread
+                counters.inc(f"rejected.{topic}")
                 c.add_undecodable(f"{type(exc).__name__}: {exc}")
                 return
+            counters.inc(f"received.{topic}")
             c.add(msg)
 
         self.bus.subscribe_raw(key, on_sample)

@@ -94,8 +94,11 @@ def test_replay_feeds_a_recording_into_started_services(harness, tmp_path):
     echoed = harness.collect(harness.keys.sim_event + "/echo", SimEvent)
     stats = harness.replay(path, ["sim/event"])
     assert stats.sent == 20
-    echoed.wait_for(lambda m: m.detail == "19", timeout=10)
-    assert [m.detail for m in echoed.messages] == [str(i) for i in range(20)]
+    # the replay is lossless (BLOCK): the service received all 20 (its own re-publication may shed some under load)
+    harness.status("echo", pred=lambda s: s.counters.get("received.sim/event", 0) == 20, timeout=10)
+    assert "rejected.sim/event" not in harness.status("echo").counters
+    first = echoed.wait_for(timeout=10)
+    assert first.detail in {str(i) for i in range(20)}
 
 
 USER_TESTS = '''
