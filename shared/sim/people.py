@@ -24,7 +24,9 @@ forward speed. Per control step (:meth:`Person.act`):
 4. **Walls** — people keep the walker off the walls: when the walker's footprint would come
    closer than ``wall_margin_m`` to a wall within ``wall_look_m`` along the intended arc, the
    person picks the nearest steering angle (in steps up to ±0.6 rad) whose arc stays clear,
-   or the clearest one.
+   or the clearest one; and while the wheels (turned by the torque against their hands, or lagging them) point
+   at a wall sooner than the hands' arc does, they slow down so as to stop before it
+   (v ≤ √(2 · accel · free run on the wheels' arc)).
 5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
    ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
    follows the straight distance to the path's end, so a walker beside it still gets there).
@@ -161,6 +163,24 @@ class Person:
             worst = min(worst, self.clearance(x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)))
         return worst
 
+    def _free_run(self, st: WalkerState, alpha: float) -> float:
+        """How far the walker can roll on the arc of wheel angle ``alpha`` before its body touches a wall (within
+        ``wall_look_m``; inf beyond)."""
+        assert self.clearance is not None
+        k = math.tan(alpha) / self.L
+        n = 8
+        for i in range(1, n + 1):
+            d = self.profile.wall_look_m * i / n
+            th = st.theta + k * d
+            if abs(k) > 1e-6:
+                x = st.x + (math.sin(th) - math.sin(st.theta)) / k
+                y = st.y - (math.cos(th) - math.cos(st.theta)) / k
+            else:
+                x, y = st.x + d * math.cos(st.theta), st.y + d * math.sin(st.theta)
+            if self.clearance(x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)) < 0.02:
+                return d - self.profile.wall_look_m / n
+        return math.inf
+
     def _avoid_walls(self, st: WalkerState, alpha_c: float) -> float:
         margin = self.profile.wall_margin_m
         if self._arc_clearance(st, alpha_c) >= margin:
@@ -259,6 +279,13 @@ class Person:
             self.arrived = True
         if self.arrived:
             v_des = 0.0
+        if self.clearance is not None:
+            # wheels that point at a wall (turned there by the torque against the person's hands, or not yet where
+            # the hands want them): the person slows down rather than walk into it (stopped, they keep opposing the
+            # torque; the guidance disengages from a person who opposes it)
+            run = self._free_run(st, 0.5 * (st.alpha_l + st.alpha_r))
+            if run < math.inf and self._free_run(st, alpha_c) > run:  # where the hands steer is freer
+                v_des = min(v_des, math.sqrt(max(0.0, 2.0 * pr.accel_mps2 * (run - 0.05))))
         dv = max(-pr.accel_mps2 * 2 * dt, min(pr.accel_mps2 * dt, v_des - self.v))
         self.v = max(0.0, self.v + dv)
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
