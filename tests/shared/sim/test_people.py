@@ -270,3 +270,20 @@ def test_a_walk_through_a_gap_the_walker_does_not_fit_goes_round_it():
     ix, iy = np.linspace(1.0, 3.5, 26), np.full(26, 2.0)
     kx, ky = bridge_narrows(ix, iy, free, bridge)  # inside all along: kept as walked, no bridge asked for
     assert len(calls) == 1 and np.array_equal(kx, ix) and np.array_equal(ky, iy)
+
+
+def test_a_person_slows_down_rather_than_walk_into_a_wall_the_wheels_point_at():
+    """Cross map, west arm, 0.12 m from the north wall's clearance: wheels turned 0.7 rad towards it (by the torque,
+    against the person's hands, who steer back to their path) hold the person below √(2 · accel · free run);
+    with the wheels straight the same person walks at their speed."""
+    from shared.sim.walker_model import WalkerState
+
+    speeds = {}
+    for a in (0.0, 0.7):
+        w = make_world("diligent", "cross")
+        st = WalkerState(x=4.0, y=11.55, theta=0.0, alpha_l=a, alpha_r=a)
+        for _ in range(100):
+            w.person.act(0.01, st)
+        speeds[a] = w.person.v
+    run = 0.125  # the wheels' arc touches within its second eighth of wall_look_m
+    assert speeds[0.7] <= math.sqrt(2 * 0.5 * (run - 0.05)) + 1e-9 < 0.8 * speeds[0.0]
