@@ -59,6 +59,7 @@ class RobotState:
     services: set[str] = field(default_factory=set)
     statuses: dict[str, ServiceStatus] = field(default_factory=dict)
     seen: bool = False
+    version: int = 0  # +1 at every update of this robot (the status cache keys on it)
 
 
 class RobotStates:
@@ -90,6 +91,7 @@ class RobotStates:
                 st.confidence, st.confidence_rx = msg, now
             elif isinstance(msg, ServiceStatus):
                 st.statuses[msg.service] = msg
+            st.version += 1
             self.version += 1
 
     def liveliness(self, robot_id: str, service: str, alive: bool) -> None:
@@ -100,7 +102,14 @@ class RobotStates:
                 st.services.add(service)
             else:
                 st.services.discard(service)
+            st.version += 1
             self.version += 1
+
+    def version_of(self, robot_id: str) -> int | None:
+        """The robot's update counter (None: neither configured nor seen): cheaper than :meth:`get`."""
+        with self._lock:
+            st = self._robots.get(robot_id)
+            return None if st is None or not (st.seen or st.configured) else st.version
 
     def robots(self) -> list[str]:
         with self._lock:
@@ -116,6 +125,7 @@ class RobotStates:
                 robot_id=st.robot_id, configured=st.configured, pose=st.pose, pose_rx=st.pose_rx, diag=st.diag,
                 diag_rx=st.diag_rx, motor=st.motor, motor_rx=st.motor_rx, confidence=st.confidence,
                 confidence_rx=st.confidence_rx, services=set(st.services), statuses=dict(st.statuses), seen=st.seen,
+                version=st.version,
             )  # fmt: skip
 
 

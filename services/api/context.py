@@ -16,7 +16,9 @@ from typing import Any
 from services.api.bmap_access import BmapCache, geometry_key
 from services.api.bus_bridge import Bridge
 from services.api.jobs import JobManager
-from services.api.store import ArtefactRecord, Conflict, NotFound, Store, StoreError
+from services.api.status_cache import StatusCache, render
+from services.api.store import ArtefactRecord, Conflict, MissionRecord, NotFound, Store, StoreError
+from services.api.warmup import PlannerWarmup
 from shared.bus.messages import InitialPose, MissionCancel, SnapshotRequest
 from shared.maps.model import FloorMap, MapError
 from shared.settings import Settings
@@ -24,6 +26,7 @@ from shared.settings import Settings
 log = logging.getLogger("humanav.api")
 
 PLOT_LOCK = threading.Lock()  # matplotlib is not thread-safe
+BRIEF_MAX_AGE_S = 1.0  # the status's mission summary is re-read at least this often
 
 
 class ApiError(Exception):
@@ -49,6 +52,9 @@ class ApiContext:
     bmaps: BmapCache = field(default_factory=BmapCache)
     started: float = field(default_factory=time.time)
     owns: list[Any] = field(default_factory=list)
+    statuses: StatusCache = field(default_factory=StatusCache)
+    planner: PlannerWarmup = field(default_factory=PlannerWarmup)
+    _briefs: dict[str, tuple[int, float, MissionRecord | None, str | None]] = field(default_factory=dict)
 
     # ------------------------------------------------------------------ maps
     def map_or_404(self, map_id: str) -> FloorMap:
@@ -163,13 +169,54 @@ class ApiContext:
     def robot_map_id(self, robot_id: str, requested: str | None) -> str:
         if requested:
             return requested
-        last = self.store.last_mission(robot_id)
-        if last is not None and self.store.has_map(last.map_id):
-            return last.map_id
+        _cur, last_map = self.mission_brief(robot_id)
+        if last_map is not None:
+            return last_map
         if self.settings.api.default_map:
             return self.settings.api.default_map
         active = self.settings.maps.active
         return Path(active).stem if ("/" in active or "." in active) else active
+
+    def mission_brief(self, robot_id: str) -> tuple[MissionRecord | None, str | None]:
+        """(the active mission without its route, the map of the last mission if it still exists), cached
+        until the store is written (:attr:`Store.generation`) and at most :data:`BRIEF_MAX_AGE_S` old."""
+        gen, now = self.store.generation, time.monotonic()
+        e = self._briefs.get(robot_id)
+        if e is not None and e[0] == gen and now - e[1] < BRIEF_MAX_AGE_S:
+            return e[2], e[3]
+        cur, last_map = self.store.mission_brief(robot_id)
+        if last_map is not None and not self.store.has_map(last_map):
+            last_map = None
+        if len(self._briefs) > 4096:  # robots only come from the configuration and the bus: a guard, not a policy
+            self._briefs.clear()
+        self._briefs[robot_id] = (gen, now, cur, last_map)
+        return cur, last_map
+
+    # ------------------------------------------------------------------ planner warm-up
+    def start_warmup(self) -> None:
+        """Warm the route planner for the configured robots' default maps in a background thread."""
+        from shared.guidance.missions import route_plan
+
+        def targets() -> list[tuple[str, Any, Any, Any]]:
+            out: dict[str, tuple[str, Any, Any, Any]] = {}
+            for robot in self.settings.api.robots:
+                map_id = self.robot_map_id(robot, None)
+                if map_id in out:
+                    continue
+                try:
+                    fmap = self.map_or_404(map_id)
+                    art, bmap = self.active_bmap(map_id, fmap)
+                except ApiError as exc:
+                    log.info("no planner warm-up for map %r: %s", map_id, exc.reason)
+                    continue
+                out[map_id] = (self.planner.key(fmap, art.id), fmap, bmap, map_id)
+            return list(out.values())
+
+        def plan(fmap: Any, bmap: Any, start: tuple[float, float], goal: str) -> Any:
+            return route_plan(fmap, bmap, start, goal, mission_id="warm-up", robot_id="warm-up",
+                              goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
+
+        self.planner.start(targets, plan)
 
     def set_destination(self, robot_id: str, body: Any) -> dict[str, Any]:
         st = self.robot_or_404(robot_id)
@@ -201,8 +248,9 @@ class ApiContext:
         goal: Any = body.place if body.place is not None else (float(body.x), float(body.y))
         mission_id = f"m-{time.strftime('%H%M%S')}-{secrets.token_hex(4)}"
         try:
-            plan = route_plan(fmap, bmap, start, goal, mission_id=mission_id, robot_id=robot_id,
-                              goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
+            with self.planner.first_use(self.planner.key(fmap, art.id)):  # waits for a warm-up in progress
+                plan = route_plan(fmap, bmap, start, goal, mission_id=mission_id, robot_id=robot_id,
+                                  goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
         except RouteError as exc:
             kind = getattr(exc, "kind", "route")
             status = 404 if kind == "unknown_place" else 422
@@ -305,7 +353,7 @@ class ApiContext:
         st = self.robot_or_404(robot_id)
         now = time.monotonic()
         d, c, m, p = st.diag, st.confidence, st.motor, st.pose
-        cur = self.store.current_mission(robot_id)
+        cur, _last_map = self.mission_brief(robot_id)
         services = {s.name: s.name in st.services for s in registry.SERVICES}
         services.update({s: True for s in st.services})
 
@@ -342,6 +390,23 @@ class ApiContext:
             "services": services,
             "map_id": self.robot_map_id(robot_id, None),
         }  # fmt: skip
+
+    def status_key(self, robot_id: str) -> tuple[int, int] | None:
+        v = self.bridge.states.version_of(robot_id)
+        return None if v is None else (v, self.store.generation)
+
+    def cached_status(self, robot_id: str) -> bytes | None:
+        """The rendered status if one is still valid (no lock, no store access: fit for the event loop)."""
+        key = self.status_key(robot_id)
+        return None if key is None else self.statuses.get(robot_id, key)
+
+    def status_body(self, robot_id: str) -> bytes:
+        """Render (and cache) the status; ApiError 404 for an unknown robot."""
+        key, t = self.status_key(robot_id), time.monotonic()
+        body = render(self.robot_status(robot_id))
+        if key is not None:
+            self.statuses.put(robot_id, key, t, body)
+        return body
 
     # ------------------------------------------------------------------ lifecycle
     def close(self) -> None:

@@ -17,6 +17,11 @@ def get_ctx(request: Request) -> ApiContext:
     return request.app.state.ctx  # type: ignore[no-any-return]
 
 
+async def get_ctx_async(request: Request) -> ApiContext:
+    """:func:`get_ctx` for ``async`` routes: FastAPI runs a sync dependency in the thread pool, this one not."""
+    return request.app.state.ctx  # type: ignore[no-any-return]
+
+
 def require_token(
     request: Request, cred: HTTPAuthorizationCredentials | None = Depends(bearer)
 ) -> None:

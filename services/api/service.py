@@ -29,6 +29,7 @@ class ApiService(Service):
         self.store = Store(cfg.data_dir)
         self.bridge = BusBridge(self.bus, tuple(cfg.robots)).start()
         self.app = create_app(self.settings, self.bridge, store=self.store)
+        self.app.state.ctx.start_warmup()  # background: the first destination does not build the planner
         config = uvicorn.Config(
             self.app, host=cfg.host, port=cfg.port, log_level="warning", access_log=False, lifespan="on",
             timeout_graceful_shutdown=1, loop="asyncio", http="h11",

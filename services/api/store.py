@@ -235,6 +235,7 @@ class Store:
             (self.root / sub).mkdir(parents=True, exist_ok=True)
         self.db_path = self.root / "registry.sqlite3"
         self._lock = threading.RLock()
+        self.generation = 0  # +1 at every committed write of this process (the API's caches key on it)
         self._db = sqlite3.connect(str(self.db_path), timeout=30.0, check_same_thread=False, isolation_level=None)
         self._db.row_factory = sqlite3.Row
         self._db.execute("PRAGMA journal_mode=WAL")
@@ -266,6 +267,7 @@ class Store:
                 self._db.execute("ROLLBACK")
                 raise
             self._db.execute("COMMIT")
+            self.generation += 1
 
     def _q(self, sql: str, args: tuple[Any, ...] = ()) -> list[sqlite3.Row]:
         with self._lock:
@@ -496,7 +498,8 @@ class Store:
                 " VALUES(?, ?, ?, ?, 'active', ?, ?, ?, ?, ?, ?)",
                 (mission_id, robot_id, map_id, bmap_id, goal[0], goal[1], place, json.dumps(route), now, now),
             )
-        return self.get_mission(mission_id)
+        return MissionRecord(mission_id, robot_id, map_id, bmap_id, "active", float(goal[0]), float(goal[1]), place,
+                             route, now, now)  # fmt: skip
 
     def get_mission(self, mission_id: str) -> MissionRecord:
         rows = self._q("SELECT * FROM missions WHERE id=?", (mission_id,))
@@ -511,6 +514,21 @@ class Store:
     def last_mission(self, robot_id: str) -> MissionRecord | None:
         rows = self._q("SELECT * FROM missions WHERE robot_id=? ORDER BY created_s DESC LIMIT 1", (robot_id,))
         return _mission(rows[0]) if rows else None
+
+    def mission_brief(self, robot_id: str) -> tuple[MissionRecord | None, str | None]:
+        """(the robot's active mission without its route (``route`` = {}), the map of its last mission): what
+        the status needs, without decoding the stored routes."""
+        cols = "id, robot_id, map_id, bmap_id, state, goal_x, goal_y, place, created_s, updated_s"
+        with self._lock:
+            cur = self._q(f"SELECT {cols} FROM missions WHERE robot_id=? AND state='active' ORDER BY created_s DESC LIMIT 1",
+                          (robot_id,))  # fmt: skip
+            last = self._q("SELECT map_id FROM missions WHERE robot_id=? ORDER BY created_s DESC LIMIT 1", (robot_id,))
+        rec = None
+        if cur:
+            r = cur[0]
+            rec = MissionRecord(r["id"], r["robot_id"], r["map_id"], r["bmap_id"], r["state"], r["goal_x"], r["goal_y"],
+                                r["place"], {}, r["created_s"], r["updated_s"])  # fmt: skip
+        return rec, (last[0]["map_id"] if last else None)
 
     def active_missions(self, map_id: str | None = None) -> list[MissionRecord]:
         if map_id is None:

@@ -4,14 +4,14 @@
 from __future__ import annotations
 
 import asyncio
-import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.responses import StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
 from services.api.context import ApiContext, ApiError
-from services.api.deps import get_ctx, require_token
+from services.api.deps import get_ctx, get_ctx_async, require_token
 from services.api.schemas import (
     CancelOut,
     DestinationIn,
@@ -97,10 +97,17 @@ def snapshot(robot_id: Ident, body: SnapshotIn | None = None, ctx: ApiContext = 
     return ctx.snapshot(robot_id, body or SnapshotIn())
 
 
+async def _status_body(ctx: ApiContext, robot_id: str) -> bytes:
+    """The cached body on the event loop; a new one rendered in the thread pool (it may read the store)."""
+    body = ctx.cached_status(robot_id)
+    return body if body is not None else await run_in_threadpool(ctx.status_body, robot_id)
+
+
 @router.get("/{robot_id}/status", response_model=RobotStatus, response_model_by_alias=True, responses=ERRORS)
-def status(robot_id: Ident, ctx: ApiContext = Depends(get_ctx)) -> dict[str, Any]:
+async def status(robot_id: Ident, ctx: ApiContext = Depends(get_ctx_async)) -> Any:
     """Pose, cell, reference class, confidence, λ, torques, guidance mode, service liveliness."""
-    return ctx.robot_status(robot_id)
+    # the body is validated against RobotStatus when rendered (services/api/status_cache.py), then reused
+    return Response(await _status_body(ctx, robot_id), media_type="application/json")
 
 
 @router.get("/{robot_id}/events", responses={**ERRORS, 200: {"content": {"text/event-stream": {}}}},
@@ -109,10 +116,10 @@ async def events(
     robot_id: Ident,
     request: Request,
     limit: Annotated[int | None, Query(ge=1, le=1_000_000, description="stop after this many events")] = None,
-    ctx: ApiContext = Depends(get_ctx),
+    ctx: ApiContext = Depends(get_ctx_async),
 ) -> StreamingResponse:
     """Server-sent events: the status (as ``GET …/status``) at ``settings.api.events_hz`` (≥ 10 Hz)."""
-    ctx.robot_or_404(robot_id)
+    await run_in_threadpool(ctx.robot_or_404, robot_id)
     period = 1.0 / ctx.settings.api.events_hz
 
     async def gen() -> Any:
@@ -122,7 +129,7 @@ async def events(
         while limit is None or n < limit:
             if await request.is_disconnected():
                 return
-            body = json.dumps(ctx.robot_status(robot_id), separators=(",", ":"))
+            body = (await _status_body(ctx, robot_id)).decode()
             yield f"event: status\nid: {n}\ndata: {body}\n\n"
             n += 1
             next_t += period
