@@ -27,6 +27,9 @@ log = logging.getLogger("humanav.api")
 
 PLOT_LOCK = threading.Lock()  # matplotlib is not thread-safe
 BRIEF_MAX_AGE_S = 1.0  # the status's mission summary is re-read at least this often
+# One route plan at a time: planning is pure-Python CPU work under the GIL, so parallel plans are not faster,
+# and each one more busy thread takes GIL turns from the event loop that answers the status
+PLAN_SLOTS = 1
 
 
 class ApiError(Exception):
@@ -55,6 +58,7 @@ class ApiContext:
     statuses: StatusCache = field(default_factory=StatusCache)
     planner: PlannerWarmup = field(default_factory=PlannerWarmup)
     _briefs: dict[str, tuple[int, float, MissionRecord | None, str | None]] = field(default_factory=dict)
+    _plan_slots: threading.BoundedSemaphore = field(default_factory=lambda: threading.BoundedSemaphore(PLAN_SLOTS))
 
     # ------------------------------------------------------------------ maps
     def map_or_404(self, map_id: str) -> FloorMap:
@@ -248,7 +252,7 @@ class ApiContext:
         goal: Any = body.place if body.place is not None else (float(body.x), float(body.y))
         mission_id = f"m-{time.strftime('%H%M%S')}-{secrets.token_hex(4)}"
         try:
-            with self.planner.first_use(self.planner.key(fmap, art.id)):  # waits for a warm-up in progress
+            with self.planner.first_use(self.planner.key(fmap, art.id)), self._plan_slots:  # waits for a warm-up
                 plan = route_plan(fmap, bmap, start, goal, mission_id=mission_id, robot_id=robot_id,
                                   goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
         except RouteError as exc:

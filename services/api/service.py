@@ -7,10 +7,13 @@ API answers); ``teardown`` stops uvicorn (open event streams get 1 s) and the bu
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 
 from services.base import Service
+
+SWITCH_INTERVAL_S = 0.0005
 
 
 class ApiService(Service):
@@ -24,6 +27,9 @@ class ApiService(Service):
         from services.api.store import Store
 
         cfg = self.settings.api
+        # the event loop answering the status shares the GIL with route plans (CPU-bound threads): it waits up to
+        # one switch interval each time it needs the GIL back (default 5 ms, several times per request)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         if cfg.token == "change-me":
             self.log.warning("api.token is the default 'change-me': set HUMANAV_API__TOKEN before exposing the API")
         self.store = Store(cfg.data_dir)
