@@ -69,7 +69,11 @@ class ApiService(Service):
     tick_hz = 2.0
 
     def info(self) -> dict[str, str]:
-        return {"url": f"http://{self.settings.api.host}:{self.settings.api.port}/", "data_dir": str(self.store.root)}
+        w = self.app.state.ctx.planner
+        planner = "warming" if not w.done.is_set() else (f"failed: {w.report['error']}" if "error" in w.report else
+                                                         f"ready {w.report.get('total_ms', 0):.0f} ms")  # fmt: skip
+        return {"url": f"http://{self.settings.api.host}:{self.settings.api.port}/", "data_dir": str(self.store.root),
+                "planner": planner}  # fmt: skip
 
     def teardown(self) -> None:
         self.server.should_exit = True

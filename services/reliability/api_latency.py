@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from services.reliability.common import ReliabilityError
+from services.reliability.load import wait_planner
 
 
 def ensure_bmap(client: Any, robot_id: str, body: dict[str, Any], timeout: float = 300.0,
@@ -95,7 +96,16 @@ def destination_latency(*, requests: int = 100, map_name: str = "cross",
                         break
                     time.sleep(0.05)
                 goals = [p.name for p in places[1:]]
-                r = ensure_bmap(client, "walker1", {"place": goals[0], "map_id": map_name}, say=say)
+                planner = wait_planner(h)  # the api warms its route planner in the background after start
+                built: list[str] = []
+
+                def say_built(m: str) -> None:
+                    built.append(m)
+                    (say or (lambda _m: print(_m, file=sys.stderr)))(m)
+
+                t0 = time.perf_counter()
+                r = ensure_bmap(client, "walker1", {"place": goals[0], "map_id": map_name}, say=say_built)
+                first_ms = None if built else round((time.perf_counter() - t0) * 1000.0, 2)
                 if r.status_code != 201:
                     raise ReliabilityError(f"warm-up destination failed: {r.status_code} {r.text[:300]}")
                 missions.wait_for(lambda m: m.mission_id == r.json()["mission_id"], timeout=10)
@@ -121,4 +131,6 @@ def destination_latency(*, requests: int = 100, map_name: str = "cross",
         "errors": errors[:5],
         "map": map_name,
         "goal_ms": 100,
+        "first_destination_ms": first_ms,  # the first destination after start (planner warmed); None: a bmap was built
+        "planner_warmup": planner,
     }

@@ -186,6 +186,21 @@ def api_load(base_url: str, token: str, *, robot_id: str = "walker1", clients: i
     return {**_summary(parts, clients, procs), "client": client}
 
 
+def wait_planner(h: Any, timeout: float = 120.0) -> dict[str, Any]:
+    """Wait until the api process reports its route planner warmed (``info['planner']`` of its ServiceStatus,
+    services/api/service.py): {"planner": the last report, "waited_s": seconds waited} (an API without the
+    report: planner None, nothing waited for)."""
+    from services.harness import HarnessTimeout
+
+    t0 = time.monotonic()
+    try:
+        st = h.status("api", timeout=timeout, pred=lambda m: m.info.get("planner", "ready") != "warming")
+        planner = st.info.get("planner")
+    except (HarnessTimeout, TimeoutError):
+        planner = "warming (timed out)"
+    return {"planner": planner, "waited_s": round(time.monotonic() - t0, 2)}
+
+
 # ---------------------------------------------------------------------- the floor: a bare FastAPI app
 def bare_app() -> Any:
     """One trivial JSON route at the status's path: what FastAPI + uvicorn + the client cost at the least."""
@@ -277,6 +292,7 @@ def run_load(*, clients: int, seconds: float, destination_every: int, log_dir: P
                     break
                 time.sleep(0.1)
             first_ms = None
+            res_planner = wait_planner(h)
             if destination_every:
                 t0 = time.perf_counter()
                 r = httpx.post(f"{base}/robots/walker1/destination", json={"place": "east", "map_id": "cross"},
@@ -292,7 +308,8 @@ def run_load(*, clients: int, seconds: float, destination_every: int, log_dir: P
             t.join(2)
             res["api_alive"] = h.child("api").alive()
     res["destination_warmup"] = dest_note or "ok"
-    res["first_destination_ms"] = first_ms
+    res["first_destination_ms"] = first_ms  # the first after start, once the planner is warmed
+    res["planner_warmup"] = res_planner
     if floor:
         say(f"floor: a bare FastAPI endpoint, the same {clients} clients for {seconds:.0f} s")
         f = bare_floor(clients=clients, seconds=seconds, procs=procs, client=client)

@@ -52,3 +52,43 @@ def test_api_under_concurrent_status_and_destination_requests(tmp_path) -> None:
     assert res["status"]["requests"] > 0 and res["destination"]["requests"] > 0
     assert res["errors"] == 0, res["error_examples"]
     assert res["api_alive"]
+
+
+@pytest.mark.slow  # starts a server process
+def test_load_clients_and_the_bare_floor() -> None:
+    """Both clients (raw HTTP/1.1 keep-alive and httpx) measure the bare FastAPI floor without errors, spread over
+    client processes; a status ≥ 400 counts as an error (a destination: the bare app has no such route, 404)."""
+    from services.reliability.load import bare_floor
+
+    for client, procs in (("raw", 1), ("httpx", 1), ("raw", 2)):
+        r = bare_floor(clients=4, seconds=1.0, procs=procs, client=client)
+        assert r["errors"] == 0, r["error_examples"]
+        assert r["status"]["requests"] > 0 and r["rps"] > 0 and r["client_procs"] == procs and r["client"] == client
+
+
+@pytest.mark.slow  # starts a server process
+def test_load_counts_answers_over_400_as_errors() -> None:
+    import subprocess
+
+    import httpx
+
+    from services.launcher import free_port
+    from services.reliability.load import api_load
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-c", f"from services.reliability.load import serve_bare; serve_bare({port})"])
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                httpx.get(f"http://127.0.0.1:{port}/robots/w/status", timeout=2)
+                break
+            except httpx.HTTPError:
+                time.sleep(0.05)
+        for client in ("raw", "httpx"):
+            r = api_load(f"http://127.0.0.1:{port}", "t", clients=2, seconds=0.5, destination_every=2, client=client)
+            assert r["destination"]["requests"] > 0 and r["errors"] == r["destination"]["requests"]
+            assert any("destination 404" in e for e in r["error_examples"]), r["error_examples"]
+    finally:
+        proc.terminate()
+        proc.wait(10)
