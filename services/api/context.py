@@ -56,6 +56,7 @@ class ApiContext:
     started: float = field(default_factory=time.time)
     owns: list[Any] = field(default_factory=list)
     statuses: StatusCache = field(default_factory=StatusCache)
+    status_renders: dict[str, Any] = field(default_factory=dict)  # robot → the asyncio future of its render
     planner: PlannerWarmup = field(default_factory=PlannerWarmup)
     _briefs: dict[str, tuple[int, float, MissionRecord | None, str | None]] = field(default_factory=dict)
     _plan_slots: threading.BoundedSemaphore = field(default_factory=lambda: threading.BoundedSemaphore(PLAN_SLOTS))

@@ -98,9 +98,17 @@ def snapshot(robot_id: Ident, body: SnapshotIn | None = None, ctx: ApiContext = 
 
 
 async def _status_body(ctx: ApiContext, robot_id: str) -> bytes:
-    """The cached body on the event loop; a new one rendered in the thread pool (it may read the store)."""
+    """The cached body on the event loop; a new one rendered in the thread pool (it may read the store), once:
+    the requests arriving meanwhile wait for that render (a new pose would otherwise start one per client)."""
     body = ctx.cached_status(robot_id)
-    return body if body is not None else await run_in_threadpool(ctx.status_body, robot_id)
+    if body is not None:
+        return body
+    pending = ctx.status_renders
+    fut = pending.get(robot_id)
+    if fut is None or fut.get_loop() is not asyncio.get_running_loop():
+        fut = pending[robot_id] = asyncio.ensure_future(run_in_threadpool(ctx.status_body, robot_id))
+        fut.add_done_callback(lambda f: pending.pop(robot_id, None) if pending.get(robot_id) is f else None)
+    return await asyncio.shield(fut)
 
 
 @router.get("/{robot_id}/status", response_model=RobotStatus, response_model_by_alias=True, responses=ERRORS)
