@@ -47,11 +47,12 @@ def test_rss_sampler_samples_every_named_process() -> None:
 def test_api_under_concurrent_status_and_destination_requests(tmp_path) -> None:
     from services.reliability.load import run_load
 
-    res = run_load(clients=12, seconds=6.0, destination_every=5, log_dir=tmp_path / "logs")
+    res = run_load(clients=12, seconds=6.0, destination_every=5, log_dir=tmp_path / "logs", floor=False)
     assert res["destination_warmup"] == "ok"
     assert res["status"]["requests"] > 0 and res["destination"]["requests"] > 0
     assert res["errors"] == 0, res["error_examples"]
     assert res["api_alive"]
+    assert res["planner_warmup"]["planner"].startswith("ready") and res["first_destination_ms"] is not None
 
 
 @pytest.mark.slow  # starts a server process
