@@ -42,6 +42,7 @@ class ApiService(Service):
         )  # fmt: skip
         self.server = uvicorn.Server(config)
         self._error: BaseException | None = None
+        self._frozen = False
 
         def serve() -> None:
             try:
@@ -62,6 +63,14 @@ class ApiService(Service):
         self.log.info("HTTP API on http://%s:%d/ (data %s)", cfg.host, cfg.port, self.store.root)
 
     def tick(self, now: float) -> None:
+        if not self._frozen and self.app.state.ctx.planner.done.is_set():
+            # everything loaded so far (torch, the roadmap, the maps) out of the collector's way: a full
+            # collection otherwise walks that whole heap while the event loop waits (the status tail)
+            import gc
+
+            gc.collect()
+            gc.freeze()
+            self._frozen = True
         if not self.thread.is_alive():
             self.state = "http-stopped"
             self.ctx.stop.set()
