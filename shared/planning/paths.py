@@ -199,15 +199,16 @@ _EXPECTED_TURN = {0: math.pi / 2, 1: -math.pi / 2, 2: 0.0}
 
 
 @lru_cache(maxsize=1024)
-def _box_bounds(poly: Polygon) -> tuple[float, float, float, float, bool]:
+def _box_bounds(poly: Polygon) -> tuple[float, float, float, float, bool, np.ndarray, np.ndarray]:
     x0, y0, x1, y1 = poly.bounds
-    return x0, y0, x1, y1, abs(poly.area - (x1 - x0) * (y1 - y0)) < 1e-9
+    lo = np.array([x0, y0])
+    return x0, y0, x1, y1, abs(poly.area - (x1 - x0) * (y1 - y0)) < 1e-9, lo, np.array([x1, y1]) - lo
 
 
 def _uniform_in(poly: Polygon, rng: np.random.Generator) -> np.ndarray:
-    x0, y0, x1, y1, is_box = _box_bounds(poly)
-    if is_box:  # axis-aligned box (cross end regions)
-        return rng.uniform((x0, y0), (x1, y1))
+    x0, y0, x1, y1, is_box, lo, span = _box_bounds(poly)
+    if is_box:  # axis-aligned box (cross end regions): rng.uniform(lo, hi) without its broadcasting cost
+        return lo + span * rng.random(2)
     for _ in range(1000):
         p = rng.uniform((x0, y0), (x1, y1))
         if poly.contains(Point(p)):

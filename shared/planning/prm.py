@@ -258,6 +258,57 @@ class PRM:
         idx, cost = self._attach(p, what, inside, clear)
         return idx, cost, inside, clear
 
+    def _attach_pair(self, s: np.ndarray, g: np.ndarray) -> tuple[tuple[Any, ...], tuple[Any, ...], bool]:
+        """:meth:`_attach_endpoint` of start and goal plus whether the direct segment is clear (for the
+        checker :meth:`shortest_path` uses), batched into as few geometry calls as possible: every
+        test is per point or per segment, so the answers are those of the one-at-a-time calls."""
+        ends = np.stack([s, g])
+        ins = self.checker.inside(ends[:, 0], ends[:, 1])
+        clear = np.zeros(2)
+        if ins.any():
+            clear[ins] = self.checker.distance(ends[ins])
+        n = len(self.nodes)
+        kq = min(16, n)
+        d, idx = self._kdtree.query(ends, k=kq, distance_upper_bound=3.0 * self.max_edge)
+        d, idx = d.reshape(2, kq), idx.reshape(2, kq)
+        cand = [idx[e][np.isfinite(d[e])] for e in range(2)]
+        both_in = bool(ins.all())
+        vis: list[np.ndarray | None] = [None, None]
+        direct = None
+        groups = [[0, 1]] if both_in or not ins.any() else [[0], [1]]
+        for grp in groups:
+            chk = self.checker if ins[grp[0]] else self._raw_checker
+            p0 = [np.repeat(ends[e][None], len(cand[e]), 0) for e in grp]
+            p1 = [self.nodes[cand[e]] for e in grp]
+            with_direct = (chk is self.checker) == both_in and direct is None
+            if with_direct:
+                p0.append(s[None])
+                p1.append(g[None])
+            ok = chk.segments_clear(np.concatenate(p0), np.concatenate(p1))
+            if with_direct:
+                direct = bool(ok[-1])
+            at = 0
+            for e in grp:
+                v = ok[at : at + len(cand[e])]
+                at += len(cand[e])
+                if not ins[e]:  # the segment may not enter walls; nodes are inside anyway
+                    q = p1[grp.index(e)]
+                    v = v & chk.inside(q[:, 0], q[:, 1])
+                vis[e] = v
+        out = []
+        for e, what in ((0, "start"), (1, "goal")):
+            v = vis[e]
+            assert v is not None
+            if len(cand[e]) and v.any():
+                ii = cand[e][v]
+                out.append((ii, self._attach_cost(ends[e], ii, float(clear[e])), bool(ins[e]), float(clear[e])))
+            else:  # the wider search of _attach
+                out.append(self._attach_endpoint(ends[e], what))
+        if direct is None:
+            chk = self.checker if both_in else self._raw_checker
+            direct = bool(chk.segments_clear(s[None], g[None])[0])
+        return out[0], out[1], direct
+
     def shortest_path(self, start: Any, goal: Any, *, return_nodes: bool = False) -> Any:
         """Waypoints (K,2) from start to goal along the roadmap (start and goal included).
 
@@ -267,20 +318,19 @@ class PRM:
         """
         s = np.asarray(start, float).reshape(2)
         g = np.asarray(goal, float).reshape(2)
-        self._check_point(s, "start")
-        self._check_point(g, "goal")
-        si, sc, s_in, ds_ = self._attach_endpoint(s, "start")
-        gi, gc, g_in, dg_ = self._attach_endpoint(g, "goal")
-        common = np.intersect1d(self.components[si], self.components[gi])
-        if len(common) == 0:
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(g))
+                and self._raw_checker.inside(np.array([s[0], g[0]]), np.array([s[1], g[1]])).all()):
+            self._check_point(s, "start")  # raises the reason
+            self._check_point(g, "goal")
+        (si, sc, s_in, ds_), (gi, gc, g_in, dg_), direct_clear = self._attach_pair(s, g)
+        if self.n_components > 1 and len(np.intersect1d(self.components[si], self.components[gi])) == 0:
             raise PRMError(
                 f"start ({s[0]:.3f}, {s[1]:.3f}) and goal ({g[0]:.3f}, {g[1]:.3f}) are in different "
                 f"roadmap components (components {sorted(set(self.components[si].tolist()))} vs "
                 f"{sorted(set(self.components[gi].tolist()))}); no path in map {self.fmap.name!r}"
             )
-        chk = self.checker if (s_in and g_in) else self._raw_checker
         direct = np.inf
-        if chk.segments_clear(s[None], g[None])[0]:
+        if direct_clear:
             dd = min(ds_, dg_)
             direct = float(np.hypot(*(g - s)) * self._point_cost_factor(np.array([dd]))[0])
         apsp = self._apsp
@@ -433,9 +483,11 @@ class PRM:
         out: list[np.ndarray] = []
         have = 0
         lid = self._largest_idx
+        lo = np.array([x0, y0])
+        span = np.array([x1, y1]) - lo
         for _ in range(1000):
             m = int(1.3 * (n - have) / frac) + 8
-            pts = rng.uniform((x0, y0), (x1, y1), size=(m, 2))
+            pts = lo + span * rng.random((m, 2))  # = rng.uniform((x0, y0), (x1, y1), (m, 2)), bit for bit
             pts = pts[shapely.contains_xy(geom, pts[:, 0], pts[:, 1])]
             if len(pts):
                 _, j = self._largest_tree.query(pts, k=1)
