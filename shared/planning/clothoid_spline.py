@@ -9,7 +9,8 @@ so that curvature is continuous at every interior node:
 
 The Jacobian is tridiagonal (span i depends only on θ_i, θ_{i+1}); its entries come from
 one-sided finite differences of the G1 solution (two extra G1 solves per span) and the
-banded system is solved with ``scipy.linalg.solve_banded``. End conditions: a fixed end
+system is solved by the Thomas algorithm; the iteration runs on Python floats (the systems have a
+few unknowns; numpy's per-call cost would dominate, and the IEEE operations are the same). End conditions: a fixed end
 heading, or a natural end (κ = 0 there). Newton starts from chord bisectors and is damped
 (step halving) when the residual does not decrease.
 
@@ -45,80 +46,60 @@ class SplineError(ValueError):
     """The waypoints cannot be fitted (too few, non-finite, or Newton did not converge)."""
 
 
-def _spans(
+def _spans_list(
     c: ClothoidCurve, P: list[list[float]], th0: list[float], th1: list[float], full: bool = False
-) -> tuple[np.ndarray, ...]:
-    """κ_start, κ_end (and, with ``full``, κ′ and length) of every span's G1 clothoid."""
+) -> tuple[list[float], ...]:
+    """κ_start, κ_end (and, with ``full``, κ′ and length) of every span's G1 clothoid, as lists."""
     build, kS, kE = c.build_G1, c.KappaStart, c.KappaEnd
-    m = len(P) - 1
-    ks = [0.0] * m
-    ke = [0.0] * m
-    if full:
-        dk = [0.0] * m
-        L = [0.0] * m
-        for j in range(m):
+    ks: list[float] = []
+    ke: list[float] = []
+    if not full:
+        for j in range(len(P) - 1):
             a, b = P[j], P[j + 1]
             build(a[0], a[1], th0[j], b[0], b[1], th1[j], _G1_TOL)
-            ks[j] = kS()
-            ke[j] = kE()
-            dk[j] = c.dk()
-            L[j] = c.length()
-        return np.array(ks), np.array(ke), np.array(dk), np.array(L)
-    for j in range(m):
+            ks.append(kS())
+            ke.append(kE())
+        return ks, ke
+    dk: list[float] = []
+    L: list[float] = []
+    dkf, length = c.dk, c.length
+    for j in range(len(P) - 1):
         a, b = P[j], P[j + 1]
         build(a[0], a[1], th0[j], b[0], b[1], th1[j], _G1_TOL)
-        ks[j] = kS()
-        ke[j] = kE()
-    return np.array(ks), np.array(ke)
+        ks.append(kS())
+        ke.append(kE())
+        dk.append(dkf())
+        L.append(length())
+    return ks, ke, dk, L
 
 
-def self_jacobian(
-    c: ClothoidCurve, PL: list[list[float]], th: np.ndarray, ks: np.ndarray, ke: np.ndarray, n: int, fi: np.ndarray
-) -> tuple[list[float], list[float], list[float]]:
-    """Tridiagonal Jacobian of the node residuals w.r.t. the free headings (forward differences):
-    (sub-diagonal, diagonal, super-diagonal) restricted to the free nodes."""
-    tl = th.tolist()
-    tp = (th + _FD).tolist()
-    ks_a, ke_a = _spans(c, PL, tp[:-1], tl[1:])
-    ks_b, ke_b = _spans(c, PL, tl[:-1], tp[1:])
-    dks0, dke0 = (ks_a - ks) / _FD, (ke_a - ke) / _FD
-    dks1, dke1 = (ks_b - ks) / _FD, (ke_b - ke) / _FD
-    diag = np.empty(n)
-    lower = np.zeros(n)  # J[i, i-1]
-    upper = np.zeros(n)  # J[i, i+1]
-    diag[0] = dks0[0]
-    upper[0] = dks1[0]
-    diag[-1] = dke1[-1]
-    lower[-1] = dke0[-1]
-    if n > 2:
-        lower[1:-1] = dke0[:-1]
-        diag[1:-1] = dke1[:-1] - dks0[1:]
-        upper[1:-1] = -dks1[1:]
-    lo, hi = int(fi[0]), int(fi[-1]) + 1  # fixed headings can only be at the ends
-    return lower[lo:hi].tolist(), diag[lo:hi].tolist(), upper[lo:hi].tolist()
+def _max_abs(v: list[float]) -> float:
+    """``np.max(np.abs(v))`` of a non-empty list (NaN if any element is NaN, as numpy)."""
+    m = max(abs(x) for x in v)
+    return m if all(x == x for x in v) else math.nan
 
 
-def _thomas(a: list[float], b: list[float], c: list[float], d: list[float]) -> np.ndarray:
-    """Solve a tridiagonal system (a: sub-diagonal with a[0] unused, b: diagonal, c: super)."""
+def _thomas_list(a: list[float], b: list[float], c: list[float], d: list[float]) -> list[float]:
+    """Solve a tridiagonal system (a: sub-diagonal with a[0] unused, b: diagonal, c: super); NaN if singular."""
     n = len(b)
     cp = [0.0] * n
     dp = [0.0] * n
     beta = b[0]
     if beta == 0.0:
-        return np.full(n, np.nan)
+        return [math.nan] * n
     cp[0] = c[0] / beta
     dp[0] = d[0] / beta
     for i in range(1, n):
         beta = b[i] - a[i] * cp[i - 1]
         if beta == 0.0:
-            return np.full(n, np.nan)
+            return [math.nan] * n
         cp[i] = c[i] / beta
         dp[i] = (d[i] - a[i] * dp[i - 1]) / beta
     x = [0.0] * n
     x[-1] = dp[-1]
     for i in range(n - 2, -1, -1):
         x[i] = dp[i] - cp[i] * x[i + 1]
-    return np.array(x)
+    return x
 
 
 def _continuous_headings(th: np.ndarray, k0: np.ndarray, dk: np.ndarray, L: np.ndarray) -> np.ndarray:
@@ -199,25 +180,40 @@ class G2Spline:
             free[0] = False
         if theta1 is not None:
             free[-1] = False
-        fi = np.flatnonzero(free)
+        fl = np.flatnonzero(free).tolist()
         c = ClothoidCurve()
-
         PL = P.tolist()
+        # Newton on plain Python floats: the systems are tiny (a few waypoints), every operation is the
+        # IEEE one numpy would do elementwise, so the result is bit for bit that of the array version
+        lo, hi = (fl[0], fl[-1] + 1) if fl else (0, 0)  # fixed headings can only be at the ends
 
-        def residual(th: np.ndarray, full: bool = False) -> tuple[np.ndarray, ...]:
-            tl = th.tolist()
-            out = _spans(c, PL, tl[:-1], tl[1:], full)
-            ks, ke = out[0], out[1]
-            r = np.empty(n)
-            r[0] = ks[0]
-            r[-1] = ke[-1]
-            r[1:-1] = ke[:-1] - ks[1:]
-            return (r[fi], *out)
+        def residual(tl: list[float]) -> tuple[list[float], ...]:
+            ks, ke, dk, L = _spans_list(c, PL, tl[:-1], tl[1:], True)
+            r = [ks[0], *[ke[i] - ks[i + 1] for i in range(n - 2)], ke[-1]]
+            return [r[i] for i in fl], ks, ke, dk, L
+
+        def jacobian(tl: list[float], ks: list[float], ke: list[float]) -> tuple[list[float], ...]:
+            tp = [t + _FD for t in tl]
+            ks_a, ke_a = _spans_list(c, PL, tp[:-1], tl[1:])
+            ks_b, ke_b = _spans_list(c, PL, tl[:-1], tp[1:])
+            dks0 = [(x - y) / _FD for x, y in zip(ks_a, ks, strict=True)]
+            dke0 = [(x - y) / _FD for x, y in zip(ke_a, ke, strict=True)]
+            dks1 = [(x - y) / _FD for x, y in zip(ks_b, ks, strict=True)]
+            dke1 = [(x - y) / _FD for x, y in zip(ke_b, ke, strict=True)]
+            lower, diag, upper = [0.0] * n, [0.0] * n, [0.0] * n  # J[i, i-1], J[i, i], J[i, i+1]
+            diag[0], upper[0], diag[-1], lower[-1] = dks0[0], dks1[0], dke1[-1], dke0[-1]
+            for i in range(1, n - 1):
+                lower[i], diag[i], upper[i] = dke0[i - 1], dke1[i - 1] - dks0[i], -dks1[i]
+            return lower[lo:hi], diag[lo:hi], upper[lo:hi]
+
+        def clip(v: list[float]) -> list[float]:
+            return [min(max(x, -0.5), 0.5) for x in v]
 
         it = 0
-        r, ks, ke, dk, L = residual(th, True)
-        norm = np.max(np.abs(r)) if len(r) else 0.0
-        jac: tuple[list[float], list[float], list[float]] | None = None
+        tl = th.tolist()
+        r, ks, ke, dk, L = residual(tl)
+        norm = _max_abs(r) if r else 0.0
+        jac: tuple[list[float], ...] | None = None
         last_ratio = 1.0
         while norm > tol:
             if it >= max_iter:
@@ -226,29 +222,30 @@ class G2Spline:
                 )
             it += 1
             if jac is None or last_ratio > 0.05:
-                jac = self_jacobian(c, PL, th, ks, ke, n, fi)
-            step = _thomas(*jac, (-r).tolist())
-            if not np.all(np.isfinite(step)):
+                jac = jacobian(tl, ks, ke)
+            step = _thomas_list(*jac, [-x for x in r])
+            if not all(math.isfinite(x) for x in step):
                 raise SplineError("G2 spline: singular Newton system (step is not finite)")
-            step = np.clip(step, -0.5, 0.5)
+            step = clip(step)
             lam = 1.0
             for _ in range(12):
-                th_new = th.copy()
-                th_new[fi] += lam * step
-                r_new, ks_new, ke_new, dk_new, L_new = residual(th_new, True)
-                norm_new = np.max(np.abs(r_new))
+                th_new = list(tl)
+                for k, i in enumerate(fl):
+                    th_new[i] += lam * step[k]
+                r_new, ks_new, ke_new, dk_new, L_new = residual(th_new)
+                norm_new = _max_abs(r_new)
                 if norm_new < norm or norm_new <= tol:
                     break
                 lam *= 0.5
-                jac = self_jacobian(c, PL, th, ks, ke, n, fi)  # stale Jacobian: refresh
-                step = np.clip(_thomas(*jac, (-r).tolist()), -0.5, 0.5)
+                jac = jacobian(tl, ks, ke)  # stale Jacobian: refresh
+                step = clip(_thomas_list(*jac, [-x for x in r]))
             else:
                 raise SplineError(f"G2 spline: line search failed (residual {norm:.3g} 1/m)")
             last_ratio = norm_new / norm if norm > 0 else 0.0
-            th, r, ks, ke, dk, L, norm = th_new, r_new, ks_new, ke_new, dk_new, L_new, norm_new
-        k0 = np.asarray(ks, float)
-        return cls(waypoints=P, theta=_continuous_headings(th, k0, np.asarray(dk, float), np.asarray(L, float)),
-                   k0=k0, dk=dk, L=L, iterations=it)
+            tl, r, ks, ke, dk, L, norm = th_new, r_new, ks_new, ke_new, dk_new, L_new, norm_new
+        k0, dka, La = np.array(ks), np.array(dk), np.array(L)
+        return cls(waypoints=P, theta=_continuous_headings(np.array(tl), k0, dka, La), k0=k0, dk=dka, L=La,
+                   iterations=it)
 
     # ------------------------------------------------------------------ evaluation
     def _eval(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
