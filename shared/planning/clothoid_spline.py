@@ -248,29 +248,41 @@ class G2Spline:
                    iterations=it)
 
     # ------------------------------------------------------------------ evaluation
-    def _eval(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _eval(self, s: np.ndarray, step: float | None = None) -> tuple[np.ndarray, ...]:
         """x, y, θ, κ at arc lengths s and the span index of each.
 
         Positions are integrated (Gauss–Legendre) between consecutive evaluation points and
         span starts (each interval lies inside one span) and summed from the span's start
-        waypoint; intervals longer than _ANCHOR are split first.
+        waypoint; intervals longer than _ANCHOR are split first. ``step``: s is ``arange(n) * step``
+        (ascending, gaps ≤ step): the evaluation grid is then merged directly, with the same
+        points in the same order as the general sort (same results).
         """
         s = np.asarray(s, float)
-        order = np.argsort(s, kind="stable")
-        ss = s[order]
         sn = self.s_nodes
         m = len(self.L)
-        # evaluation grid: requested points + span starts + anchors inside long gaps
-        grid = np.concatenate([ss, sn[:-1]])
-        tag = np.concatenate([np.arange(len(ss)), np.full(m, -1)])
-        gaps = np.diff(np.sort(grid))
-        if len(gaps) and gaps.max() > _ANCHOR:
-            extra = np.concatenate([np.arange(sn[j], sn[j + 1], _ANCHOR)[1:] for j in range(m)] or [np.zeros(0)])
-            grid = np.concatenate([grid, extra])
-            tag = np.concatenate([tag, np.full(len(extra), -1)])
-        o = np.lexsort((tag, grid))  # span starts (tag -1) before samples at the same s
-        grid, tag = grid[o], tag[o]
-        j = np.clip(np.searchsorted(sn, grid, side="right") - 1, 0, m - 1)
+        if step is not None and step <= 0.5 * _ANCHOR:
+            # samples ascending, span starts inserted before equal samples (= the lexsort below), no anchors
+            pos = np.searchsorted(s, sn[:-1], side="left") + np.arange(m)
+            grid = np.insert(s, pos - np.arange(m), sn[:-1])
+            sel = np.ones(len(grid), dtype=bool)
+            sel[pos] = False
+            j = np.cumsum(~sel) - 1
+            order = None
+        else:
+            order = np.argsort(s, kind="stable")
+            ss = s[order]
+            # evaluation grid: requested points + span starts + anchors inside long gaps
+            grid = np.concatenate([ss, sn[:-1]])
+            tag = np.concatenate([np.arange(len(ss)), np.full(m, -1)])
+            gaps = np.diff(np.sort(grid))
+            if len(gaps) and gaps.max() > _ANCHOR:
+                extra = np.concatenate([np.arange(sn[j], sn[j + 1], _ANCHOR)[1:] for j in range(m)] or [np.zeros(0)])
+                grid = np.concatenate([grid, extra])
+                tag = np.concatenate([tag, np.full(len(extra), -1)])
+            o = np.lexsort((tag, grid))  # span starts (tag -1) before samples at the same s
+            grid, tag = grid[o], tag[o]
+            j = np.clip(np.searchsorted(sn, grid, side="right") - 1, 0, m - 1)
+            sel = tag >= 0
         t = grid - sn[j]
         start = np.concatenate([[True], j[1:] != j[:-1]])
         t_prev = np.where(start, 0.0, np.concatenate([[0.0], t[:-1]]))
@@ -281,14 +293,16 @@ class G2Spline:
         by = np.concatenate([[0.0], cy])[first]
         x = self.waypoints[j, 0] + (cx - bx)
         y = self.waypoints[j, 1] + (cy - by)
-        sel = tag >= 0
-        out_idx = order[tag[sel]]
-        X = np.empty(len(s))
-        Y = np.empty(len(s))
-        J = np.empty(len(s), dtype=np.int64)
-        X[out_idx] = x[sel]
-        Y[out_idx] = y[sel]
-        J[out_idx] = j[sel]
+        if order is None:
+            X, Y, J = x[sel], y[sel], j[sel]
+        else:
+            out_idx = order[tag[sel]]
+            X = np.empty(len(s))
+            Y = np.empty(len(s))
+            J = np.empty(len(s), dtype=np.int64)
+            X[out_idx] = x[sel]
+            Y[out_idx] = y[sel]
+            J[out_idx] = j[sel]
         T = s - sn[J]
         theta = self.theta[J] + self.k0[J] * T + 0.5 * self.dk[J] * T * T
         kappa = self.k0[J] + self.dk[J] * T
@@ -316,11 +330,11 @@ class G2Spline:
             raise SplineError(f"sampling step must be positive, got {ds}")
         n = int(np.floor(self.length / ds + 1e-9)) + 1
         s = np.arange(n) * ds
-        x, y, th, k, _ = self._eval(s)
+        x, y, th, k, _ = self._eval(s, ds)
         return SampledPath(s=s, x=x, y=y, theta=th, kappa=k)
 
     def sample_with_spans(self, ds: float) -> tuple[SampledPath, np.ndarray]:
         n = int(np.floor(self.length / ds + 1e-9)) + 1
         s = np.arange(n) * ds
-        x, y, th, k, j = self._eval(s)
+        x, y, th, k, j = self._eval(s, ds)
         return SampledPath(s=s, x=x, y=y, theta=th, kappa=k), j

@@ -294,7 +294,18 @@ _W: dict[str, Any] = {}
 
 
 def _init_worker(fmap: FloorMap, seed: int, params: dict[str, Any], job: _Job) -> None:
-    _W["prm"] = get_prm(fmap, seed, **params)
+    from shared.planning.free_space import free_space_checker
+    from shared.settings import get_settings
+
+    prm = get_prm(fmap, seed, **params)
+    # the lazily built query geometry, now: in the parent before a fork pool starts, the children inherit it
+    prm._apsp  # noqa: B018
+    prm.node_clearance  # noqa: B018
+    prm._raw_checker  # noqa: B018
+    cfg = get_settings().paths
+    for c in (cfg.check_margin_m, cfg.shortcut_clearance_m):
+        free_space_checker(fmap, c)
+    _W["prm"] = prm
     _W["job"] = job
 
 
