@@ -13,6 +13,7 @@ import sys
 from collections.abc import Iterator
 
 from services.cli import CLIError, load_map_arg
+from services.cli.profiling import add_profile_args, profiled
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,6 +44,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rotations", default="0,90,180,270")
     p.add_argument("--workers", type=int, default=None, help="default: os.cpu_count()")
     p.add_argument("--json", action="store_true")
+    add_profile_args(p, "the generation (the parent's share: it generates paths too; --workers 1 for all of it)")
     p.set_defaults(func=bench_paths)
 
     p = sub.add_parser("prm", help="roadmap build time and size on a map")
@@ -129,7 +131,7 @@ def bench_paths(args: argparse.Namespace) -> int:
     protocol = resolve_protocol(fmap, args.protocol)
     rotations = _rotations(args.rotations)
     _check_counts(args.count, args.workers or None)  # --workers 0 = every core, as the default
-    with _planning_errors():
+    with _planning_errors(), profiled(args):
         res = bench.bench_paths(fmap, protocol, args.count, args.seed, rotations, args.workers, progress=not args.json)
     _print_result(res, args.json, 28)
     return 0

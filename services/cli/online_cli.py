@@ -8,6 +8,7 @@ import json
 import sys
 
 from services.cli import CLIError
+from services.cli.profiling import add_profile_args, profiled
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +25,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", choices=("crossing",), default=None,
                    help="crossing: people cross the walker's way all along (perception → detour → command on the loop)")
     p.add_argument("--json", action="store_true")
+    add_profile_args(p, "the benchmark driver (the services run in their own processes)")
     p.set_defaults(func=bench_loop)
 
     p = sub.add_parser(
@@ -52,8 +54,9 @@ def bench_loop(args: argparse.Namespace) -> int:
     from services.reliability.loop import loop_latency
 
     try:
-        res = loop_latency(seconds=args.seconds, rate_hz=args.rate, warmup_s=args.warmup,
-                           crossing=args.scenario == "crossing", say=_stderr)  # fmt: skip
+        with profiled(args):
+            res = loop_latency(seconds=args.seconds, rate_hz=args.rate, warmup_s=args.warmup,
+                               crossing=args.scenario == "crossing", say=_stderr)  # fmt: skip
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))

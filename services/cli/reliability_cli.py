@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from services.cli import CLIError
+from services.cli.profiling import add_profile_args, profiled
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,6 +48,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
                    help="every N-th request of a client is a POST destination (0 = status only; default 10)")
     p.add_argument("--logs", default=None)
     p.add_argument("--json", action="store_true")
+    add_profile_args(p, "the load client (the API runs in its own process)")
     p.set_defaults(func=bench_load)
 
     p = sub.add_parser("datasafety", help="kill -9 of the API and of behavioural-map builds at random moments: "
@@ -104,8 +106,9 @@ def bench_load(args: argparse.Namespace) -> int:
     if args.clients < 1 or args.seconds <= 0:
         raise CLIError("--clients must be ≥ 1 and --seconds > 0")
     try:
-        res = run_load(clients=args.clients, seconds=args.seconds, destination_every=args.destination_every,
-                       log_dir=Path(args.logs) if args.logs else None, say=_say(args, "load"))  # fmt: skip
+        with profiled(args):
+            res = run_load(clients=args.clients, seconds=args.seconds, destination_every=args.destination_every,
+                           log_dir=Path(args.logs) if args.logs else None, say=_say(args, "load"))  # fmt: skip
     except LaunchError as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))
