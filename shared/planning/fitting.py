@@ -39,12 +39,12 @@ def shortcut(points: np.ndarray, *visible: Any, ends: Any = None) -> np.ndarray:
         if len(cand):
             p0 = np.repeat(points[i][None], len(cand), 0)
             for tier, vis in enumerate(visible):
-                ok = vis(p0, points[cand])
-                if ends is not None and tier == 0:
-                    if i == 0:
-                        ok = ends(p0, points[cand])
-                    elif not ok[-1]:
-                        ok[-1] = bool(ends(p0[-1:], points[-1:])[0])
+                if ends is not None and tier == 0 and i == 0:  # from the first point: the ends test alone
+                    ok = ends(p0, points[cand])
+                else:
+                    ok = vis(p0, points[cand])
+                if ends is not None and tier == 0 and i > 0 and not ok[-1]:
+                    ok[-1] = bool(ends(p0[-1:], points[-1:])[0])
                 if ok.any():
                     j = int(cand[np.flatnonzero(ok)[-1]])
                     break
