@@ -267,46 +267,33 @@ class PRM:
         clear = np.zeros(2)
         if ins.any():
             clear[ins] = self.checker.distance(ends[ins])
-        n = len(self.nodes)
-        kq = min(16, n)
+        kq = min(16, len(self.nodes))
         d, idx = self._kdtree.query(ends, k=kq, distance_upper_bound=3.0 * self.max_edge)
         d, idx = d.reshape(2, kq), idx.reshape(2, kq)
         cand = [idx[e][np.isfinite(d[e])] for e in range(2)]
         both_in = bool(ins.all())
-        vis: list[np.ndarray | None] = [None, None]
-        direct = None
-        groups = [[0, 1]] if both_in or not ins.any() else [[0], [1]]
-        for grp in groups:
+        vis: dict[int, np.ndarray] = {}
+        direct = False
+        for grp in [[0, 1]] if both_in or not ins.any() else [[0], [1]]:
             chk = self.checker if ins[grp[0]] else self._raw_checker
-            p0 = [np.repeat(ends[e][None], len(cand[e]), 0) for e in grp]
-            p1 = [self.nodes[cand[e]] for e in grp]
-            with_direct = (chk is self.checker) == both_in and direct is None
-            if with_direct:
-                p0.append(s[None])
-                p1.append(g[None])
+            with_direct = (chk is self.checker) == both_in  # the direct segment's checker: exactly one group
+            p0 = [np.repeat(ends[e][None], len(cand[e]), 0) for e in grp] + ([s[None]] if with_direct else [])
+            p1 = [self.nodes[cand[e]] for e in grp] + ([g[None]] if with_direct else [])
             ok = chk.segments_clear(np.concatenate(p0), np.concatenate(p1))
-            if with_direct:
-                direct = bool(ok[-1])
+            direct = bool(ok[-1]) if with_direct else direct
             at = 0
-            for e in grp:
-                v = ok[at : at + len(cand[e])]
+            for k, e in enumerate(grp):
+                vis[e] = ok[at : at + len(cand[e])]
                 at += len(cand[e])
                 if not ins[e]:  # the segment may not enter walls; nodes are inside anyway
-                    q = p1[grp.index(e)]
-                    v = v & chk.inside(q[:, 0], q[:, 1])
-                vis[e] = v
+                    vis[e] = vis[e] & chk.inside(p1[k][:, 0], p1[k][:, 1])
         out = []
         for e, what in ((0, "start"), (1, "goal")):
-            v = vis[e]
-            assert v is not None
-            if len(cand[e]) and v.any():
-                ii = cand[e][v]
+            if len(cand[e]) and vis[e].any():
+                ii = cand[e][vis[e]]
                 out.append((ii, self._attach_cost(ends[e], ii, float(clear[e])), bool(ins[e]), float(clear[e])))
             else:  # the wider search of _attach
                 out.append(self._attach_endpoint(ends[e], what))
-        if direct is None:
-            chk = self.checker if both_in else self._raw_checker
-            direct = bool(chk.segments_clear(s[None], g[None])[0])
         return out[0], out[1], direct
 
     def shortest_path(self, start: Any, goal: Any, *, return_nodes: bool = False) -> Any:
