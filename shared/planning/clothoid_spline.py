@@ -46,6 +46,15 @@ class SplineError(ValueError):
     """The waypoints cannot be fitted (too few, non-finite, or Newton did not converge)."""
 
 
+def _unwrap(a: np.ndarray) -> np.ndarray:
+    """``np.unwrap(a)``; without its machinery when no step reaches π (its corrections are then +0.0)."""
+    if len(a) < 2 or bool((np.abs(np.diff(a)) < np.pi).all()):
+        up = a.copy()
+        up[1:] += 0.0
+        return up
+    return np.unwrap(a)
+
+
 def _spans_list(
     c: ClothoidCurve, P: list[list[float]], th0: list[float], th1: list[float], full: bool = False
 ) -> tuple[list[float], ...]:
@@ -164,7 +173,7 @@ class G2Spline:
             if v is not None and not np.isfinite(v):
                 raise SplineError(f"{name} must be finite")
         d = np.diff(P, axis=0)
-        chord = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        chord = _unwrap(np.arctan2(d[:, 1], d[:, 0]))
         n = len(P)
         th = np.empty(n)
         th[0] = chord[0]

@@ -56,6 +56,8 @@ def shortcut(points: np.ndarray, *visible: Any, ends: Any = None) -> np.ndarray:
 def _split_spans(P: np.ndarray, dense: np.ndarray, max_len: float) -> tuple[np.ndarray, np.ndarray]:
     """Insert points on the chords of the spans flagged in ``dense`` so that none exceeds
     max_len; returns the points and, per output span, the index of the input span."""
+    if not dense.any():  # nothing to split (what the general code below returns then)
+        return P.copy(), np.arange(len(P) - 1, dtype=np.int64)
     d = np.hypot(*np.diff(P, axis=0).T)
     parts = np.where(dense, np.maximum(np.ceil(d / max_len - 1e-9).astype(np.int64), 1), 1)
     owner = np.repeat(np.arange(len(parts)), parts)

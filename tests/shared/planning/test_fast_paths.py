@@ -16,7 +16,15 @@ from pyclothoids._clothoids_cpp import ClothoidCurve
 
 from shared.common.angles import wrap_array
 from shared.maps.loading import load_map
-from shared.planning.clothoid_spline import _FD, _G1_TOL, G2Spline, SplineError, _continuous_headings, _thomas_list
+from shared.planning.clothoid_spline import (
+    _FD,
+    _G1_TOL,
+    G2Spline,
+    SplineError,
+    _continuous_headings,
+    _thomas_list,
+    _unwrap,
+)
 from shared.planning.free_space import free_space_checker
 
 
@@ -139,3 +147,15 @@ def test_fixed_step_sampling_equals_the_general_evaluation() -> None:
             s = np.arange(int(np.floor(sp.length / ds + 1e-9)) + 1) * ds
             for a, b in zip(sp._eval(s, ds), sp._eval(s), strict=True):
                 assert np.array_equal(a, b)
+
+
+def test_unwrap_shortcut_equals_numpy() -> None:
+    rng = np.random.default_rng(2)
+    for i in range(500):
+        a = rng.uniform(-4, 4, int(rng.integers(1, 8)))
+        if i % 5 == 0:
+            a[0] = -0.0
+        if i % 7 == 0 and len(a) > 1:
+            a[1] = a[0] + np.pi  # a step of exactly π
+        u, v = _unwrap(a), np.unwrap(a)
+        assert np.array_equal(u, v) and np.array_equal(np.signbit(u), np.signbit(v))
