@@ -115,11 +115,12 @@ def _continuous_headings(th: np.ndarray, k0: np.ndarray, dk: np.ndarray, L: np.n
     """Node headings on the branch each span really turns to: a span may turn by more than π
     (a loop forced by fixed end headings), so node i+1 gets the multiple of 2π that puts it at
     span i's own end heading θ_i + κ0·L + κ′·L²/2 (values unchanged modulo 2π)."""
-    out = np.asarray(th, float).copy()
-    for i in range(len(L)):
-        end = out[i] + k0[i] * L[i] + 0.5 * dk[i] * L[i] * L[i]
+    out = np.asarray(th, float).tolist()  # Python floats: the same IEEE operations as numpy scalars, faster
+    k0l, dkl, Ll = np.asarray(k0, float).tolist(), np.asarray(dk, float).tolist(), np.asarray(L, float).tolist()
+    for i in range(len(Ll)):
+        end = out[i] + k0l[i] * Ll[i] + 0.5 * dkl[i] * Ll[i] * Ll[i]
         out[i + 1] += 2.0 * math.pi * round((end - out[i + 1]) / (2.0 * math.pi))
-    return out
+    return np.array(out)
 
 
 @dataclass(frozen=True)

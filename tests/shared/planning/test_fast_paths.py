@@ -159,3 +159,17 @@ def test_unwrap_shortcut_equals_numpy() -> None:
             a[1] = a[0] + np.pi  # a step of exactly π
         u, v = _unwrap(a), np.unwrap(a)
         assert np.array_equal(u, v) and np.array_equal(np.signbit(u), np.signbit(v))
+
+
+def test_continuous_headings_equal_the_numpy_scalar_loop() -> None:
+    rng = np.random.default_rng(4)
+    for i in range(300):
+        m = int(rng.integers(1, 6))
+        th, k0, dk, L = rng.uniform(-7, 7, m + 1), rng.normal(0, 1, m), rng.normal(0, 0.5, m), rng.uniform(0.1, 8, m)
+        th[0] = -0.0 if i % 4 == 0 else th[0]
+        ref = th.copy()
+        for j in range(m):
+            end = ref[j] + k0[j] * L[j] + 0.5 * dk[j] * L[j] * L[j]
+            ref[j + 1] += 2.0 * np.pi * round((end - ref[j + 1]) / (2.0 * np.pi))
+        out = _continuous_headings(th, k0, dk, L)
+        assert np.array_equal(out, ref) and np.array_equal(np.signbit(out), np.signbit(ref))
