@@ -9,7 +9,8 @@ so that curvature is continuous at every interior node:
 
 The Jacobian is tridiagonal (span i depends only on θ_i, θ_{i+1}); its entries come from
 one-sided finite differences of the G1 solution (two extra G1 solves per span) and the
-banded system is solved with ``scipy.linalg.solve_banded``. End conditions: a fixed end
+system is solved by the Thomas algorithm; the iteration runs on Python floats (the systems have a
+few unknowns; numpy's per-call cost would dominate, and the IEEE operations are the same). End conditions: a fixed end
 heading, or a natural end (κ = 0 there). Newton starts from chord bisectors and is damped
 (step halving) when the residual does not decrease.
 
@@ -45,91 +46,81 @@ class SplineError(ValueError):
     """The waypoints cannot be fitted (too few, non-finite, or Newton did not converge)."""
 
 
-def _spans(
+def _unwrap(a: np.ndarray) -> np.ndarray:
+    """``np.unwrap(a)``; without its machinery when no step reaches π (its corrections are then +0.0)."""
+    if len(a) < 2 or bool((np.abs(np.diff(a)) < np.pi).all()):
+        up = a.copy()
+        up[1:] += 0.0
+        return up
+    return np.unwrap(a)
+
+
+def _spans_list(
     c: ClothoidCurve, P: list[list[float]], th0: list[float], th1: list[float], full: bool = False
-) -> tuple[np.ndarray, ...]:
-    """κ_start, κ_end (and, with ``full``, κ′ and length) of every span's G1 clothoid."""
+) -> tuple[list[float], ...]:
+    """κ_start, κ_end (and, with ``full``, κ′ and length) of every span's G1 clothoid, as lists."""
     build, kS, kE = c.build_G1, c.KappaStart, c.KappaEnd
-    m = len(P) - 1
-    ks = [0.0] * m
-    ke = [0.0] * m
-    if full:
-        dk = [0.0] * m
-        L = [0.0] * m
-        for j in range(m):
+    ks: list[float] = []
+    ke: list[float] = []
+    if not full:
+        for j in range(len(P) - 1):
             a, b = P[j], P[j + 1]
             build(a[0], a[1], th0[j], b[0], b[1], th1[j], _G1_TOL)
-            ks[j] = kS()
-            ke[j] = kE()
-            dk[j] = c.dk()
-            L[j] = c.length()
-        return np.array(ks), np.array(ke), np.array(dk), np.array(L)
-    for j in range(m):
+            ks.append(kS())
+            ke.append(kE())
+        return ks, ke
+    dk: list[float] = []
+    L: list[float] = []
+    dkf, length = c.dk, c.length
+    for j in range(len(P) - 1):
         a, b = P[j], P[j + 1]
         build(a[0], a[1], th0[j], b[0], b[1], th1[j], _G1_TOL)
-        ks[j] = kS()
-        ke[j] = kE()
-    return np.array(ks), np.array(ke)
+        ks.append(kS())
+        ke.append(kE())
+        dk.append(dkf())
+        L.append(length())
+    return ks, ke, dk, L
 
 
-def self_jacobian(
-    c: ClothoidCurve, PL: list[list[float]], th: np.ndarray, ks: np.ndarray, ke: np.ndarray, n: int, fi: np.ndarray
-) -> tuple[list[float], list[float], list[float]]:
-    """Tridiagonal Jacobian of the node residuals w.r.t. the free headings (forward differences):
-    (sub-diagonal, diagonal, super-diagonal) restricted to the free nodes."""
-    tl = th.tolist()
-    tp = (th + _FD).tolist()
-    ks_a, ke_a = _spans(c, PL, tp[:-1], tl[1:])
-    ks_b, ke_b = _spans(c, PL, tl[:-1], tp[1:])
-    dks0, dke0 = (ks_a - ks) / _FD, (ke_a - ke) / _FD
-    dks1, dke1 = (ks_b - ks) / _FD, (ke_b - ke) / _FD
-    diag = np.empty(n)
-    lower = np.zeros(n)  # J[i, i-1]
-    upper = np.zeros(n)  # J[i, i+1]
-    diag[0] = dks0[0]
-    upper[0] = dks1[0]
-    diag[-1] = dke1[-1]
-    lower[-1] = dke0[-1]
-    if n > 2:
-        lower[1:-1] = dke0[:-1]
-        diag[1:-1] = dke1[:-1] - dks0[1:]
-        upper[1:-1] = -dks1[1:]
-    lo, hi = int(fi[0]), int(fi[-1]) + 1  # fixed headings can only be at the ends
-    return lower[lo:hi].tolist(), diag[lo:hi].tolist(), upper[lo:hi].tolist()
+def _max_abs(v: list[float]) -> float:
+    """``np.max(np.abs(v))`` of a non-empty list (NaN if any element is NaN, as numpy)."""
+    m = max(abs(x) for x in v)
+    return m if all(x == x for x in v) else math.nan
 
 
-def _thomas(a: list[float], b: list[float], c: list[float], d: list[float]) -> np.ndarray:
-    """Solve a tridiagonal system (a: sub-diagonal with a[0] unused, b: diagonal, c: super)."""
+def _thomas_list(a: list[float], b: list[float], c: list[float], d: list[float]) -> list[float]:
+    """Solve a tridiagonal system (a: sub-diagonal with a[0] unused, b: diagonal, c: super); NaN if singular."""
     n = len(b)
     cp = [0.0] * n
     dp = [0.0] * n
     beta = b[0]
     if beta == 0.0:
-        return np.full(n, np.nan)
+        return [math.nan] * n
     cp[0] = c[0] / beta
     dp[0] = d[0] / beta
     for i in range(1, n):
         beta = b[i] - a[i] * cp[i - 1]
         if beta == 0.0:
-            return np.full(n, np.nan)
+            return [math.nan] * n
         cp[i] = c[i] / beta
         dp[i] = (d[i] - a[i] * dp[i - 1]) / beta
     x = [0.0] * n
     x[-1] = dp[-1]
     for i in range(n - 2, -1, -1):
         x[i] = dp[i] - cp[i] * x[i + 1]
-    return np.array(x)
+    return x
 
 
 def _continuous_headings(th: np.ndarray, k0: np.ndarray, dk: np.ndarray, L: np.ndarray) -> np.ndarray:
     """Node headings on the branch each span really turns to: a span may turn by more than π
     (a loop forced by fixed end headings), so node i+1 gets the multiple of 2π that puts it at
     span i's own end heading θ_i + κ0·L + κ′·L²/2 (values unchanged modulo 2π)."""
-    out = np.asarray(th, float).copy()
-    for i in range(len(L)):
-        end = out[i] + k0[i] * L[i] + 0.5 * dk[i] * L[i] * L[i]
+    out = np.asarray(th, float).tolist()  # Python floats: the same IEEE operations as numpy scalars, faster
+    k0l, dkl, Ll = np.asarray(k0, float).tolist(), np.asarray(dk, float).tolist(), np.asarray(L, float).tolist()
+    for i in range(len(Ll)):
+        end = out[i] + k0l[i] * Ll[i] + 0.5 * dkl[i] * Ll[i] * Ll[i]
         out[i + 1] += 2.0 * math.pi * round((end - out[i + 1]) / (2.0 * math.pi))
-    return out
+    return np.array(out)
 
 
 @dataclass(frozen=True)
@@ -183,7 +174,7 @@ class G2Spline:
             if v is not None and not np.isfinite(v):
                 raise SplineError(f"{name} must be finite")
         d = np.diff(P, axis=0)
-        chord = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        chord = _unwrap(np.arctan2(d[:, 1], d[:, 0]))
         n = len(P)
         th = np.empty(n)
         th[0] = chord[0]
@@ -199,25 +190,40 @@ class G2Spline:
             free[0] = False
         if theta1 is not None:
             free[-1] = False
-        fi = np.flatnonzero(free)
+        fl = np.flatnonzero(free).tolist()
         c = ClothoidCurve()
-
         PL = P.tolist()
+        # Newton on plain Python floats: the systems are tiny (a few waypoints), every operation is the
+        # IEEE one numpy would do elementwise, so the result is bit for bit that of the array version
+        lo, hi = (fl[0], fl[-1] + 1) if fl else (0, 0)  # fixed headings can only be at the ends
 
-        def residual(th: np.ndarray, full: bool = False) -> tuple[np.ndarray, ...]:
-            tl = th.tolist()
-            out = _spans(c, PL, tl[:-1], tl[1:], full)
-            ks, ke = out[0], out[1]
-            r = np.empty(n)
-            r[0] = ks[0]
-            r[-1] = ke[-1]
-            r[1:-1] = ke[:-1] - ks[1:]
-            return (r[fi], *out)
+        def residual(tl: list[float]) -> tuple[list[float], ...]:
+            ks, ke, dk, L = _spans_list(c, PL, tl[:-1], tl[1:], True)
+            r = [ks[0], *[ke[i] - ks[i + 1] for i in range(n - 2)], ke[-1]]
+            return [r[i] for i in fl], ks, ke, dk, L
+
+        def jacobian(tl: list[float], ks: list[float], ke: list[float]) -> tuple[list[float], ...]:
+            tp = [t + _FD for t in tl]
+            ks_a, ke_a = _spans_list(c, PL, tp[:-1], tl[1:])
+            ks_b, ke_b = _spans_list(c, PL, tl[:-1], tp[1:])
+            dks0 = [(x - y) / _FD for x, y in zip(ks_a, ks, strict=True)]
+            dke0 = [(x - y) / _FD for x, y in zip(ke_a, ke, strict=True)]
+            dks1 = [(x - y) / _FD for x, y in zip(ks_b, ks, strict=True)]
+            dke1 = [(x - y) / _FD for x, y in zip(ke_b, ke, strict=True)]
+            lower, diag, upper = [0.0] * n, [0.0] * n, [0.0] * n  # J[i, i-1], J[i, i], J[i, i+1]
+            diag[0], upper[0], diag[-1], lower[-1] = dks0[0], dks1[0], dke1[-1], dke0[-1]
+            for i in range(1, n - 1):
+                lower[i], diag[i], upper[i] = dke0[i - 1], dke1[i - 1] - dks0[i], -dks1[i]
+            return lower[lo:hi], diag[lo:hi], upper[lo:hi]
+
+        def clip(v: list[float]) -> list[float]:
+            return [min(max(x, -0.5), 0.5) for x in v]
 
         it = 0
-        r, ks, ke, dk, L = residual(th, True)
-        norm = np.max(np.abs(r)) if len(r) else 0.0
-        jac: tuple[list[float], list[float], list[float]] | None = None
+        tl = th.tolist()
+        r, ks, ke, dk, L = residual(tl)
+        norm = _max_abs(r) if r else 0.0
+        jac: tuple[list[float], ...] | None = None
         last_ratio = 1.0
         while norm > tol:
             if it >= max_iter:
@@ -226,54 +232,67 @@ class G2Spline:
                 )
             it += 1
             if jac is None or last_ratio > 0.05:
-                jac = self_jacobian(c, PL, th, ks, ke, n, fi)
-            step = _thomas(*jac, (-r).tolist())
-            if not np.all(np.isfinite(step)):
+                jac = jacobian(tl, ks, ke)
+            step = _thomas_list(*jac, [-x for x in r])
+            if not all(math.isfinite(x) for x in step):
                 raise SplineError("G2 spline: singular Newton system (step is not finite)")
-            step = np.clip(step, -0.5, 0.5)
+            step = clip(step)
             lam = 1.0
             for _ in range(12):
-                th_new = th.copy()
-                th_new[fi] += lam * step
-                r_new, ks_new, ke_new, dk_new, L_new = residual(th_new, True)
-                norm_new = np.max(np.abs(r_new))
+                th_new = list(tl)
+                for k, i in enumerate(fl):
+                    th_new[i] += lam * step[k]
+                r_new, ks_new, ke_new, dk_new, L_new = residual(th_new)
+                norm_new = _max_abs(r_new)
                 if norm_new < norm or norm_new <= tol:
                     break
                 lam *= 0.5
-                jac = self_jacobian(c, PL, th, ks, ke, n, fi)  # stale Jacobian: refresh
-                step = np.clip(_thomas(*jac, (-r).tolist()), -0.5, 0.5)
+                jac = jacobian(tl, ks, ke)  # stale Jacobian: refresh
+                step = clip(_thomas_list(*jac, [-x for x in r]))
             else:
                 raise SplineError(f"G2 spline: line search failed (residual {norm:.3g} 1/m)")
             last_ratio = norm_new / norm if norm > 0 else 0.0
-            th, r, ks, ke, dk, L, norm = th_new, r_new, ks_new, ke_new, dk_new, L_new, norm_new
-        k0 = np.asarray(ks, float)
-        return cls(waypoints=P, theta=_continuous_headings(th, k0, np.asarray(dk, float), np.asarray(L, float)),
-                   k0=k0, dk=dk, L=L, iterations=it)
+            tl, r, ks, ke, dk, L, norm = th_new, r_new, ks_new, ke_new, dk_new, L_new, norm_new
+        k0, dka, La = np.array(ks), np.array(dk), np.array(L)
+        return cls(waypoints=P, theta=_continuous_headings(np.array(tl), k0, dka, La), k0=k0, dk=dka, L=La,
+                   iterations=it)
 
     # ------------------------------------------------------------------ evaluation
-    def _eval(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _eval(self, s: np.ndarray, step: float | None = None) -> tuple[np.ndarray, ...]:
         """x, y, θ, κ at arc lengths s and the span index of each.
 
         Positions are integrated (Gauss–Legendre) between consecutive evaluation points and
         span starts (each interval lies inside one span) and summed from the span's start
-        waypoint; intervals longer than _ANCHOR are split first.
+        waypoint; intervals longer than _ANCHOR are split first. ``step``: s is ``arange(n) * step``
+        (ascending, gaps ≤ step): the evaluation grid is then merged directly, with the same
+        points in the same order as the general sort (same results).
         """
         s = np.asarray(s, float)
-        order = np.argsort(s, kind="stable")
-        ss = s[order]
         sn = self.s_nodes
         m = len(self.L)
-        # evaluation grid: requested points + span starts + anchors inside long gaps
-        grid = np.concatenate([ss, sn[:-1]])
-        tag = np.concatenate([np.arange(len(ss)), np.full(m, -1)])
-        gaps = np.diff(np.sort(grid))
-        if len(gaps) and gaps.max() > _ANCHOR:
-            extra = np.concatenate([np.arange(sn[j], sn[j + 1], _ANCHOR)[1:] for j in range(m)] or [np.zeros(0)])
-            grid = np.concatenate([grid, extra])
-            tag = np.concatenate([tag, np.full(len(extra), -1)])
-        o = np.lexsort((tag, grid))  # span starts (tag -1) before samples at the same s
-        grid, tag = grid[o], tag[o]
-        j = np.clip(np.searchsorted(sn, grid, side="right") - 1, 0, m - 1)
+        if step is not None and step <= 0.5 * _ANCHOR:
+            # samples ascending, span starts inserted before equal samples (= the lexsort below), no anchors
+            pos = np.searchsorted(s, sn[:-1], side="left") + np.arange(m)
+            grid = np.insert(s, pos - np.arange(m), sn[:-1])
+            sel = np.ones(len(grid), dtype=bool)
+            sel[pos] = False
+            j = np.cumsum(~sel) - 1
+            order = None
+        else:
+            order = np.argsort(s, kind="stable")
+            ss = s[order]
+            # evaluation grid: requested points + span starts + anchors inside long gaps
+            grid = np.concatenate([ss, sn[:-1]])
+            tag = np.concatenate([np.arange(len(ss)), np.full(m, -1)])
+            gaps = np.diff(np.sort(grid))
+            if len(gaps) and gaps.max() > _ANCHOR:
+                extra = np.concatenate([np.arange(sn[j], sn[j + 1], _ANCHOR)[1:] for j in range(m)] or [np.zeros(0)])
+                grid = np.concatenate([grid, extra])
+                tag = np.concatenate([tag, np.full(len(extra), -1)])
+            o = np.lexsort((tag, grid))  # span starts (tag -1) before samples at the same s
+            grid, tag = grid[o], tag[o]
+            j = np.clip(np.searchsorted(sn, grid, side="right") - 1, 0, m - 1)
+            sel = tag >= 0
         t = grid - sn[j]
         start = np.concatenate([[True], j[1:] != j[:-1]])
         t_prev = np.where(start, 0.0, np.concatenate([[0.0], t[:-1]]))
@@ -284,14 +303,16 @@ class G2Spline:
         by = np.concatenate([[0.0], cy])[first]
         x = self.waypoints[j, 0] + (cx - bx)
         y = self.waypoints[j, 1] + (cy - by)
-        sel = tag >= 0
-        out_idx = order[tag[sel]]
-        X = np.empty(len(s))
-        Y = np.empty(len(s))
-        J = np.empty(len(s), dtype=np.int64)
-        X[out_idx] = x[sel]
-        Y[out_idx] = y[sel]
-        J[out_idx] = j[sel]
+        if order is None:
+            X, Y, J = x[sel], y[sel], j[sel]
+        else:
+            out_idx = order[tag[sel]]
+            X = np.empty(len(s))
+            Y = np.empty(len(s))
+            J = np.empty(len(s), dtype=np.int64)
+            X[out_idx] = x[sel]
+            Y[out_idx] = y[sel]
+            J[out_idx] = j[sel]
         T = s - sn[J]
         theta = self.theta[J] + self.k0[J] * T + 0.5 * self.dk[J] * T * T
         kappa = self.k0[J] + self.dk[J] * T
@@ -319,11 +340,11 @@ class G2Spline:
             raise SplineError(f"sampling step must be positive, got {ds}")
         n = int(np.floor(self.length / ds + 1e-9)) + 1
         s = np.arange(n) * ds
-        x, y, th, k, _ = self._eval(s)
+        x, y, th, k, _ = self._eval(s, ds)
         return SampledPath(s=s, x=x, y=y, theta=th, kappa=k)
 
     def sample_with_spans(self, ds: float) -> tuple[SampledPath, np.ndarray]:
         n = int(np.floor(self.length / ds + 1e-9)) + 1
         s = np.arange(n) * ds
-        x, y, th, k, j = self._eval(s)
+        x, y, th, k, j = self._eval(s, ds)
         return SampledPath(s=s, x=x, y=y, theta=th, kappa=k), j

@@ -39,12 +39,12 @@ def shortcut(points: np.ndarray, *visible: Any, ends: Any = None) -> np.ndarray:
         if len(cand):
             p0 = np.repeat(points[i][None], len(cand), 0)
             for tier, vis in enumerate(visible):
-                ok = vis(p0, points[cand])
-                if ends is not None and tier == 0:
-                    if i == 0:
-                        ok = ends(p0, points[cand])
-                    elif not ok[-1]:
-                        ok[-1] = bool(ends(p0[-1:], points[-1:])[0])
+                if ends is not None and tier == 0 and i == 0:  # from the first point: the ends test alone
+                    ok = ends(p0, points[cand])
+                else:
+                    ok = vis(p0, points[cand])
+                if ends is not None and tier == 0 and i > 0 and not ok[-1]:
+                    ok[-1] = bool(ends(p0[-1:], points[-1:])[0])
                 if ok.any():
                     j = int(cand[np.flatnonzero(ok)[-1]])
                     break
@@ -56,6 +56,8 @@ def shortcut(points: np.ndarray, *visible: Any, ends: Any = None) -> np.ndarray:
 def _split_spans(P: np.ndarray, dense: np.ndarray, max_len: float) -> tuple[np.ndarray, np.ndarray]:
     """Insert points on the chords of the spans flagged in ``dense`` so that none exceeds
     max_len; returns the points and, per output span, the index of the input span."""
+    if not dense.any():  # nothing to split (what the general code below returns then)
+        return P.copy(), np.arange(len(P) - 1, dtype=np.int64)
     d = np.hypot(*np.diff(P, axis=0).T)
     parts = np.where(dense, np.maximum(np.ceil(d / max_len - 1e-9).astype(np.int64), 1), 1)
     owner = np.repeat(np.arange(len(parts)), parts)
