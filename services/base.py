@@ -76,6 +76,16 @@ class Service:
         return 1.0 / hz if hz else None
 
 
+def _bus_links(bus: Bus, mode: str) -> dict[str, str]:
+    """``bus.mode`` and, in peer mode, ``bus.peers``: how many direct peer links the session has (status info)."""
+    if mode != "peer":
+        return {"bus.mode": mode}
+    try:
+        return {"bus.mode": mode, "bus.peers": str(len(list(bus.session.info.peers_zid())))}
+    except Exception:  # noqa: BLE001 - a closing session: no count
+        return {"bus.mode": mode}
+
+
 def load_service_class(target: str) -> type[Service]:
     """``package.module:Class`` → the class."""
     mod_name, _, cls_name = target.partition(":")
@@ -142,6 +152,7 @@ def run_service(cls: type[Service], settings: Settings | None = None, *, name: s
                     hb_seq += 1
                     next_hb = now + hb_period
                 if now >= next_st:
+                    links = _bus_links(bus, settings.bus.mode)
                     st_pub.put(
                         ServiceStatus(
                             robot_id=keys.robot_id,
@@ -149,7 +160,7 @@ def run_service(cls: type[Service], settings: Settings | None = None, *, name: s
                             state=svc.state,
                             uptime_s=now - started,
                             counters=counters.snapshot(),
-                            info={k: str(v)[:200] for k, v in svc.info().items()},
+                            info={**links, **{k: str(v)[:200] for k, v in svc.info().items()}},
                         )
                     )
                     next_st = now + st_period

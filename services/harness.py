@@ -163,8 +163,9 @@ class Harness:
         env: Mapping[str, str] | None = None,
         log_dir: Path | None = None,
         stream: Any = None,
+        topology: str | None = None,
     ) -> None:
-        self.stack = Stack(robot_id=robot_id, env=env, log_dir=log_dir, stream=stream)
+        self.stack = Stack(robot_id=robot_id, env=env, log_dir=log_dir, stream=stream, topology=topology)
         self.keys = Keys(robot_id)
         self.log_dir = log_dir
         self._bus_cm: Any = None

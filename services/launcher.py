@@ -67,7 +67,17 @@ class Stack:
         stream: IO[str] | None = None,
         log_dir: Path | None = None,
         router_config: str | Path = REPO_ROOT / "deploy" / "zenoh" / "router.json5",
+        topology: str | None = None,
+        peer_services: Iterable[str] | None = None,
     ) -> None:
+        from shared.settings import get_settings
+
+        bus = get_settings().bus
+        #: ``bus.topology``: ``peer`` starts the services in ``peer_services`` in zenoh peer mode, each listening on
+        #: its own free loopback port (:attr:`peer_endpoints`), linked directly to each other
+        self.topology = topology or bus.topology
+        self.peer_services = tuple(peer_services if peer_services is not None else bus.peer_services)
+        self.peer_endpoints: dict[str, str] = {}
         self.port = port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.robot_id = robot_id
@@ -141,6 +151,14 @@ class Stack:
             argv[4:4] = ["--config", self.router_config]
         return self._spawn("router", argv, self.env_for(extra_env))
 
+    def topology_env(self, name: str) -> dict[str, str]:
+        """The bus mode of ``name``: a client of the router, or (peer topology, a control-chain service) a peer on
+        its own loopback port, the same port again when it restarts."""
+        if self.topology != "peer" or name not in self.peer_services:
+            return {}
+        ep = self.peer_endpoints.setdefault(name, f"tcp/127.0.0.1:{free_port()}")
+        return {"HUMANAV_BUS__MODE": "peer", "HUMANAV_BUS__LISTEN": json.dumps([ep])}
+
     def start_service(
         self, name: str, *, target: str | None = None, extra_env: Mapping[str, str] | None = None, args: Iterable[str] = ()
     ) -> Child:
@@ -148,7 +166,7 @@ class Stack:
         if target:
             argv += ["--target", target]
         argv += list(args)
-        return self._spawn(name, argv, self.env_for(extra_env))
+        return self._spawn(name, argv, self.env_for({**self.topology_env(name), **(extra_env or {})}))
 
     def wait_alive(self, names: Iterable[str], timeout: float = 30.0, *, user: str | None = None,
                    password: str | None = None) -> None:

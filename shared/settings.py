@@ -51,6 +51,22 @@ class BusSettings(_Section):
     max_payload_bytes: int = Field(1_048_576, gt=0, description="decode refuses larger payloads")
     user: str | None = Field(None, description="zenoh user (ACL deployments)")
     password: str | None = Field(None, description="zenoh password (ACL deployments)")
+    topology: Literal["router", "peer"] = Field(
+        "router",
+        description="router (secure default): every session is a client of the router, which authenticates and applies "
+        "the ACL on every hop; peer: the services in bus.peer_services run zenoh peer mode on their own loopback port "
+        "(assigned by the launcher) and link to each other directly, the router only for discovery, the API and the other "
+        "services. Peer links are authenticated (bus.peer_users_file) but zenoh applies no ACL on them: see docs/topology.md",
+    )
+    peer_services: list[str] = Field(
+        ["motor-bridge", "localiser", "controller"],
+        description="bus.topology=peer: the control-chain services that run in peer mode with direct links",
+    )
+    peer_users_file: str | None = Field(
+        None,
+        description="peer mode: user:password dictionary a peer checks every session opening a direct link to it "
+        "against (unauthenticated and unlisted users refused); list only the bus.peer_services users",
+    )
 
 
 class MapSettings(_Section):

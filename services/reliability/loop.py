@@ -19,10 +19,57 @@ CROSSERS = [{"id": f"x{k}", "route_s_m": 8.0 + 0.5 * (k % 3), "side": "right" if
              "length_m": 12.0, "speed_mps": 1.1} for k in range(8)]  # fmt: skip
 
 
+def _stats(lat: Any) -> dict[str, float | None]:
+    import numpy as np
+
+    lat = np.asarray(lat, dtype=float)
+    if not len(lat):
+        return {"p50_ms": None, "p99_ms": None, "max_ms": None}
+    return {"p50_ms": round(float(np.percentile(lat, 50)), 3), "p99_ms": round(float(np.percentile(lat, 99)), 3),
+            "max_ms": round(float(lat.max()), 3)}  # fmt: skip
+
+
+def raw_floor(*, topology: str, seconds: float, rate_hz: float) -> dict[str, Any]:
+    """The raw-zenoh chain (services/reliability/floor.py) through its own router, in ``topology``."""
+    from services.launcher import Stack, free_port
+    from services.reliability.floor import raw_chain
+
+    with Stack(topology=topology) as st:
+        st.start_router()
+        st.wait_alive(["router"], timeout=30)
+        return raw_chain(st.endpoint, topology=topology, seconds=seconds, rate_hz=rate_hz, free_port=free_port)
+
+
 def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: float = 2.0, crossing: bool = False,
-                 say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+                 say: Callable[[str], None] | None = None, topology: str | None = None,
+                 floor: bool = True) -> dict[str, Any]:  # fmt: skip
     """p50 / p99 / max command latency (ms), dropped and matched commands and the odometry rate over
-    ``seconds`` after ``warmup_s``, the bridge publishing odometry at ``rate_hz``."""
+    ``seconds`` after ``warmup_s``, the bridge publishing odometry at ``rate_hz``, the services in ``topology``
+    (default ``bus.topology``). ``floor``: the raw-zenoh chain of the same topology runs in the same run, half its
+    ``seconds`` before the stack and half after (``floor`` in the result, ``p99_over_floor`` their ratio)."""
+    from shared.settings import get_settings
+
+    topology = topology or get_settings().bus.topology
+    say = say or (lambda m: None)
+    floors: list[dict[str, Any]] = []
+    if floor:
+        say(f"bench: raw zenoh chain ({topology}), {seconds / 2:g} s")
+        floors.append(raw_floor(topology=topology, seconds=seconds / 2, rate_hz=rate_hz))
+    res = _loop(seconds=seconds, rate_hz=rate_hz, warmup_s=warmup_s, crossing=crossing, say=say, topology=topology)
+    res["topology"] = topology
+    if floor:
+        say(f"bench: raw zenoh chain ({topology}), {seconds / 2:g} s")
+        floors.append(raw_floor(topology=topology, seconds=seconds / 2, rate_hz=rate_hz))
+        lat = [x for f in floors for x in f["latencies_ms"]]
+        fl = {**_stats(lat), "dropped": sum(f["dropped"] for f in floors), "sent": sum(f["sent"] for f in floors),
+              "topology": topology, "processes": 3}  # fmt: skip
+        res["floor"] = fl
+        res["p99_over_floor"] = round(res["p99_ms"] / fl["p99_ms"], 3) if res["p99_ms"] and fl["p99_ms"] else None
+    return res
+
+
+def _loop(*, seconds: float, rate_hz: float, warmup_s: float, crossing: bool, say: Callable[[str], None] | None,
+          topology: str) -> dict[str, Any]:  # fmt: skip
     import numpy as np
 
     from services.harness import Harness
@@ -44,7 +91,7 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
     }
     from shared.bus.messages import ControllerDiagnostics
 
-    with Harness(env=env) as h:
+    with Harness(env=env, topology=topology) as h:
         h.start(*ONLINE, timeout=120)
         states = h.collect(h.keys.motor_state, MotorState)
         diags = h.collect(h.keys.controller_diag, ControllerDiagnostics)
@@ -64,9 +111,7 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
         raise ReliabilityError("no motor state received: is the motor bridge running?")
     lat = np.array([m.cmd_latency_ms for m in window if m.cmd_latency_ms >= 0])
     return {
-        "p50_ms": round(float(np.percentile(lat, 50)), 3) if len(lat) else None,
-        "p99_ms": round(float(np.percentile(lat, 99)), 3) if len(lat) else None,
-        "max_ms": round(float(lat.max()), 3) if len(lat) else None,
+        **_stats(lat),
         "dropped": int(window[-1].dropped_total - window[0].dropped_total),
         "matched": int(window[-1].matched_total - window[0].matched_total),
         "samples": len(window),

@@ -2,7 +2,9 @@
 
 Defaults (``bus`` settings): client mode to a router at ``tcp/127.0.0.1:7447``,
 multicast scouting off, explicit (empty) listen endpoints: nothing binds a
-non-loopback address unless a config file or setting says so. A json5 file under
+non-loopback address unless a config file or setting says so. Peer mode (``bus.topology=peer``,
+set per service by the launcher): gossip scouting through the router, the session's own listen
+endpoint, and ``bus.peer_users_file`` as the dictionary every peer opening a link to it must pass. A json5 file under
 ``deploy/zenoh/`` (``bus.config_file``) is the base configuration; settings override it.
 
 Typed helpers: :meth:`Bus.publisher` returns a :class:`TypedPublisher` (``put(model)``);
@@ -101,11 +103,17 @@ def make_config(
     if path is None or listen:
         put("listen/endpoints", listen)
     put("scouting/multicast/enabled", False)
-    if mode == "client":
+    if mode in ("client", "peer"):
         # keep trying the router instead of failing at start-up (ordering, router restarts)
         put("connect/exit_on_failure", {"client": False, "peer": False, "router": False})
         put("connect/timeout_ms", {"client": 0, "peer": -1, "router": -1})
         put("connect/retry", {"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 1.5})
+    if mode == "peer":
+        # the router gossips the other peers' (explicit, loopback) listen endpoints; peers link to them directly
+        put("scouting/gossip/enabled", True)
+        if bus.peer_users_file:
+            users = resolve_config_file(bus.peer_users_file)
+            put("transport/auth/usrpwd/dictionary_file", str(users))
     if bus.user and bus.password:
         put("transport/auth/usrpwd/user", bus.user)
         put("transport/auth/usrpwd/password", bus.password)

@@ -137,15 +137,31 @@ def _collect_raw(bus, key: str) -> list[bytes]:
     return got
 
 
+def _peers(bus) -> int:
+    return len(list(bus.session.info.peers_zid()))
+
+
 @pytest.mark.integration
 @pytest.mark.slow
-def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRouter):
+def test_unauthenticated_and_wrong_password_are_refused(secure_router: SecureRouter, topology: str):
     wrong = ((None, None), ("controller", "wrong"), ("nobody", "x"), ("controller", secure_router.passwords["classifier"]))
     for user, pw in wrong:
         with pytest.raises(BusError), secure_router.session(user, pw):
             pass
     with secure_router.session("controller") as bus:  # the right password works
         assert bus.alive(timeout=0.5) is not None
+    if topology == "router":
+        return
+    # peer topology: the motor bridge is a peer on its own port; a direct link to it needs a chain user's password
+    r = secure_router
+    r.stack.start_service("motor-bridge", extra_env={**r.service_env("motor-bridge"), "HUMANAV_MOTOR__DRIVER": "null"})
+    r.wait_alive(["motor-bridge"])
+    direct = [r.stack.peer_endpoints["motor-bridge"]]
+    for user, pw in (*wrong, ("classifier", None), ("ops", None)):  # ops / classifier: right password, not a chain user
+        with r.session(user, pw, mode="peer", connect=direct) as bus:
+            assert not wait_until(lambda b=bus: _peers(b) > 0, timeout=1.0), f"{user} linked to the motor bridge"
+    with r.session("controller", mode="peer", connect=direct) as bus:  # a chain user links (the check can fail)
+        assert wait_until(lambda: _peers(bus) == 1, timeout=10)
 
 
 @pytest.mark.integration
@@ -185,8 +201,12 @@ def test_a_service_cannot_declare_another_services_liveliness(secure_router: Sec
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_motor_bridge_accepts_steering_from_controller_only(secure_router: SecureRouter):
+def test_motor_bridge_accepts_steering_from_controller_only(secure_router: SecureRouter, topology: str):
+    """Peer topology: the motor bridge is a peer, the controller and the intruder sessions are peers too; the
+    controller's commands take the direct link, the intruder's link is refused (not a chain user), its
+    commands go through the router, whose ACL drops them."""
     r = secure_router
+    mode = "peer" if topology == "peer" else "client"
     r.stack.start_service(
         "motor-bridge",
         extra_env={**r.service_env("motor-bridge"), "HUMANAV_MOTOR__DRIVER": "null", "HUMANAV_BUS__STATUS_PERIOD_S": "0.1"},
@@ -213,10 +233,12 @@ def test_motor_bridge_accepts_steering_from_controller_only(secure_router: Secur
         return encode(SteeringCommand(robot_id=ROBOT, seq=seq, torque_left_nm=0.5, torque_right_nm=-0.5, mode="guiding"))
 
     states: list[MotorState] = []
-    with r.session("ops") as ops, r.session("classifier") as cls, r.session("controller") as ctl:
+    with r.session("ops") as ops, r.session("classifier", mode=mode) as cls, r.session("controller", mode=mode) as ctl:
         ops.subscribe(k.status("motor-bridge"), ServiceStatus, on_status)
         ops.subscribe(k.motor_state, MotorState, states.append)
         r.wait_alive(["motor-bridge"])
+        if topology == "peer":
+            assert wait_until(lambda: _peers(ctl) == 1, timeout=10), "the controller never linked to the motor bridge"
         sent_by_controller = 0
 
         def controller_until_accepted(seq: int) -> None:
@@ -234,6 +256,9 @@ def test_motor_bridge_accepts_steering_from_controller_only(secure_router: Secur
             time.sleep(0.01)
         controller_until_accepted(2)  # sent after the classifier's: arrives, the others never did
         st = status_after(time.time())
+        intruder_links = _peers(cls)
+    if topology == "peer":
+        assert intruder_links == 0 and st.info["bus.mode"] == "peer" and int(st.info["bus.peers"]) >= 1
     assert not [m for m in states if 100 <= m.last_command_seq < 110], "a classifier command reached the motor bridge"
     assert st.counters.get("accepted.steering", 0) >= 2
     assert st.counters.get("received.steering", 0) <= sent_by_controller  # nothing but the controller's
@@ -242,15 +267,20 @@ def test_motor_bridge_accepts_steering_from_controller_only(secure_router: Secur
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_an_obstacle_from_anyone_but_perception_never_reaches_the_controller(secure_router: SecureRouter):
+def test_an_obstacle_from_anyone_but_perception_never_reaches_the_controller(secure_router: SecureRouter, topology: str):
+    """Peer topology: the controller is a peer; the classifier intruder is a peer too (its direct link is refused,
+    and the router does not broker between peers: it is cut off from the chain). ``ops`` observes, so it stays a
+    client. A chain user's credentials (the motor bridge's) would link directly and are not ACL-checked there: the
+    trade-off in docs/topology.md, so that intruder stays a client (the router's ACL drops its obstacles)."""
     from shared.bus.messages import ControllerDiagnostics, DynamicObstacle
 
     r = secure_router
+    mode = "peer" if topology == "peer" else "client"
     r.stack.start_service("controller", extra_env={**r.service_env("controller"), "HUMANAV_BUS__STATUS_PERIOD_S": "0.1"})
     k = r.keys
     statuses: list[ServiceStatus] = []
     diags: list[ControllerDiagnostics] = []
-    with r.session("ops") as ops, r.session("perception") as per, r.session("classifier") as cls, \
+    with r.session("ops") as ops, r.session("perception") as per, r.session("classifier", mode=mode) as cls, \
             r.session("motor-bridge") as mb:  # fmt: skip
         ops.subscribe(k.status("controller"), ServiceStatus, statuses.append)
         r.wait_alive(["controller"])

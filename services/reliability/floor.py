@@ -1,0 +1,177 @@
+"""The raw-zenoh floor of the control chain (``humanav bench loop`` runs it in the same run): three plain Python
+zenoh processes relay a ~200 B msgpack payload odometry → pose → steering → back to the first, at the bench's
+rate, in the topology of the stack under test: ``router`` (every process a client of one router) or ``peer``
+(every process a peer on its own loopback port, linked directly, the router only for discovery). Same DROP
+congestion control and express publishers as the services; no humanav code on the path (no pydantic, no
+guidance): what is left of the stack's latency above this is ours.
+
+    python -m services.reliability.floor end|relay --in KEY --out KEY --mode client|peer --connect EP [--listen EP]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from services.reliability.common import ReliabilityError
+
+#: the chain's hops: source key → relayed key (odometry → localiser → pose → controller → steering → bridge)
+HOPS = (("floor/odometry", "floor/pose"), ("floor/pose", "floor/steering"))
+PAD = 160  # bytes of padding: the payload is ~200 B of msgpack, like an Odometry / Pose / SteeringCommand
+
+
+def _session(mode: str, connect: str, listen: str | None) -> Any:
+    import zenoh
+
+    cfg = {"mode": mode, "connect": {"endpoints": [connect]}, "listen": {"endpoints": [listen] if listen else []},
+           "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": True}}}  # fmt: skip
+    return zenoh.open(zenoh.Config.from_json5(json.dumps(cfg)))
+
+
+def _publisher(session: Any, key: str) -> Any:
+    import zenoh
+
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP, express=True)
+
+
+def run_relay(args: argparse.Namespace) -> int:
+    """Subscribe ``--in``, decode, re-encode and put on ``--out`` (a localiser / controller with no work) until
+    stdin closes."""
+    import msgpack
+
+    session = _session(args.mode, args.connect, args.listen)
+    try:
+        pub = _publisher(session, args.out)
+
+        def on(sample: Any) -> None:
+            msg = msgpack.unpackb(sample.payload.to_bytes())
+            pub.put(msgpack.packb(msg))
+
+        session.declare_subscriber(getattr(args, "in"), on)
+        print("ready", flush=True)
+        sys.stdin.read()  # the parent closes stdin to stop us
+    finally:
+        session.close()
+    return 0
+
+
+def run_end(args: argparse.Namespace) -> int:
+    """Put ``--out`` at ``--rate`` for ``--seconds`` after ``--warmup``, receive ``--in`` and print the
+    round-trip latencies (ms) and the count of payloads never answered as JSON."""
+    import msgpack
+
+    session = _session(args.mode, args.connect, args.listen)
+    sent: dict[int, int] = {}
+    lat: list[float] = []
+    lock = threading.Lock()
+    try:
+        pub = _publisher(session, args.out)
+
+        def on(sample: Any) -> None:
+            now = time.perf_counter_ns()
+            msg = msgpack.unpackb(sample.payload.to_bytes())
+            with lock:
+                t = sent.pop(msg["seq"], None)
+                if t is not None and msg["seq"] >= 0:
+                    lat.append((now - t) / 1e6)
+
+        session.declare_subscriber(getattr(args, "in"), on)
+        deadline = time.monotonic() + 30
+        while args.mode == "peer" and len(list(session.info.peers_zid())) < len(HOPS):  # the direct links
+            if time.monotonic() > deadline:
+                raise SystemExit("floor: the relays' peer links never came up")
+            time.sleep(0.02)
+        # wait for the chain: probes until one comes back (routes exist), then the measured stream
+        probe, deadline = -1, time.monotonic() + 30
+        while True:
+            with lock:
+                sent[probe] = time.perf_counter_ns()
+            pub.put(msgpack.packb({"seq": probe, "robot_id": "floor", "stamp_s": time.time(), "pad": b"x" * PAD}))
+            time.sleep(0.05)
+            with lock:
+                if probe not in sent:
+                    break
+            if time.monotonic() > deadline:
+                raise SystemExit("floor: the relay chain never answered")
+            probe -= 1
+        period = 1.0 / args.rate
+        seq, n_warm = 0, int(args.warmup * args.rate)
+        total = n_warm + int(args.seconds * args.rate)
+        t_next = time.perf_counter()
+        while seq < total:
+            with lock:
+                sent[seq] = time.perf_counter_ns()
+                if seq == n_warm:
+                    lat.clear()
+            pub.put(msgpack.packb({"seq": seq, "robot_id": "floor", "stamp_s": time.time(), "pad": b"x" * PAD}))
+            seq += 1
+            t_next += period
+            time.sleep(max(0.0, t_next - time.perf_counter()))
+        time.sleep(0.2)  # the last answers
+        with lock:
+            dropped = sum(1 for s in sent if s >= n_warm)
+            print(json.dumps({"latencies_ms": lat, "dropped": dropped, "sent": total - n_warm}), flush=True)
+    finally:
+        session.close()
+    return 0
+
+
+def raw_chain(endpoint: str, *, topology: str, seconds: float, rate_hz: float, warmup_s: float = 1.0,
+              free_port: Callable[[], int]) -> dict[str, Any]:  # fmt: skip
+    """Run the three-process raw chain against the router at ``endpoint``; latencies (ms), dropped, sent."""
+    mode = "peer" if topology == "peer" else "client"
+
+    def argv(role: str, key_in: str, key_out: str) -> list[str]:
+        a = [sys.executable, "-m", "services.reliability.floor", role, "--in", key_in, "--out", key_out, "--mode", mode,
+             "--connect", endpoint, "--rate", str(rate_hz), "--seconds", str(seconds), "--warmup", str(warmup_s)]  # fmt: skip
+        if mode == "peer":
+            a += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+        return a
+
+    relays = [subprocess.Popen(argv("relay", i, o), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+              for i, o in HOPS]  # fmt: skip
+    try:
+        for r in relays:
+            assert r.stdout is not None
+            if r.stdout.readline().strip() != b"ready":
+                raise ReliabilityError(f"floor relay did not start: {r.stderr.read().decode() if r.stderr else ''}")
+        end = subprocess.run(argv("end", HOPS[-1][1], HOPS[0][0]), capture_output=True, text=True,
+                             timeout=seconds + warmup_s + 60)  # fmt: skip
+        if end.returncode != 0 or not end.stdout.strip():
+            raise ReliabilityError(f"floor chain failed: {end.stderr.strip()[-800:]}")
+        return dict(json.loads(end.stdout.strip().splitlines()[-1]))
+    finally:
+        for r in relays:
+            if r.stdin is not None:
+                r.stdin.close()
+        for r in relays:
+            try:
+                r.wait(10)
+            except subprocess.TimeoutExpired:
+                r.kill()
+                r.wait(5)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m services.reliability.floor")
+    p.add_argument("role", choices=("end", "relay"))
+    p.add_argument("--in", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--mode", choices=("client", "peer"), default="client")
+    p.add_argument("--connect", required=True)
+    p.add_argument("--listen", default=None)
+    p.add_argument("--rate", type=float, default=100.0)
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--warmup", type=float, default=1.0)
+    args = p.parse_args(argv)
+    return run_end(args) if args.role == "end" else run_relay(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
