@@ -106,6 +106,7 @@ def _loop(*, seconds: float, rate_hz: float, warmup_s: float, crossing: bool, sa
         time.sleep(seconds)
         t1 = time.monotonic()
         window = states.messages[n0:]
+        links = {n: h.status(n).info.get("bus.peers") for n in h.stack.peer_services} if topology == "peer" else {}
         dwin = [d for d in diags.messages if d.stamp_s >= time.time() - (t1 - t0) - 0.5]
     if len(window) < 2:
         raise ReliabilityError("no motor state received: is the motor bridge running?")
@@ -123,4 +124,5 @@ def _loop(*, seconds: float, rate_hz: float, warmup_s: float, crossing: bool, sa
         "steps_on_detour": sum(1 for d in dwin if d.detour_id is not None),
         "steps_blocked": sum(1 for d in dwin if d.mode == "blocked"),
         "steps": len(dwin),
+        **({"peer_links": links} if links else {}),
     }
