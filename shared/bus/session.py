@@ -114,6 +114,9 @@ def make_config(
         if bus.peer_users_file:
             users = resolve_config_file(bus.peer_users_file)
             put("transport/auth/usrpwd/dictionary_file", str(users))
+        elif bus.user:
+            # zenoh then refuses every authenticated peer opening a link to it: no direct link would come up
+            raise BusError("peer mode with a bus.user needs bus.peer_users_file (the control-chain users' dictionary)")
     if bus.user and bus.password:
         put("transport/auth/usrpwd/user", bus.user)
         put("transport/auth/usrpwd/password", bus.password)
