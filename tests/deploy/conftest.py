@@ -52,8 +52,9 @@ class SecureRouter:
     def settings(self, user: str | None, password: str | None = None, *, mode: str = "client",
                  connect: list[str] | None = None) -> BusSettings:  # fmt: skip
         pw = password if password is not None else self.passwords.get(user or "", None)
+        peer_users = str(self.peer_users) if mode == "peer" and self.peer_users is not None else None
         return BusSettings(robot_id=ROBOT, connect=connect or [self.endpoint], listen=[], user=user, password=pw,
-                           mode=mode)  # fmt: skip
+                           mode=mode, peer_users_file=peer_users)  # fmt: skip
 
     def session(
         self, user: str | None, password: str | None = None, wait_s: float = 0.0, *, mode: str = "client",
