@@ -65,6 +65,10 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
               "topology": topology, "processes": 3}  # fmt: skip
         res["floor"] = fl
         res["p99_over_floor"] = round(res["p99_ms"] / fl["p99_ms"], 3) if res["p99_ms"] and fl["p99_ms"] else None
+    import os
+
+    # a shared 2-core machine: say how busy it was
+    res["load_avg"], res["cpus"] = [round(v, 2) for v in os.getloadavg()], os.cpu_count()
     return res
 
 
