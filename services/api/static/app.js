@@ -246,6 +246,7 @@
         let first = st && st.mission ? st.mission.map_id : st && st.map_id;
         if (!ids.includes(first)) first = ids[0];
         $("map").value = first; await loadMap(first);
+        if (st) showStatus(st);  // the panel is right from the start, before the first event arrives
       }
       if (state.robot) connect();
       document.body.dataset.ready = "1";
