@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 
 from services.cli import CLIError
 
@@ -231,43 +232,36 @@ def _with_load(res: dict) -> dict:  # type: ignore[type-arg]
     return {**res, "load_avg": [round(v, 2) for v in os.getloadavg()], "cpus": os.cpu_count()}
 
 
-def bench_record(args: argparse.Namespace) -> int:
+def _bench(run: Callable[[], dict]) -> int:  # type: ignore[type-arg]
+    """Run one recording benchmark (``run()`` → its result), print it with the load averages as JSON; a launch or
+    benchmark failure is a CLI error."""
     from services.launcher import LaunchError
     from services.reliability.common import ReliabilityError
-    from services.reliability.recording import bus_throughput, writer_throughput
 
     try:
-        res = _with_load({"in_process": writer_throughput(args.messages),
-                          "through_bus": bus_throughput(seconds=args.seconds, rate=args.rate, nice=args.nice,
-                                                        say=_stderr)})  # fmt: skip
+        res = _with_load(run())
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))
     return 0
+
+
+def bench_record(args: argparse.Namespace) -> int:
+    from services.reliability.recording import bus_throughput, writer_throughput
+
+    return _bench(lambda: {"in_process": writer_throughput(args.messages),
+                           "through_bus": bus_throughput(seconds=args.seconds, rate=args.rate, nice=args.nice,
+                                                         say=_stderr)})  # fmt: skip
 
 
 def bench_record_loop(args: argparse.Namespace) -> int:
-    from services.launcher import LaunchError
-    from services.reliability.common import ReliabilityError
     from services.reliability.recording import loop_with_and_without_recorder
 
-    try:
-        res = _with_load(loop_with_and_without_recorder(seconds=args.seconds, rounds=args.rounds, rate_hz=args.rate,
+    return _bench(lambda: loop_with_and_without_recorder(seconds=args.seconds, rounds=args.rounds, rate_hz=args.rate,
                                                          say=_stderr))  # fmt: skip
-    except (LaunchError, ReliabilityError) as exc:
-        raise CLIError(str(exc)) from exc
-    print(json.dumps(res))
-    return 0
 
 
 def bench_replay(args: argparse.Namespace) -> int:
-    from services.launcher import LaunchError
-    from services.reliability.common import ReliabilityError
     from services.reliability.recording import replay_timing
 
-    try:
-        res = _with_load(replay_timing(seconds=args.seconds, realtime=args.realtime, say=_stderr))
-    except (LaunchError, ReliabilityError) as exc:
-        raise CLIError(str(exc)) from exc
-    print(json.dumps(res))
-    return 0
+    return _bench(lambda: replay_timing(seconds=args.seconds, realtime=args.realtime, say=_stderr))

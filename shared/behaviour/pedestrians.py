@@ -67,17 +67,30 @@ def read_thor_tracks(path: str | Path) -> list[Track]:
     """A THÖR CSV (CLiFF-LHMP pre-processing: no header, ``time_s, person_id, x_m, y_m, speed_mps,
     motion_angle_rad``, 2.5 Hz) → one track per person, rows by time; a row repeating its person's
     previous time is dropped (the pre-processed files have a few)."""
+    p = _existing(path)
+    rows = _rows(p, lambda line: line.strip().split(","), lambda n: n >= 4,
+                 lambda n: f"expected 'time,id,x,y[,speed,angle]', got {n} values")
+    return _by_person(p, rows, time_scale=1.0, drop_repeated=True)
+
+
+def _existing(path: str | Path) -> Path:
     p = Path(path)
     if not p.is_file():
         raise PedestrianDataError(f"{p}: no such file")
+    return p
+
+
+def _rows(p: Path, split: Any, ok: Any, expected: Any) -> list[tuple[float, int, float, float]]:
+    """(time, id, x, y) of every non-blank line (``split`` → fields, ``ok(n)`` → enough of them, else
+    ``expected(n)`` says what was wanted); a bad line is an error naming file and line."""
     rows: list[tuple[float, int, float, float]] = []
     with p.open(encoding="utf-8") as fh:
         for ln, line in enumerate(fh, 1):
             if not line.strip():
                 continue
-            parts = line.strip().split(",")
-            if len(parts) < 4:
-                raise PedestrianDataError(f"{p}:{ln}: expected 'time,id,x,y[,speed,angle]', got {len(parts)} values")
+            parts = split(line)
+            if not ok(len(parts)):
+                raise PedestrianDataError(f"{p}:{ln}: {expected(len(parts))}")
             try:
                 ts, pid, x, y = float(parts[0]), int(float(parts[1])), float(parts[2]), float(parts[3])
             except ValueError as exc:
@@ -85,6 +98,13 @@ def read_thor_tracks(path: str | Path) -> list[Track]:
             if not all(math.isfinite(v) for v in (ts, x, y)):
                 raise PedestrianDataError(f"{p}:{ln}: non-finite value")
             rows.append((ts, pid, x, y))
+    return rows
+
+
+def _by_person(p: Path, rows: list[tuple[float, int, float, float]], *, time_scale: float,
+               drop_repeated: bool) -> list[Track]:
+    """One track per person id, rows sorted by time (× ``time_scale`` → s); ``drop_repeated``: a row repeating its
+    person's previous time is dropped."""
     if not rows:
         return []
     a = np.array(rows, dtype=np.float64)
@@ -92,9 +112,9 @@ def read_thor_tracks(path: str | Path) -> list[Track]:
     ids = a[:, 1].astype(np.int64)
     out: list[Track] = []
     for chunk in np.split(a, np.flatnonzero(np.diff(ids)) + 1):
-        keep = np.concatenate([[True], np.diff(chunk[:, 0]) > 0])
-        c = chunk[keep]
-        out.append(Track(p.stem, int(c[0, 1]), c[:, 0].copy(), c[:, 2].copy(), c[:, 3].copy()))
+        c = chunk[np.concatenate([[True], np.diff(chunk[:, 0]) > 0])] if drop_repeated else chunk
+        t = c[:, 0].copy() if time_scale == 1.0 else c[:, 0] / time_scale
+        out.append(Track(p.stem, int(c[0, 1]), t, c[:, 2].copy(), c[:, 3].copy()))
     return out
 
 
@@ -115,35 +135,10 @@ def dataset_files(root: str | Path | None = None) -> list[Path]:
 
 def read_tracks(path: str | Path) -> list[Track]:
     """One file → tracks (one per pedestrian id, rows sorted by frame)."""
-    p = Path(path)
-    if not p.is_file():
-        raise PedestrianDataError(f"{p}: no such file")
-    rows: list[tuple[float, int, float, float]] = []
-    with p.open(encoding="utf-8") as fh:
-        for ln, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            parts = line.split()
-            if len(parts) != 4:
-                raise PedestrianDataError(f"{p}:{ln}: expected 4 columns 'frame id x y', got {len(parts)}")
-            try:
-                frame, pid, x, y = float(parts[0]), int(float(parts[1])), float(parts[2]), float(parts[3])
-            except ValueError as exc:
-                raise PedestrianDataError(f"{p}:{ln}: not a number ({exc})") from exc
-            if not all(math.isfinite(v) for v in (frame, x, y)):
-                raise PedestrianDataError(f"{p}:{ln}: non-finite value")
-            rows.append((frame, pid, x, y))
-    if not rows:
-        return []
-    a = np.array(rows, dtype=np.float64)
-    order = np.lexsort((a[:, 0], a[:, 1]))
-    a = a[order]
-    out: list[Track] = []
-    ids = a[:, 1].astype(np.int64)
-    cuts = np.flatnonzero(np.diff(ids)) + 1
-    for chunk in np.split(a, cuts):
-        out.append(Track(p.stem, int(chunk[0, 1]), chunk[:, 0] / FPS, chunk[:, 2].copy(), chunk[:, 3].copy()))
-    return out
+    p = _existing(path)
+    rows = _rows(p, lambda line: line.split(), lambda n: n == 4,
+                 lambda n: f"expected 4 columns 'frame id x y', got {n}")
+    return _by_person(p, rows, time_scale=FPS, drop_repeated=False)
 
 
 def segments(track: Track, max_gap: float, max_dt: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -55,7 +55,7 @@ beyond a danger zone: the Povo 2 atrium's north passage up the stairs).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -147,11 +147,10 @@ class Person:
             j = self.i + int(np.argmin(dd))
         return max(self.i, j)
 
-    def _arc_clearance(self, st: WalkerState, alpha_c: float) -> float:
-        assert self.clearance is not None
-        k = math.tan(alpha_c) / self.L
-        worst = math.inf
-        n = 4
+    def _arc_body(self, st: WalkerState, alpha: float, n: int) -> Iterator[tuple[float, float, float]]:
+        """(distance rolled, body centre x, y) at ``n`` even steps over ``wall_look_m`` of the arc of wheel angle
+        ``alpha``."""
+        k = math.tan(alpha) / self.L
         for i in range(1, n + 1):
             d = self.profile.wall_look_m * i / n
             th = st.theta + k * d
@@ -160,24 +159,19 @@ class Person:
                 y = st.y - (math.cos(th) - math.cos(st.theta)) / k
             else:
                 x, y = st.x + d * math.cos(st.theta), st.y + d * math.sin(st.theta)
-            worst = min(worst, self.clearance(x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)))
-        return worst
+            yield d, x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)
+
+    def _arc_clearance(self, st: WalkerState, alpha_c: float) -> float:
+        assert self.clearance is not None
+        return min(self.clearance(x, y) for _d, x, y in self._arc_body(st, alpha_c, 4))
 
     def _free_run(self, st: WalkerState, alpha: float) -> float:
         """How far the walker can roll on the arc of wheel angle ``alpha`` before its body touches a wall (within
         ``wall_look_m``; inf beyond)."""
         assert self.clearance is not None
-        k = math.tan(alpha) / self.L
         n = 8
-        for i in range(1, n + 1):
-            d = self.profile.wall_look_m * i / n
-            th = st.theta + k * d
-            if abs(k) > 1e-6:
-                x = st.x + (math.sin(th) - math.sin(st.theta)) / k
-                y = st.y - (math.cos(th) - math.cos(st.theta)) / k
-            else:
-                x, y = st.x + d * math.cos(st.theta), st.y + d * math.sin(st.theta)
-            if self.clearance(x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)) < 0.02:
+        for d, x, y in self._arc_body(st, alpha, n):
+            if self.clearance(x, y) < 0.02:
                 return d - self.profile.wall_look_m / n
         return math.inf
 
