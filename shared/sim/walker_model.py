@@ -66,10 +66,12 @@ class WalkerStep:
 
 
 class Walls:
-    """Collision geometry: the free space of a map shrunk by the walker's footprint radius."""
+    """Collision geometry: the free space of a map shrunk by the walker's footprint radius — round at the walls'
+    corners (the footprint is a circle: a contact is the circle touching a wall, the same distance
+    :meth:`clearance` measures)."""
 
     def __init__(self, free_space: object, body_radius_m: float) -> None:
-        g = free_space.buffer(-body_radius_m, join_style="mitre")  # type: ignore[attr-defined]
+        g = free_space.buffer(-body_radius_m, quad_segs=16)  # type: ignore[attr-defined]
         shapely.prepare(g)
         self.free = g
         self.radius = body_radius_m

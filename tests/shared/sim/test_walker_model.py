@@ -107,3 +107,21 @@ def test_collision_reported_once_per_contact_as_event():
     for _ in range(1000):
         kinds += [k for k, _ in world.step(0.01, 0.0, 0.0).events]
     assert kinds.count("collision") == 1 and world.collisions == 1
+
+
+def test_the_footprint_is_a_circle_round_a_wall_corner():
+    """Passing the corner of a square pillar diagonally with 5 cm between the footprint circle and the corner is no
+    contact (a square-cornered, mitred footprint region would stop the walker ≈ 0.14 m short); 5 cm closer is."""
+    from shapely.geometry import box
+
+    free = box(0, 0, 10, 10).difference(box(5, 5, 6, 6))
+    walls = Walls(free, 0.33)
+    d = 0.33 + 0.05  # footprint centre to the pillar's corner (5, 5) at the closest point of the line below
+    for off, hit in ((d, False), (d - 0.1, True)):
+        # heading south-east past the pillar's south-west corner (5, 5): closest to it, off along the diagonal
+        x0, y0 = 5.0 - off / math.sqrt(2) - 3.0 / math.sqrt(2), 5.0 - off / math.sqrt(2) + 3.0 / math.sqrt(2)
+        w = Walker(WalkerParams(body_offset_m=0.0), WalkerState(x=x0, y=y0, theta=-math.pi / 4), walls=walls)
+        hits = sum(w.step(0.02, 1.0, 0.0, 0.0, 0.0, 0.0).collided for _ in range(300))
+        assert (hits > 0) is hit
+        if not hit:
+            assert walls.clearance(*w.body_centre()) > 0
