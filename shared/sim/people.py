@@ -25,8 +25,9 @@ forward speed. Per control step (:meth:`Person.act`):
    closer than ``wall_margin_m`` to a wall within ``wall_look_m`` along the intended arc, the
    person picks the nearest steering angle (in steps up to ±0.6 rad) whose arc stays clear,
    or the clearest one; and while the wheels (turned by the torque against their hands, or lagging them) point
-   at a wall sooner than the hands' arc does, they slow down so as to stop before it
-   (v ≤ √(2 · accel · free run on the wheels' arc)).
+   at a wall sooner than the hands' arc does, or at a wall within a quarter of ``wall_look_m`` whatever the hands
+   do, they slow down so as to stop before it (v ≤ √(2 · accel · free run on the wheels' arc)). Held still by a
+   wall within ``stop_m`` of the end of their path, they have arrived (as close as they get).
 5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
    ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
    follows the straight distance to the path's end, so a walker beside it still gets there).
@@ -275,11 +276,14 @@ class Person:
             v_des = 0.0
         if self.clearance is not None:
             # wheels that point at a wall (turned there by the torque against the person's hands, or not yet where
-            # the hands want them): the person slows down rather than walk into it (stopped, they keep opposing the
-            # torque; the guidance disengages from a person who opposes it)
+            # the hands want them), or a wall just ahead whatever the hands do: the person slows down rather than
+            # walk into it (stopped, they keep opposing the torque; the guidance disengages from a person who
+            # opposes it)
             run = self._free_run(st, 0.5 * (st.alpha_l + st.alpha_r))
-            if run < math.inf and self._free_run(st, alpha_c) > run:  # where the hands steer is freer
+            if run <= pr.wall_look_m / 4 or (run < math.inf and self._free_run(st, alpha_c) > run):
                 v_des = min(v_des, math.sqrt(max(0.0, 2.0 * pr.accel_mps2 * (run - 0.05))))
+                if v_des == 0.0 and self.v == 0.0 and end_d < pr.stop_m:
+                    self.arrived = True  # held by a wall beside the end of their path: as close as they get
         dv = max(-pr.accel_mps2 * 2 * dt, min(pr.accel_mps2 * dt, v_des - self.v))
         self.v = max(0.0, self.v + dv)
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)

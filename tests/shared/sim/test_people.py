@@ -287,3 +287,26 @@ def test_a_person_slows_down_rather_than_walk_into_a_wall_the_wheels_point_at():
         speeds[a] = w.person.v
     run = 0.125  # the wheels' arc touches within its second eighth of wall_look_m
     assert speeds[0.7] <= math.sqrt(2 * 0.5 * (run - 0.05)) + 1e-9 < 0.8 * speeds[0.0]
+
+
+def test_a_person_stops_at_a_wall_just_ahead_whatever_their_hands_do():
+    """A wall across the path 0.1 m ahead of the footprint and every arc the hands could take as blocked as the
+    wheels' own: the person stops (walking on would touch it); held there beside the end of their path, they have
+    arrived as close as they get. With the wall 2 m away the same person walks at their speed."""
+
+    class P:  # straight path along +x, ending at (5, 0)
+        x = np.linspace(0, 5, 51)
+        y = np.zeros(51)
+
+    def run(wall_x: float, x: float) -> Person:
+        p = Person(Profile("a"), P, (5.0, 0.0), clearance=lambda cx, cy: wall_x - cx - 0.33, body_offset=0.3)
+        p.v = 0.5
+        st = WalkerState(x=x, y=0.0, theta=0.0)
+        for _ in range(150):
+            p.act(0.01, st)
+        return p
+
+    assert run(wall_x=1.0 + 0.3 + 0.33 + 2.0, x=1.0).v > 0.5  # far: at their speed
+    held = run(wall_x=1.0 + 0.3 + 0.33 + 0.1, x=1.0)
+    assert held.v == 0.0 and not held.arrived  # stopped, 3.7 m short of their end
+    assert run(wall_x=4.6 + 0.3 + 0.33 + 0.1, x=4.6).arrived  # 0.4 m from the end, held by the wall
