@@ -419,7 +419,8 @@ def synthetic_recording(path: Path, seconds: float = 20.0, seed: int = 0) -> int
 
 def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callable[[str], None] | None = None) -> dict[str, Any]:
     """``humanav replay --rate 1`` of :func:`synthetic_recording` to this process's subscriber: the spacing
-    of consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) and the drift from the schedule."""
+    of consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) — over all keys interleaved, and per key
+    (each key's consecutive messages) — and the drift from the schedule."""
     import numpy as np
 
     from services.harness import Harness
@@ -455,11 +456,16 @@ def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callabl
         by_key.setdefault(key, []).append(t)
     seen: dict[str, int] = {}
     pairs = []
+    per_key: dict[str, list[tuple[int, int]]] = {}
     for t_rx, key, _data in rx:
         i = seen.get(key, 0)
         seen[key] = i + 1
         if i < len(by_key.get(key, [])):
             pairs.append((by_key[key][i], t_rx))
+            per_key.setdefault(key, []).append((by_key[key][i], t_rx))
+    # each key's own stream: the spacing of its consecutive messages (a topic's rhythm, as a subscriber of it sees it)
+    own = np.concatenate([np.abs(np.diff([q[1] for q in v]) - np.diff([q[0] for q in v])) / 1e6
+                          for v in per_key.values() if len(v) > 1] or [np.zeros(1)])
     pairs.sort()
     lg = np.array([p[0] for p in pairs], dtype=np.int64)
     r = np.array([p[1] for p in pairs], dtype=np.int64)
@@ -469,6 +475,8 @@ def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callabl
     return {"messages": n, "received": len(rx), "spacing_error_p50_ms": round(float(np.percentile(spacing, 50)), 4),
             "spacing_error_p99_ms": round(float(np.percentile(spacing, 99)), 4),
             "spacing_error_max_ms": round(float(spacing.max()), 4),
+            "per_key_spacing_error_p50_ms": round(float(np.percentile(own, 50)), 4),
+            "per_key_spacing_error_p99_ms": round(float(np.percentile(own, 99)), 4),
             "schedule_error_p99_ms": round(float(np.percentile(np.abs(drift), 99)), 4),
             "replayer_late_p99_ms": summary.get("late_p99_ms"), "seconds": seconds, "realtime": realtime,
             "replayer_stderr": out.stderr.strip()[-300:]}  # fmt: skip
