@@ -25,7 +25,7 @@ import shapely
 from shapely.geometry import LineString, Point
 
 from shared.common.angles import wrap
-from shared.guidance.kinematics import central_angle
+from shared.guidance.kinematics import central_angle, max_curvature
 
 
 @dataclass
@@ -118,6 +118,8 @@ class Walker:
 
     def __post_init__(self) -> None:
         self.rng = np.random.default_rng(self.seed)
+        p = self.params
+        self.kappa_max = max_curvature(p.alpha_limit_rad, p.wheelbase_m, p.track_m)  # wheels past Ackermann: no tighter
         self._ticks = [0, 0]
         self._tick_frac = [0.0, 0.0]
 
@@ -141,7 +143,8 @@ class Walker:
         return x + off * math.cos(th), y + off * math.sin(th)
 
     def central_angle(self) -> float:
-        return central_angle(self.state.alpha_l, self.state.alpha_r, self.params.wheelbase_m, self.params.track_m)
+        p = self.params
+        return central_angle(self.state.alpha_l, self.state.alpha_r, p.wheelbase_m, p.track_m, self.kappa_max)
 
     def step(self, dt: float, v: float, torque_l: float, torque_r: float, effort_l: float, effort_r: float) -> WalkerStep:
         p, s = self.params, self.state
@@ -157,7 +160,7 @@ class Walker:
                 r = 0.0
             setattr(s, f"alpha_{side}", a)
             setattr(s, f"rate_{side}", r)
-        ac = central_angle(s.alpha_l, s.alpha_r, p.wheelbase_m, p.track_m)
+        ac = central_angle(s.alpha_l, s.alpha_r, p.wheelbase_m, p.track_m, self.kappa_max)
         omega = v * math.tan(ac) / p.wheelbase_m
         # exact integration of the unicycle over dt (arc)
         dth = omega * dt
