@@ -27,7 +27,9 @@ forward speed. Per control step (:meth:`Person.act`):
    or the clearest one; and while the wheels (turned by the torque against their hands, or lagging them) point
    at a wall sooner than the hands' arc does, or at a wall within a quarter of ``wall_look_m`` whatever the hands
    do, they slow down so as to stop before it (v ≤ √(2 · accel · free run on the wheels' arc)). Held still by a
-   wall within ``stop_m`` of the end of their path, they have arrived (as close as they get).
+   wall within ``stop_m`` of the end of their path, they have arrived (as close as they get); held still farther
+   away for ``back_after_s``, they pull the walker back ``back_m`` at ``back_speed_mps`` with the wheels the other
+   way round (the front swings towards where they want to go), less if a wall is behind, then walk on.
 5. **Speed** — ``speed_mps`` slowed in curves (v / (1 + 0.5 |κ|)), ramped with
    ``accel_mps2``, and down to zero over the last ``stop_m`` of their path (arrival; the ramp
    follows the straight distance to the path's end, so a walker beside it still gets there).
@@ -63,7 +65,7 @@ from typing import Any
 import numpy as np
 
 from shared.common.angles import wrap
-from shared.guidance.kinematics import ackermann_angles
+from shared.guidance.kinematics import ackermann_angles, central_angle, max_curvature
 from shared.sim.intent import IntentPath
 from shared.sim.profiles import Profile
 from shared.sim.walker_model import WalkerState
@@ -116,6 +118,7 @@ class Person:
         self.goal = goal
         self.true_goal = true_goal if true_goal is not None else goal
         self.L, self.T, self.alpha_limit = wheelbase, track, alpha_limit
+        self.kappa_max = max_curvature(alpha_limit, wheelbase, track)
         self.rng = np.random.default_rng(seed)
         self.replan = replan
         self.rejoin = rejoin
@@ -124,6 +127,8 @@ class Person:
         self.clearance = clearance
         self.body_offset = body_offset
         self.avoiding = False
+        self.held_s = 0.0  # how long a wall has held them still
+        self.backing_m = 0.0  # left to pull the walker back (> 0: backing out of a corner)
         self.i = 0
         self.v = 0.0
         self.noise = 0.0
@@ -148,12 +153,12 @@ class Person:
             j = self.i + int(np.argmin(dd))
         return max(self.i, j)
 
-    def _arc_body(self, st: WalkerState, alpha: float, n: int) -> Iterator[tuple[float, float, float]]:
+    def _arc_body(self, st: WalkerState, alpha: float, n: int, back: bool = False) -> Iterator[tuple[float, float, float]]:
         """(distance rolled, body centre x, y) at ``n`` even steps over ``wall_look_m`` of the arc of wheel angle
-        ``alpha``."""
+        ``alpha`` (rolled backwards with ``back``; the distance is then negative)."""
         k = math.tan(alpha) / self.L
         for i in range(1, n + 1):
-            d = self.profile.wall_look_m * i / n
+            d = self.profile.wall_look_m * i / n * (-1.0 if back else 1.0)
             th = st.theta + k * d
             if abs(k) > 1e-6:
                 x = st.x + (math.sin(th) - math.sin(st.theta)) / k
@@ -162,18 +167,22 @@ class Person:
                 x, y = st.x + d * math.cos(st.theta), st.y + d * math.sin(st.theta)
             yield d, x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)
 
+    def _wheels_angle(self, st: WalkerState) -> float:
+        """The central angle of the wheels as they are — the arc the walker rolls on (the walker model's kinematics)."""
+        return central_angle(st.alpha_l, st.alpha_r, self.L, self.T, self.kappa_max)
+
     def _arc_clearance(self, st: WalkerState, alpha_c: float) -> float:
         assert self.clearance is not None
         return min(self.clearance(x, y) for _d, x, y in self._arc_body(st, alpha_c, 4))
 
-    def _free_run(self, st: WalkerState, alpha: float) -> float:
-        """How far the walker can roll on the arc of wheel angle ``alpha`` before its body touches a wall (within
-        ``wall_look_m``; inf beyond)."""
+    def _free_run(self, st: WalkerState, alpha: float, back: bool = False) -> float:
+        """How far the walker can roll (forwards, or backwards with ``back``) on the arc of wheel angle ``alpha``
+        before its body touches a wall (within ``wall_look_m``; inf beyond)."""
         assert self.clearance is not None
         n = 8
-        for d, x, y in self._arc_body(st, alpha, n):
+        for d, x, y in self._arc_body(st, alpha, n, back):
             if self.clearance(x, y) < 0.02:
-                return d - self.profile.wall_look_m / n
+                return abs(d) - self.profile.wall_look_m / n
         return math.inf
 
     def _avoid_walls(self, st: WalkerState, alpha_c: float) -> float:
@@ -242,6 +251,9 @@ class Person:
         alpha_c, slow = self.react_to_pedestrians(st, alpha_c)
         if self.clearance is not None:
             alpha_c = self._avoid_walls(st, alpha_c)
+        backing = self.backing_m > 0.0
+        if backing:  # pulled back with the wheels the other way round, the front swings towards where they want to go
+            alpha_c = -alpha_c
         k_c = math.tan(alpha_c) / self.L
         vref = max(self.v, 0.1)
         a_l, a_r = ackermann_angles(vref * k_c, vref, self.L, self.T)
@@ -279,15 +291,36 @@ class Person:
             # the hands want them), or a wall just ahead whatever the hands do: the person slows down rather than
             # walk into it (stopped, they keep opposing the torque; the guidance disengages from a person who
             # opposes it)
-            run = self._free_run(st, 0.5 * (st.alpha_l + st.alpha_r))
+            want = v_des
+            run = self._free_run(st, self._wheels_angle(st))
             if run <= pr.wall_look_m / 4 or (run < math.inf and self._free_run(st, alpha_c) > run):
                 v_des = min(v_des, math.sqrt(max(0.0, 2.0 * pr.accel_mps2 * (run - 0.05))))
                 if v_des == 0.0 and self.v == 0.0 and end_d < pr.stop_m:
                     self.arrived = True  # held by a wall beside the end of their path: as close as they get
+            v_des = self._back_out(st, dt, want, v_des)
         dv = max(-pr.accel_mps2 * 2 * dt, min(pr.accel_mps2 * dt, v_des - self.v))
-        self.v = max(0.0, self.v + dv)
+        self.v = max(-pr.back_speed_mps if (self.backing_m > 0.0 or self.v < 0.0) else 0.0, self.v + dv)
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
 
+
+    def _back_out(self, st: WalkerState, dt: float, want: float, v_des: float) -> float:
+        """A person held still by a wall short of their end (wanting to go on, every arc blocked) for
+        ``back_after_s`` pulls the walker back ``back_m`` (less if a wall is behind), then goes on: the speed to aim
+        for now (negative while backing)."""
+        pr = self.profile
+        if self.backing_m > 0.0:
+            self.backing_m -= abs(self.v) * dt
+            if self.backing_m <= 0.0 or self._free_run(st, self._wheels_angle(st), back=True) <= 0.0:
+                self.backing_m = 0.0
+                return 0.0
+            return -pr.back_speed_mps
+        if pr.back_m > 0.0 and want > 0.0 and v_des == 0.0 and self.v == 0.0 and not self.arrived:
+            self.held_s += dt
+            if self.held_s >= pr.back_after_s:
+                self.held_s, self.backing_m = 0.0, pr.back_m
+        else:
+            self.held_s = 0.0
+        return v_des
 
     def react_to_pedestrians(self, st: WalkerState, alpha_c: float) -> tuple[float, float]:
         """Step 6: (the steering angle stepped aside, the speed factor in [0, 1]) for the people around."""

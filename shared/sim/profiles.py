@@ -49,6 +49,9 @@ class Profile:
     stop_m: float = 0.8
     wall_margin_m: float = 0.12
     wall_look_m: float = 1.0
+    back_after_s: float = 1.0  # held still by a wall (not at their end) this long, they pull the walker back ...
+    back_m: float = 0.4  # ... this far (0 = never), wheels the other way round, at back_speed_mps
+    back_speed_mps: float = 0.2
 
     def __post_init__(self) -> None:
         if self.intent not in INTENTS:
@@ -58,6 +61,8 @@ class Profile:
         for f in ("speed_mps", "lookahead_m", "max_effort_nm", "feel_nm", "convince_s", "noise_tau_s", "accel_mps2"):
             if not getattr(self, f) > 0:
                 raise ProfileError(f"profile {self.name!r}: {f} must be > 0, got {getattr(self, f)}")
+        if self.back_m < 0 or self.back_after_s < 0 or self.back_speed_mps <= 0:
+            raise ProfileError(f"profile {self.name!r}: back_m and back_after_s must be >= 0, back_speed_mps > 0")
         if self.forcing < 0 or self.kp_nm_per_rad < 0 or self.kd_nms_per_rad < 0 or self.heading_noise_rad < 0:
             raise ProfileError(f"profile {self.name!r}: forcing, gains and noise must be >= 0")
 

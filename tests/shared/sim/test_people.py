@@ -310,3 +310,34 @@ def test_a_person_stops_at_a_wall_just_ahead_whatever_their_hands_do():
     held = run(wall_x=1.0 + 0.3 + 0.33 + 0.1, x=1.0)
     assert held.v == 0.0 and not held.arrived  # stopped, 3.7 m short of their end
     assert run(wall_x=4.6 + 0.3 + 0.33 + 0.1, x=4.6).arrived  # 0.4 m from the end, held by the wall
+
+
+def test_a_person_held_by_a_wall_pulls_the_walker_back_and_goes_on():
+    """Held still by a wall short of their end for back_after_s, the person pulls the walker back (negative speed,
+    wheels the other way round) by back_m, then walks on; with back_m = 0 they stay held."""
+
+    class P:  # straight path along +x, ending at (5, 0)
+        x = np.linspace(0, 5, 51)
+        y = np.zeros(51)
+
+    wall_x = 1.0 + 0.3 + 0.33 + 0.1  # 0.1 m ahead of the footprint
+
+    def run(profile: Profile) -> tuple[list[float], Person]:
+        p = Person(profile, P, (5.0, 0.0), clearance=lambda cx, cy: wall_x - cx - 0.33, body_offset=0.3)
+        st = WalkerState(x=1.0, y=0.0, theta=0.0)
+        vs = []
+        for _ in range(400):  # 4 s; the walker moves as the person pushes it
+            v = p.act(0.01, st).v
+            st = WalkerState(x=st.x + v * 0.01, y=0.0, theta=0.0)
+            vs.append(v)
+        return vs, p
+
+    vs, p = run(Profile("a", back_after_s=1.0, back_m=0.4, back_speed_mps=0.2))
+    assert min(vs) == pytest.approx(-0.2, abs=1e-6) and max(vs[:100]) == 0.0  # held, then backing at 0.2 m/s
+    first_back = next(i for i, v in enumerate(vs) if v < 0)
+    assert 100 <= first_back <= 110  # after 1 s held
+    backed = -sum(v for v in vs if v < 0) * 0.01
+    assert 0.35 <= backed <= 0.45  # back_m, give or take the ramp
+    assert vs[-1] >= 0.0 and not p.arrived  # and on again (towards the wall: held again, in time)
+    held, _ = run(Profile("a", back_m=0.0))
+    assert max(held) == 0.0 and min(held) == 0.0
