@@ -313,6 +313,9 @@ class SimScenario(_Section):
     track: list[Annotated[list[float], Field(min_length=2, max_length=2)]] | None = Field(
         None, max_length=20000, description="a recorded walk [[x, y], …] that a profile with intent 'track' walks as its own path")
     track_file: str | None = Field(None, max_length=4096, description="where scenario.track came from (reported, not read)")
+    timeout_s: float | None = Field(
+        None, gt=0, description="this run's time limit (None = sim.mission_timeout_s); a recorded walk's run gets sim.track_time_factor × its unguided walking time"
+    )
     start_file: str | None = Field(
         None, description="the person also waits until this file exists (the scenario runner creates it once the controller has the mission; at most 60 s)"
     )
@@ -340,6 +343,10 @@ class SimSettings(_Section):
         0.5, ge=0, description="metrics: |τ| above this (max of both wheels) counts as an intervention the person feels"
     )
     mission_timeout_s: float = Field(40.0, gt=0, description="scenario runner: a run ends after this long without reaching the goal")
+    track_time_factor: float = Field(
+        3.0, gt=0, description="scenario runner: a recorded walk's run (demo --tracks) lasts at least this × the walk's length ÷ the track person's speed "
+        "(long loop walks take longer than mission_timeout_s; --timeout overrides both)"
+    )
     replan_clearance_m: float = Field(
         0.4, ge=0.0, le=2.0, description="a persuaded simulated person replans to the mission goal on a roadmap with this clearance, so the walker's body (walker.body_radius_m) fits the path (0 = the default roadmap)")
     pedestrian_rate_hz: float = Field(20.0, gt=0, description="the sim driver publishes the pedestrians' ground truth (sim/pedestrians) this often")

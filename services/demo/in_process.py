@@ -82,7 +82,7 @@ class InProcessPerception:
 
 def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     """One run (a :class:`services.demo.plan.RunSpec`): returns the same metrics as a real-stack run."""
-    from services.demo.plan import controller_overrides
+    from services.demo.plan import controller_overrides, run_time_limit
     from shared.behaviour.reconstruction import PathReconstructor
     from shared.guidance.missions import route_mission
     from shared.settings import SimScenario
@@ -108,7 +108,7 @@ def run_in_process(spec: Any, ctx: dict[str, Any]) -> dict[str, Any]:
     rec = PathReconstructor(n=s.windows.n, ds=s.windows.ds_m)
     dt = 1.0 / s.sim.rate_hz
     lim = min(s.motor.torque_limit_nm, s.controller.torque_limit_nm)
-    timeout = ctx["timeout"]
+    timeout = run_time_limit(spec, ctx)
     tl = tr = 0.0
     torque, truth, diag, events = [], [], [], []
     prev: tuple[float, float] | None = None

@@ -35,6 +35,13 @@ class RunSpec:
         return base if self.person == 0 else f"{base}/p{self.person}"
 
 
+def run_time_limit(spec: RunSpec, ctx: dict[str, Any]) -> float:
+    """Seconds a run may last: ``--timeout`` when given, else the run's own (``scenario.timeout_s``: recorded walks),
+    else ``sim.mission_timeout_s`` (``ctx["timeout"]``)."""
+    own = spec.scenario.get("timeout_s")
+    return float(ctx["timeout"] if ctx.get("timeout_given") or own is None else own)
+
+
 def failed_run(spec: RunSpec, exc: Exception) -> dict[str, Any]:
     """The result of a run that raised (one failed run does not stop the others)."""
     return {"map": spec.map, "profile": spec.profile, "controller": spec.controller, "error": f"{type(exc).__name__}: {exc}"}
@@ -115,7 +122,9 @@ def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
     """Closed loop with recorded people: per track file (``t,x,y``) and controller a run of the ``track`` profile —
     the person walks the recorded path as their own intention (:func:`shared.sim.intent.recorded_path`: smoothed, and
     moved off the walls by the walker's body where the person came closer) from its first point, heading along it,
-    to its last point, which is also the mission's goal; person k = the k-th file. A walk the walker cannot make —
+    to its last point, which is also the mission's goal; person k = the k-th file; the run's time limit is
+    ``sim.track_time_factor`` × the walk's length ÷ the person's speed, at least ``sim.mission_timeout_s``. A walk the
+    walker cannot make —
     its start and end not joined on the roadmap its body fits (``sim.replan_clearance_m``: the person walked out of
     a nook a walker does not fit through) — is planned for no controller and listed in ``skipped`` (file, reason).
     Raises :class:`DemoError`."""
@@ -156,7 +165,8 @@ def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
             pts = pts[np.linspace(0, len(pts) - 1, MAX_TRACK_POINTS).round().astype(int)]
         j = min(len(path.s) - 1, int(np.searchsorted(path.s, 0.5)))  # heading: towards the path 0.5 m on
         th0 = float(np.arctan2(path.y[j] - path.y[0], path.x[j] - path.x[0]))
-        sc = {"map": map_name, "profile": "track", "seed": k, "start_delay_s": 0.5,
+        limit = max(settings.sim.mission_timeout_s, settings.sim.track_time_factor * float(path.s[-1]) / prof.speed_mps)
+        sc = {"map": map_name, "profile": "track", "seed": k, "start_delay_s": 0.5, "timeout_s": round(limit, 1),
               "start": [float(pts[0, 0]), float(pts[0, 1]), th0],
               "goal": [float(pts[-1, 0]), float(pts[-1, 1])],
               "track": [[round(float(a), 4), round(float(b), 4)] for a, b in pts], "track_file": str(f)}  # fmt: skip

@@ -34,8 +34,8 @@ def run_demo(specs: list[RunSpec], settings: Any, out: Path, *, in_process: bool
              no_api: bool = False, verbose: bool = False, timeout: float | None = None, plots: bool = True,
              say: Callable[[str], None] = say_stderr) -> dict[str, Any] | None:  # fmt: skip
     """``{"runs": [...], "summary": {...}}`` of the runs (also in ``out/metrics.json``); None when the stack
-    did not start (said). ``timeout`` per run defaults to ``sim.mission_timeout_s``. Raises :class:`DemoError`
-    for a map that cannot be loaded."""
+    did not start (said). ``timeout`` per run defaults to the run's own limit (``scenario.timeout_s``), else
+    ``sim.mission_timeout_s``. Raises :class:`DemoError` for a map that cannot be loaded."""
     from services.demo.records import save_metrics, save_records
     from shared.maps.loading import load_map
     from shared.sim.metrics import summary
@@ -58,7 +58,8 @@ def run_demo(specs: list[RunSpec], settings: Any, out: Path, *, in_process: bool
     except (ClassifierError, BehaviouralMapError) as exc:
         raise DemoError(str(exc)) from None
     ctx: dict[str, Any] = {"settings": settings, "maps": maps, "records": {}, "no_api": no_api, "out": out,
-                           "timeout": timeout or settings.sim.mission_timeout_s, "model": model,
+                           "timeout": timeout or settings.sim.mission_timeout_s, "timeout_given": timeout is not None,
+                           "model": model,
                            "bmaps": {m: b for m, (b, _p, _o) in bmaps.items()},
                            "bmap_paths": {m: p for m, (_b, p, _o) in bmaps.items()}}  # fmt: skip
     t0 = time.monotonic()

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from services.demo.plan import RunSpec, controller_overrides, failed_run
+from services.demo.plan import RunSpec, controller_overrides, failed_run, run_time_limit
 from services.registry import DEFAULT_SERVICES
 
 # the services that read the run's scenario (the simulated walker and person; the start pose): restarted each run
@@ -301,7 +301,7 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     with slot.rec.lock:
         if not any(d[5] == mission_id for d in slot.rec.diag if d[0] <= t_start):
             notes.append(f"mission reached the controller after the person started ({t_start - t_launch:.1f} s after launch)")
-    timeout = ctx["timeout"]
+    timeout = run_time_limit(spec, ctx)
     t_end = None
     while True:
         now = time.time()

@@ -27,6 +27,25 @@ def test_each_track_file_is_one_person_per_controller(tmp_path) -> None:
     assert sc["start"][2] == pytest.approx(0.0, abs=0.2)  # heading along the walk: east
 
 
+def test_a_long_walk_gets_time_in_proportion_and_timeout_overrides_it(tmp_path) -> None:
+    from services.demo.plan import RunSpec, run_time_limit
+
+    s = load_settings()
+    short = str(write_track_csv(tmp_path / "short.csv", np.linspace(0, 5, 20), np.linspace(4, 7, 20), np.full(20, 10.0)))
+    assert plan_track_specs("cross", [short], s, controllers=["behavioural"])[0].scenario["timeout_s"] == s.sim.mission_timeout_s
+    a = np.linspace(0.0, 1.0, 200)  # 4 times round a 1.5 m circle in the middle of the crossing: ≈ 38 m
+    x, y = 10.0 + 1.5 * np.cos(a * 8 * np.pi), 10.0 + 1.5 * np.sin(a * 8 * np.pi)
+    loop = str(write_track_csv(tmp_path / "loop.csv", a * 60.0, x, y))
+    spec = plan_track_specs("cross", [loop], s, controllers=["behavioural"])[0]
+    length = float(np.hypot(np.diff(spec.scenario["track"], axis=0)[:, 0], np.diff(spec.scenario["track"], axis=0)[:, 1]).sum())
+    assert spec.scenario["timeout_s"] == pytest.approx(s.sim.track_time_factor * length / 0.6, rel=0.05)
+    assert spec.scenario["timeout_s"] > s.sim.mission_timeout_s
+    assert run_time_limit(spec, {"timeout": 40.0, "timeout_given": False}) == spec.scenario["timeout_s"]
+    assert run_time_limit(spec, {"timeout": 12.0, "timeout_given": True}) == 12.0  # --timeout
+    plain = RunSpec("cross", "diligent", "behavioural", {"start": [0, 0], "goal": [1, 1]})
+    assert run_time_limit(plain, {"timeout": 40.0, "timeout_given": False}) == 40.0
+
+
 def test_bad_track_files_and_controllers_are_demo_errors(tmp_path) -> None:
     bad = tmp_path / "bad.csv"
     bad.write_text("t,x,y\n0,4,10\n")
