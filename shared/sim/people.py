@@ -302,7 +302,6 @@ class Person:
         self.v = max(-pr.back_speed_mps if (self.backing_m > 0.0 or self.v < 0.0) else 0.0, self.v + dv)
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
 
-
     def _back_out(self, st: WalkerState, dt: float, want: float, v_des: float) -> float:
         """A person held still by a wall short of their end (wanting to go on, every arc blocked) for
         ``back_after_s`` pulls the walker back ``back_m`` (less if a wall is behind), then goes on: the speed to aim
