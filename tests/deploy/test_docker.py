@@ -424,7 +424,13 @@ def test_sigkilled_controller_is_restarted_while_the_bridge_holds_zero_torque(st
     # the bridge's contract: a command applies for motor.watchdog_s after its controller published it (the
     # dead one published nothing after t_kill), and never without a live controller with fresh heartbeats
     grace = MotorSettings.model_fields["watchdog_s"].default + 1.0 / MotorSettings.model_fields["rate_hz"].default + 0.05
-    window = [m for m in ops.snapshot("motor") if t_kill + grace < m.stamp_s < t_back]
+    # the new controller is live from its first heartbeat; the bridge may have it before this observer does (a DROP
+    # sample shed on the way here): its first command (the sequence starts again) marks it too. The dead one's
+    # commands keep their old sequence numbers, so torque from them is still caught below.
+    motor = ops.snapshot("motor")
+    last_seq = max((m.last_command_seq for m in motor if m.stamp_s < t_kill), default=-1)
+    t_live = min([t_back] + [m.stamp_s for m in motor if m.stamp_s > t_kill and 0 <= m.last_command_seq < last_seq])
+    window = [m for m in motor if t_kill + grace < m.stamp_s < t_live]
     assert len(window) > 10, f"the motor bridge published {len(window)} states while the controller was down"
     applied = [m for m in window if m.applied_left_nm != 0.0 or m.applied_right_nm != 0.0 or m.state == "ok"]
     assert not applied, f"torque applied without a controller: {applied[:3]}"
