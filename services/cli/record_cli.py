@@ -225,21 +225,14 @@ def _stderr(m: str) -> None:
     print(m, file=sys.stderr, flush=True)
 
 
-def _with_load(res: dict) -> dict:  # type: ignore[type-arg]
-    """The machine's load averages next to a timing result (a shared 2-core machine: say how busy it was)."""
-    import os
-
-    return {**res, "load_avg": [round(v, 2) for v in os.getloadavg()], "cpus": os.cpu_count()}
-
-
 def _bench(run: Callable[[], dict]) -> int:  # type: ignore[type-arg]
     """Run one recording benchmark (``run()`` → its result), print it with the load averages as JSON; a launch or
     benchmark failure is a CLI error."""
     from services.launcher import LaunchError
-    from services.reliability.common import ReliabilityError
+    from services.reliability.common import ReliabilityError, with_load
 
     try:
-        res = _with_load(run())
+        res = with_load(run())
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))

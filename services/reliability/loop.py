@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from services.reliability.common import ONLINE, ReliabilityError
+from services.reliability.common import ONLINE, ReliabilityError, with_load
 from services.reliability.faults import DEFAULT_GOAL, DEFAULT_START
 
 #: ``bench loop --scenario crossing``: people crossing the walker's way through the junction, one every 4 s
@@ -52,24 +52,23 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
     topology = topology or get_settings().bus.topology
     say = say or (lambda m: None)
     floors: list[dict[str, Any]] = []
-    if floor:
+
+    def run_floor() -> None:
         say(f"bench: raw zenoh chain ({topology}), {seconds / 2:g} s")
         floors.append(raw_floor(topology=topology, seconds=seconds / 2, rate_hz=rate_hz))
+
+    if floor:
+        run_floor()
     res = _loop(seconds=seconds, rate_hz=rate_hz, warmup_s=warmup_s, crossing=crossing, say=say, topology=topology)
     res["topology"] = topology
     if floor:
-        say(f"bench: raw zenoh chain ({topology}), {seconds / 2:g} s")
-        floors.append(raw_floor(topology=topology, seconds=seconds / 2, rate_hz=rate_hz))
+        run_floor()
         lat = [x for f in floors for x in f["latencies_ms"]]
         fl = {**_stats(lat), "dropped": sum(f["dropped"] for f in floors), "sent": sum(f["sent"] for f in floors),
               "topology": topology, "processes": 3}  # fmt: skip
         res["floor"] = fl
         res["p99_over_floor"] = round(res["p99_ms"] / fl["p99_ms"], 3) if res["p99_ms"] and fl["p99_ms"] else None
-    import os
-
-    # a shared 2-core machine: say how busy it was
-    res["load_avg"], res["cpus"] = [round(v, 2) for v in os.getloadavg()], os.cpu_count()
-    return res
+    return with_load(res)
 
 
 def _loop(*, seconds: float, rate_hz: float, warmup_s: float, crossing: bool, say: Callable[[str], None] | None,

@@ -454,19 +454,15 @@ def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callabl
     by_key: dict[str, list[int]] = {}
     for (key, _seq), t in sorted(log.items(), key=lambda kv: kv[1]):
         by_key.setdefault(key, []).append(t)
-    seen: dict[str, int] = {}
-    pairs = []
-    per_key: dict[str, list[tuple[int, int]]] = {}
+    per_key: dict[str, list[tuple[int, int]]] = {}  # key → (log time, receive time) of its messages, in order
     for t_rx, key, _data in rx:
-        i = seen.get(key, 0)
-        seen[key] = i + 1
-        if i < len(by_key.get(key, [])):
-            pairs.append((by_key[key][i], t_rx))
-            per_key.setdefault(key, []).append((by_key[key][i], t_rx))
+        mine = per_key.setdefault(key, [])
+        if len(mine) < len(by_key.get(key, [])):
+            mine.append((by_key[key][len(mine)], t_rx))
     # each key's own stream: the spacing of its consecutive messages (a topic's rhythm, as a subscriber of it sees it)
     own = np.concatenate([np.abs(np.diff([q[1] for q in v]) - np.diff([q[0] for q in v])) / 1e6
                           for v in per_key.values() if len(v) > 1] or [np.zeros(1)])
-    pairs.sort()
+    pairs = sorted(q for v in per_key.values() for q in v)
     lg = np.array([p[0] for p in pairs], dtype=np.int64)
     r = np.array([p[1] for p in pairs], dtype=np.int64)
     spacing = np.abs(np.diff(r) - np.diff(lg)) / 1e6
