@@ -298,10 +298,7 @@ def _init_worker(fmap: FloorMap, seed: int, params: dict[str, Any], job: _Job) -
     from shared.settings import get_settings
 
     prm = get_prm(fmap, seed, **params)
-    # the lazily built query geometry, now: in the parent before a fork pool starts, the children inherit it
-    prm._apsp  # noqa: B018
-    prm.node_clearance  # noqa: B018
-    prm._raw_checker  # noqa: B018
+    prm.prepare_queries()  # in the parent before a fork pool starts: the children inherit it
     cfg = get_settings().paths
     for c in (cfg.check_margin_m, cfg.shortcut_clearance_m):
         free_space_checker(fmap, c)

@@ -161,6 +161,9 @@ class PRM:
     def n_components(self) -> int:
         return len(self.component_sizes)
 
+    def prepare_queries(self) -> None:  # before a fork pool starts: the workers inherit the lazy query geometry
+        _ = self._apsp, self.node_clearance, self._raw_checker
+
     @cached_property
     def checker(self) -> FreeSpaceChecker:
         return free_space_checker(self.fmap, self.clearance)
@@ -259,9 +262,8 @@ class PRM:
         return idx, cost, inside, clear
 
     def _attach_pair(self, s: np.ndarray, g: np.ndarray) -> tuple[tuple[Any, ...], tuple[Any, ...], bool]:
-        """:meth:`_attach_endpoint` of start and goal plus whether the direct segment is clear (for the
-        checker :meth:`shortest_path` uses), batched into as few geometry calls as possible: every
-        test is per point or per segment, so the answers are those of the one-at-a-time calls."""
+        """:meth:`_attach_endpoint` of start and goal and whether the direct segment is clear (the checker
+        :meth:`shortest_path` uses), in few geometry calls: per point / segment tests, the same answers."""
         ends = np.stack([s, g])
         ins = self.checker.inside(ends[:, 0], ends[:, 1])
         clear = np.zeros(2)
