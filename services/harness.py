@@ -303,19 +303,24 @@ class Harness:
                          else f"--- {c.name} ---\n{c.log_tail(lines)}" for c in self.stack.children.values())  # fmt: skip
 
     # ------------------------------------------------------------------ typed I/O
+    # A test's inputs are published with congestion control BLOCK: on a loaded machine a DROP publisher (what
+    # control traffic uses) sheds part of a burst before it leaves this process, and a test is about what the
+    # services do with what they get, not about this process's send queue.
     def publisher(self, key: str, model: type[M]) -> TypedPublisher[M]:
         assert self.bus is not None, "harness not open"
         k = (key, model)
         if k not in self._pubs:
-            self._pubs[k] = self.bus.publisher(key, model)
+            self._pubs[k] = self.bus.publisher(key, model, drop=False)
         return self._pubs[k]
 
     def publish(self, key: str, msg: Message) -> None:
         self.publisher(key, type(msg)).put(msg)
 
     def publish_raw(self, key: str, payload: bytes) -> None:
+        import zenoh
+
         assert self.bus is not None
-        self.bus.session.put(key, payload)
+        self.bus.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def collect(self, key: str, model: type[M], *, check_robot: bool = True) -> Collector[M]:
         """Every message on ``key`` from now on, decoded as ``model`` (undecodable ones counted)."""

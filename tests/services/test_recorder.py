@@ -29,12 +29,9 @@ def test_the_recorder_is_optional_and_reads_only():
 
 
 def _events(h, n: int, tag: str) -> None:
-    """A burst of ``n`` events from a BLOCK publisher: on a loaded machine a DROP publisher (control traffic's) may
-    shed part of a burst before it leaves this process, and the test is about what the recorder does with what
-    arrives."""
-    pub = h.bus.publisher(h.keys.sim_event, SimEvent, drop=False)
+    """A burst of ``n`` events (the harness publishes with BLOCK: none is shed before it leaves this process)."""
     for i in range(n):
-        pub.put(SimEvent(kind="start", detail=f"{tag}{i}"))
+        h.publish(h.keys.sim_event, SimEvent(kind="start", detail=f"{tag}{i}"))
 
 
 @pytest.mark.integration
