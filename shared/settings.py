@@ -191,6 +191,10 @@ class ControllerSettings(_Section):
     beta_b0: float = Field(25.0, description="τ_β damping (paper: 25)")
     beta_b1: float = Field(0.0, description="τ_β damping gain on λ")
     modulate_beta: bool = Field(True, description="multiply τ_β by λ too (the paper is ambiguous; False = literal τ = λ·τ_α + τ_β)")
+    turnaround_band_rad: float = Field(
+        0.785, ge=0, le=1.571,
+        description="a heading error within this of ±π (the walker comes round either way) is taken the way the wheels "
+        "already turn, by every law, rather than fighting the person's turn (0 = always the shorter way)")
     torque_limit_nm: float = Field(8.0, gt=0, description="command saturation per wheel")
     opposition_effort_nm: float = Field(3.0, gt=0, description="person's counter-effort that counts as opposition")
     opposition_time_s: float = Field(0.8, gt=0, description="opposition lasting this long disengages guidance")

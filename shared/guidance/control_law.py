@@ -42,6 +42,7 @@ class Gains:
     beta_b0: float = 25.0
     beta_b1: float = 0.0
     modulate_beta: bool = False
+    turnaround_band_rad: float = 0.0
 
     @classmethod
     def from_settings(cls, c: object) -> Gains:
@@ -69,6 +70,18 @@ class LawOutput:
     e_alpha_right: float
     e_beta_left: float
     e_beta_right: float
+
+
+TURNING_MIN_RAD = 0.05  # wheels turned less than this go straight: the shorter way round is taken
+
+
+def turnaround_error(e: float, turning: float, band: float) -> float:
+    """A heading error ``e`` (wrapped) within ``band`` of ±π: the walker comes round turning either way, so take the
+    way its wheels already turn (``turning``, their mean angle; > 0 left) rather than fight the person's turn — and the
+    torque does not flip from one stop to the other as the error crosses ±π. Otherwise ``e`` unchanged."""
+    if band > 0.0 and abs(e) > math.pi - band and e * turning < 0.0 and abs(turning) > TURNING_MIN_RAD:
+        return e - math.copysign(2.0 * math.pi, e)
+    return e
 
 
 def desired_wheel_angles(v: float, kappa_ref: float, wheelbase: float, track: float) -> tuple[float, float]:
@@ -133,8 +146,9 @@ def behavioural_torque(
     a_l_ref, a_r_ref = desired_wheel_angles(v, kappa_ref, wheelbase, track)
     ea_l = wrap(a_l_ref - alpha_left)
     ea_r = wrap(a_r_ref - alpha_right)
-    eb_l = wrap((theta_ref + a_l_ref) - (theta + alpha_left))
-    eb_r = wrap((theta_ref + a_r_ref) - (theta + alpha_right))
+    turning = 0.5 * (alpha_left + alpha_right)
+    eb_l = turnaround_error(wrap((theta_ref + a_l_ref) - (theta + alpha_left)), turning, gains.turnaround_band_rad)
+    eb_r = turnaround_error(wrap((theta_ref + a_r_ref) - (theta + alpha_right)), turning, gains.turnaround_band_rad)
     d = (diff.update(t, (ea_l, ea_r, eb_l, eb_r), rebase=reference_changed) if diff is not None
          else rates or (0.0, 0.0, 0.0, 0.0))
     a = gains.a0 + gains.a1 * lam
@@ -156,6 +170,7 @@ class BaselineGains:
     d0: float = 8.0
     d1: float = 20.0
     lookahead_m: float = 1.0
+    turnaround_band_rad: float = 0.0
 
 
 def baseline_targets(*, route_theta: float, route_kappa: float, signed_deviation: float, v: float, wheelbase: float,
@@ -189,8 +204,9 @@ def baseline_torque(
     k = gains.k0 + gains.k1 * deviation
     c = gains.d0 + gains.d1 * deviation
     h_l, h_r = heading_to_path if isinstance(heading_to_path, tuple) else (heading_to_path, heading_to_path)
-    e_l = wrap(h_l - (theta + alpha_left))
-    e_r = wrap(h_r - (theta + alpha_right))
+    turning = 0.5 * (alpha_left + alpha_right)
+    e_l = turnaround_error(wrap(h_l - (theta + alpha_left)), turning, gains.turnaround_band_rad)
+    e_r = turnaround_error(wrap(h_r - (theta + alpha_right)), turning, gains.turnaround_band_rad)
     d = diff.update(t, (e_l, e_r, 0.0, 0.0))[:2] if diff is not None else rates or (0.0, 0.0)
     tl = max(-limit, min(limit, k * e_l + c * d[0]))
     tr = max(-limit, min(limit, k * e_r + c * d[1]))

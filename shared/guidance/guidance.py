@@ -139,7 +139,8 @@ class Guidance:
         if self.law not in LAWS:
             raise ValueError(f"unknown guidance law {self.law!r}; known: {', '.join(LAWS)}")
         self.gains = Gains.from_settings(c)
-        self.bgains = BaselineGains(k0=c.baseline_k0, k1=c.baseline_k1, d0=c.baseline_d0, d1=c.baseline_d1)
+        self.bgains = BaselineGains(k0=c.baseline_k0, k1=c.baseline_k1, d0=c.baseline_d0, d1=c.baseline_d1,
+                                    turnaround_band_rad=c.turnaround_band_rad)
         self.rule = EpsilonRule.from_settings(settings)
         self.mission: Mission | None = None
         self.geo: MissionGeometry | None = None

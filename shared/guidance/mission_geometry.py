@@ -183,6 +183,12 @@ class MissionGeometry:
         ix, iy = self.cell_of(x, y)
         c = self.cells.get((ix, iy))
         src = "cell"
+        if c is None and self.cells:
+            # beyond the route's neighbourhood: back to the route, merging at 45° (the point as far past the
+            # walker's projection as the walker is from the route; towards the goal past the route's end)
+            th = self.lookahead_heading(x, y, max(dev, 1e-3))
+            th_ref = theta + wrap(th - theta)
+            return Reference(ix, iy, "straight", th_ref, 0.0, dev, "rejoin", (("straight", th),))
         if c is None:
             src = "nearest"
             c = self.cells.get(self.cell_of(float(self.rx[i]), float(self.ry[i])))

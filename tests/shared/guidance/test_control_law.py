@@ -83,3 +83,28 @@ def test_baseline_stiffness_grows_with_deviation():
     far = baseline_torque(theta=0.0, alpha_left=0.0, alpha_right=0.0, heading_to_path=0.2, deviation=1.0, gains=g)
     assert near[0] == pytest.approx(g.k0 * 0.2) and far[0] == pytest.approx((g.k0 + g.k1) * 0.2)
     assert near[2] == pytest.approx(0.2)
+
+
+def test_turnaround_takes_the_way_the_wheels_already_turn():
+    band = Gains(modulate_beta=True, turnaround_band_rad=0.785)
+    # reference 150° to the left of the heading; the person has turned the wheels right (the long way round)
+    behind = dict(theta=0.0, theta_ref=math.radians(150), alpha_left=-0.3, alpha_right=-0.3)
+    assert law(**behind).torque_left > 0  # the shorter way round: against the person's turn
+    out = law(**behind, gains=band)
+    assert out.torque_left < 0 and out.torque_right < 0  # the person's way round: with their turn
+    assert out.e_beta_left == pytest.approx(math.radians(150) + 0.3 - 2 * math.pi)
+    # wheels straight, or turned the shorter way, or the reference outside the band: the shorter way, as before
+    for kw in (dict(alpha_left=0.0, alpha_right=0.0), dict(alpha_left=0.3, alpha_right=0.3),
+               dict(theta_ref=math.radians(100))):
+        assert law(**{**behind, **kw}, gains=band).torque_left > 0, kw
+    # the torque no longer flips from one stop to the other as the error crosses ±π under a right turn
+    sweep = [math.radians(a) for a in range(150, 211, 5)]
+    turn = dict(theta=0.0, alpha_left=-0.3, alpha_right=-0.3)
+    assert {math.copysign(1, law(**turn, theta_ref=a).torque_left) for a in sweep} == {1.0, -1.0}
+    assert all(law(**turn, theta_ref=a, gains=band).torque_left < 0 for a in sweep)
+
+
+def test_baseline_turnaround_takes_the_way_the_wheels_already_turn():
+    args = dict(theta=0.0, alpha_left=-0.3, alpha_right=-0.3, heading_to_path=math.radians(150), deviation=0.0)
+    assert baseline_torque(**args, gains=BaselineGains())[0] > 0
+    assert baseline_torque(**args, gains=BaselineGains(turnaround_band_rad=0.785))[0] < 0
