@@ -180,8 +180,8 @@ class BehaviouralMapSettings(_Section):
 class ControllerSettings(_Section):
     rate_hz: float = Field(50.0, gt=0, description="control loop rate when trigger=timer")
     trigger: Literal["timer", "pose"] = Field("pose", description="compute on every pose, or on a fixed timer")
-    law: Literal["behavioural", "baseline", "fixed-lambda"] = Field(
-        "behavioural", description="guidance law: the paper's behavioural law, the Andreetto-style baseline, or fixed-lambda (the same law, λ ≡ 1, the route's own heading and curvature as reference)")
+    law: Literal["behavioural", "baseline", "fixed-lambda", "unguided"] = Field(
+        "behavioural", description="guidance law: the paper's behavioural law, the Andreetto-style baseline, fixed-lambda (the same law, λ ≡ 1, the route's own heading and curvature as reference), or unguided (no torque ever: a plain rollator, the comparator)")
     a0: float = Field(25.0, description="τ_α stiffness base (paper: 25)")
     a1: float = Field(15.0, description="τ_α stiffness gain on λ (paper: 15)")
     b0: float = Field(15.0, description="τ_α damping base (paper: 15)")

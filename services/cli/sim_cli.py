@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"comma-separated person profiles (default: {','.join(DEFAULT_PROFILES)}, plus the map's extra "
                    "demo profiles, e.g. reckless on povo2Atrium)")
     p.add_argument("--controllers", default=None,
-                   help=f"comma-separated: behavioural, baseline, fixed-lambda (default: {','.join(DEFAULT_CONTROLLERS)}; "
+                   help="comma-separated: behavioural, baseline, fixed-lambda, unguided (no torque) "
+                   f"(default: {','.join(DEFAULT_CONTROLLERS)}; "
                    f"with --scenario: {','.join(SCENARIO_CONTROLLERS)})")
     p.add_argument("--scenario", default=None,
                    help="other people in the world (shared.sim.scenario.SCENARIOS): crossing (one crosses the walker's "

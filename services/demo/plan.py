@@ -8,7 +8,7 @@ from typing import Any
 
 DEFAULT_PROFILES = ("diligent", "alternative", "rough", "deviating", "forcing")
 DEFAULT_CONTROLLERS = ("behavioural", "baseline")
-CONTROLLERS = ("behavioural", "baseline", "fixed-lambda")  # shared.guidance.guidance.LAWS
+CONTROLLERS = ("behavioural", "baseline", "fixed-lambda", "unguided")  # shared.guidance.guidance.LAWS
 #: ``--scenario crossing|crowd``: the people who follow the route, the paper's law
 SCENARIO_PROFILES = ("diligent", "rough")
 SCENARIO_CONTROLLERS = ("behavioural",)

@@ -28,6 +28,8 @@ Laws (``controller.law``):
   the walker's projection as the reference: the law without the behavioural map (a fair rival).
 - ``baseline`` — Andreetto et al. 2019: path following with stiffness and damping growing with the
   deviation from the route (:func:`~shared.guidance.control_law.baseline_torque`).
+- ``unguided`` — no torque ever (mode ``idle``, reason "guidance off"): the walker as a plain rollator, the
+  comparator that shows what the person does alone.
 
 A goal change blends from the last torque over ``goal_blend_s`` (no torque jump).
 
@@ -61,7 +63,7 @@ from shared.guidance.control_law import (
 from shared.guidance.detour import DetourParams, DetourPlan, ObstacleTrack, WallCheck
 from shared.guidance.mission_geometry import MissionGeometry, Reference
 
-LAWS = ("behavioural", "baseline", "fixed-lambda")
+LAWS = ("behavioural", "baseline", "fixed-lambda", "unguided")
 MODES = ("idle", "guiding", "disengaged", "degraded", "blocked")
 
 
@@ -271,6 +273,8 @@ class Guidance:
         if st.goal_reached or geo.goal_distance(x, y) < self.mission.goal_tolerance_m:
             st.goal_reached = True
             return 0.0, 0.0, {**diag, "reason": "goal reached"}, ()
+        if self.law == "unguided":  # guidance off: a plain rollator (the comparator every law is measured against)
+            return self._zero(diag, "idle", "guidance off (law unguided)")
         ref = geo.reference(x, y, th)  # on a detour in force: the detour's heading and curvature
         bref = geo.reference(x, y, th, detour=False) if ref.source == "detour" else ref  # the behavioural map's (ε)
         in_danger = geo.in_danger_zone(x, y)

@@ -59,11 +59,13 @@ def test_bad_track_files_and_controllers_are_demo_errors(tmp_path) -> None:
 def test_a_track_person_reaches_their_goal_with_our_guidance_in_process(tmp_path) -> None:
     from services.demo.runner import run_demo
 
-    specs = plan_track_specs("cross", [_track(tmp_path)], load_settings(), controllers=["behavioural", "baseline"])
+    specs = plan_track_specs("cross", [_track(tmp_path)], load_settings(), controllers=["behavioural", "baseline", "unguided"])
     res = run_demo(specs, load_settings(), tmp_path / "out", in_process=True, plots=False, say=lambda m: None)
     assert res is not None and res["summary"]["runs_failed"] == 0
     ours = next(r for r in res["runs"] if r["controller"] == "behavioural")
     assert ours["goal_reached"] and ours["collisions"] == 0 and ours["intervention_fraction"] < 0.2
+    alone = next(r for r in res["runs"] if r["controller"] == "unguided")  # the same person without any torque
+    assert alone["goal_reached"] and alone["intervention_fraction"] == 0.0 and alone["max_torque_nm"] == 0.0
     assert "intervention_ratio_track" in res["summary"]
 
 

@@ -149,6 +149,17 @@ def test_baseline_and_fixed_lambda_need_no_confidence() -> None:
         assert out.mode == "guiding" and out.lam == 1.0 and out.torque_left < -1.0, law
 
 
+def test_unguided_never_steers_even_far_off_the_route() -> None:
+    g = Guidance(settings(), law="unguided")
+    g.set_mission(corridor_mission(), 0.0)
+    out = run(g, 0.5, theta=1.2, p_straight=0.01, y=2.0)  # heading off and classified unlike people: others push
+    assert all((o.mode, o.torque_left, o.torque_right) == ("idle", 0.0, 0.0) for o in out)
+    assert out[-1].diag["reason"].startswith("guidance off")
+    g2 = Guidance(settings(), law="behavioural")
+    g2.set_mission(corridor_mission(), 0.0)
+    assert abs(run(g2, 0.5, theta=1.2, p_straight=0.01, y=2.0)[-1].torque_left) > 1.0  # the same inputs: a torque
+
+
 def test_a_person_following_the_route_exactly_gets_no_torque_from_any_law() -> None:
     for law in ("behavioural", "baseline", "fixed-lambda"):
         g = Guidance(settings(), law=law)
