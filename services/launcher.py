@@ -43,6 +43,7 @@ class Child:
     proc: subprocess.Popen[bytes]
     tail: collections.deque[str] = field(default_factory=lambda: collections.deque(maxlen=60))
     reader: threading.Thread | None = None
+    terminating: bool = False  # SIGTERM sent: a second one could end its graceful shutdown with −15
 
     @property
     def pid(self) -> int:
@@ -218,9 +219,7 @@ class Stack:
         if c is None:
             return None
         if c.alive():
-            with contextlib.suppress(ProcessLookupError):
-                c.proc.send_signal(signal.SIGCONT)
-                c.proc.terminate()
+            self._terminate(c)
             try:
                 c.proc.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -232,13 +231,22 @@ class Stack:
             self.children.pop(name, None)
         return c.proc.returncode
 
+    @staticmethod
+    def _terminate(c: Child) -> None:
+        """SIGCONT (a stopped child could not act on it) and SIGTERM, once: the service's handler shuts it down
+        gracefully, and a second SIGTERM arriving after the handler is gone would kill it mid-shutdown (−15)."""
+        if c.terminating:
+            return
+        c.terminating = True
+        with contextlib.suppress(ProcessLookupError):
+            c.proc.send_signal(signal.SIGCONT)
+            c.proc.terminate()
+
     def stop_all(self, timeout: float = 5.0) -> dict[str, int | None]:
         codes: dict[str, int | None] = {}
         names = [n for n in self.children if n != "router"]
         for n in reversed(names):
-            with contextlib.suppress(ProcessLookupError):
-                self.children[n].proc.send_signal(signal.SIGCONT)
-                self.children[n].proc.terminate()
+            self._terminate(self.children[n])
         for n in reversed(names):
             codes[n] = self.stop(n, timeout)
         if "router" in self.children:
