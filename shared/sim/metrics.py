@@ -283,6 +283,24 @@ def ratio(num: float | None, den: float | None, nd: int = 4) -> dict[str, Any]:
     return {"value": None if num is None or not den else round(num / den, nd), "numerator": r(num), "denominator": r(den)}
 
 
+def time_vs_unguided(runs: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per law, the time each person took to their goal ÷ the time the same person (map, profile, person) took
+    without guidance (the ``unguided`` law), over the people who reached it under both: ``{"people", "median",
+    "p90", "max", "missed"}`` (``missed``: reached unguided, not under this law). {} without unguided runs."""
+    key = lambda r: (r.get("map"), r["profile"], int(r.get("person", 0)))  # noqa: E731
+    alone = {key(r): r for r in runs if r["controller"] == "unguided" and r["goal_reached"] and r.get("goal_time_s")}
+    out: dict[str, dict[str, Any]] = {}
+    if not any(r["controller"] == "unguided" for r in runs):
+        return out
+    for c in sorted({r["controller"] for r in runs} - {"unguided"}):
+        mine = [r for r in runs if r["controller"] == c and key(r) in alone]
+        q = np.array([r["goal_time_s"] / alone[key(r)]["goal_time_s"] for r in mine if r["goal_reached"]], float)
+        out[c] = {"people": len(q), "missed": sum(not r["goal_reached"] for r in mine),
+                  **({"median": round(float(np.median(q)), 3), "p90": round(float(np.percentile(q, 90)), 3),
+                      "max": round(float(q.max()), 3)} if len(q) else {"median": None, "p90": None, "max": None})}
+    return out
+
+
 def summary(runs: Sequence[dict[str, Any]], *, loc_sq: Sequence[tuple[float, int]] | None = None) -> dict[str, Any]:
     """The study's numbers over runs (dicts of :func:`run_metrics`); every intervention is over each run's scored
     interval (from its first classified window, for every controller).
@@ -297,6 +315,8 @@ def summary(runs: Sequence[dict[str, Any]], *, loc_sq: Sequence[tuple[float, int
     - ``goal_reached_fraction``: per controller, the share of runs that reached the goal.
     - ``localisation_rms_m``: RMS position error pooled over every run.
     - ``graded_lambda_by_profile``: ours, mean share of guiding time with 0.1 < λ < 0.9; ``max_torque_step_nm``.
+    - ``goal_time_vs_unguided`` (with ``unguided`` runs): how much longer each law's people took to their goal than
+      the same people alone (:func:`time_vs_unguided`).
     """
 
     ours_c, base_c, ratio_c = _compliant(runs)
@@ -344,6 +364,8 @@ def summary(runs: Sequence[dict[str, Any]], *, loc_sq: Sequence[tuple[float, int
         is None else round(v, 4) for p in by_profile}  # fmt: skip
     out["max_torque_step_nm"] = {c: max((r["max_torque_step_nm"] for r in runs if r["controller"] == c
                                          and r.get("max_torque_step_nm") is not None), default=None) for c in ctrls}  # fmt: skip
+    if any(r["controller"] == "unguided" for r in runs):
+        out["goal_time_vs_unguided"] = time_vs_unguided(runs)
     out["pre_window_s_mean"] = round(float(np.mean([r["pre_window_s"] for r in runs])), 2) if runs else None
     crowd = [r for r in runs if "pedestrians" in r]
     if crowd:  # runs among other people (``humanav demo --scenario``)

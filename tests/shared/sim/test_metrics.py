@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from shared.sim.metrics import RunRecord, mode_code, run_metrics, summary, table
+from shared.sim.metrics import RunRecord, mode_code, run_metrics, summary, table, time_vs_unguided
 
 
 def record(profile="diligent", controller="behavioural", torque_on=(2.0, 4.0), dis=(), danger=(), coll=0, goal=True,
@@ -124,6 +124,21 @@ def test_ratios_have_no_floor_and_keep_numerator_and_denominator():
     assert s["goals"]["deviating_vs_diligent_ge_3"] is True  # 0.3 ≥ 3 × 0
     assert s["intervention_ratio_rough"]["value"] == pytest.approx(0.2, abs=0.01)
     assert s["intervention_ratio_compliant"]["numerator"] == 0.0
+
+
+def test_time_to_goal_is_compared_with_the_same_person_unguided():
+    def run(ctrl: str, person: int, t: float | None) -> dict:
+        return {"map": "m", "profile": "track", "controller": ctrl, "person": person, "goal_reached": t is not None,
+                "goal_time_s": t}
+
+    runs = [run("unguided", 0, 10.0), run("unguided", 1, 20.0), run("unguided", 2, None),
+            run("behavioural", 0, 10.0), run("behavioural", 1, 30.0), run("behavioural", 2, 5.0),
+            run("baseline", 0, None), run("baseline", 1, 20.0)]  # fmt: skip
+    t = time_vs_unguided(runs)
+    # person 2 never got home alone: not compared; person 0 missed under the baseline: counted as missed
+    assert t["behavioural"] == {"people": 2, "missed": 0, "median": 1.25, "p90": pytest.approx(1.45), "max": 1.5}
+    assert t["baseline"] == {"people": 1, "missed": 1, "median": 1.0, "p90": 1.0, "max": 1.0}
+    assert time_vs_unguided([r for r in runs if r["controller"] != "unguided"]) == {}
 
 
 # ---------------------------------------------------------------------- among other people
