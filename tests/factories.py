@@ -210,7 +210,8 @@ class Feeder:
             if self.conf:
                 rest = (1 - self.p_straight) / 2
                 h.publish(h.keys.confidence, Confidence(seq=seq, p_left=rest, p_right=1 - self.p_straight - rest,
-                                                        p_straight=self.p_straight, latent=[0.0] * 5))  # fmt: skip
+                                                        p_straight=self.p_straight, latent=[0.0] * 5, x_m=self.x,
+                                                        y_m=2.5))  # fmt: skip  # the window ends at the walker
             h.publish(h.keys.pose, Pose(seq=seq, x_m=self.x, y_m=2.5, theta_rad=self.theta, v_mps=0.6, odom_seq=seq))
             seq += 1
             self.stop.wait(0.02)
