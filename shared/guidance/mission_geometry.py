@@ -2,7 +2,8 @@
 
 ``reference(x, y, θ)`` returns the reference (c*, θ*, κ*) for the walker's position:
 the reference of its cell when the mission has one (route cells and the cells near the
-route), otherwise that of the nearest route sample's cell. Dynamic obstacles in the way
+route); farther off, a way back to the route (straight, merging at 45°: source ``rejoin``);
+for a mission without cell references, the route's own geometry. Dynamic obstacles in the way
 get a detour (:mod:`shared.guidance.detour`: a G2 clothoid that keeps clear of the obstacles
 and of the walls, planned by :meth:`MissionGeometry.plan_detour`); while the walker is on it,
 the detour's own heading and curvature are the reference (``reference(..., detour=False)``
@@ -32,7 +33,7 @@ class Reference:
     theta: float
     kappa: float
     deviation: float  # distance from the route (m)
-    source: str  # "cell" | "nearest" | "detour"
+    source: str  # "cell" | "rejoin" | "route" | "detour"
     modes: tuple[tuple[str, float], ...] = ()  # the cell's accepted (class, θ) modes; () = none given
 
     def accepted_classes(self, heading: float, tol: float) -> set[str]:
@@ -182,23 +183,19 @@ class MissionGeometry:
                              float(d.kappa[j]), float(dd), "detour")  # fmt: skip
         ix, iy = self.cell_of(x, y)
         c = self.cells.get((ix, iy))
-        src = "cell"
         if c is None and self.cells:
             # beyond the route's neighbourhood: back to the route, merging at 45° (the point as far past the
             # walker's projection as the walker is from the route; towards the goal past the route's end)
             th = self.lookahead_heading(x, y, max(dev, 1e-3))
             th_ref = theta + wrap(th - theta)
             return Reference(ix, iy, "straight", th_ref, 0.0, dev, "rejoin", (("straight", th),))
-        if c is None:
-            src = "nearest"
-            c = self.cells.get(self.cell_of(float(self.rx[i]), float(self.ry[i])))
-        if c is None:  # route sample without a cell reference: the route's own geometry
+        if c is None:  # a mission without cell references: the route's own geometry
             lo, hi = max(0, i - 6), min(len(self.rth) - 1, i + 6)
             return Reference(ix, iy, _class_of_turn(float(self.rth[hi] - self.rth[lo])), float(self.rth[i]),
                              float(self.rk[i]), dev, "route")  # fmt: skip
         # the cell's θ* is a direction of travel; keep it on the branch nearest the walker
         th_ref = theta + wrap(c.theta_rad - theta)
-        return Reference(ix, iy, c.cls, th_ref, c.kappa_1pm, dev, src, self.modes[(c.ix, c.iy)])
+        return Reference(ix, iy, c.cls, th_ref, c.kappa_1pm, dev, "cell", self.modes[(c.ix, c.iy)])
 
     # ------------------------------------------------------------------ obstacles
     def plan_detour(self, x: float, y: float, v: float, obstacles: list[ObstacleTrack]) -> DetourPlan:
