@@ -21,7 +21,7 @@ forward speed. Per control step (:meth:`Person.act`):
    wrong exit is also *persuaded*: the felt opposition accumulates
    (c += yielding · s · dt / convince_s) and at c ≥ 1 they give up their wrong goal and walk
    to the mission goal (their own new path, planned from where they are).
-4. **Walls** — people keep the walker off the walls: when the walker's footprint would come
+4. **Walls** (:mod:`shared.sim.wall_sense`) — people keep the walker off the walls: when the walker's footprint would come
    closer than ``wall_margin_m`` to a wall within ``wall_look_m`` along the intended arc, the
    person picks the nearest steering angle (in steps up to ±0.6 rad) whose arc stays clear,
    or the clearest one; and while the wheels (turned by the torque against their hands, or lagging them) point
@@ -58,17 +58,18 @@ beyond a danger zone: the Povo 2 atrium's north passage up the stairs).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from shared.common.angles import wrap
-from shared.guidance.kinematics import ackermann_angles, central_angle, max_curvature
+from shared.guidance.kinematics import ackermann_angles, max_curvature
 from shared.sim.intent import IntentPath
 from shared.sim.profiles import Profile
 from shared.sim.walker_model import WalkerState
+from shared.sim.wall_sense import WallSense
 
 
 # ---------------------------------------------------------------------- the person model
@@ -124,11 +125,9 @@ class Person:
         self.rejoin = rejoin
         self.own = self.path  # intent "track": the recorded path they come back to
         self.rejoining = False
-        self.clearance = clearance
         self.body_offset = body_offset
-        self.avoiding = False
-        self.held_s = 0.0  # how long a wall has held them still
-        self.backing_m = 0.0  # left to pull the walker back (> 0: backing out of a corner)
+        self.walls = (None if clearance is None else
+                      WallSense(profile, clearance, wheelbase, track, alpha_limit, self.kappa_max, body_offset))
         self.i = 0
         self.v = 0.0
         self.noise = 0.0
@@ -152,55 +151,6 @@ class Person:
             dd = np.hypot(p.x[self.i:] - x, p.y[self.i:] - y)
             j = self.i + int(np.argmin(dd))
         return max(self.i, j)
-
-    def _arc_body(self, st: WalkerState, alpha: float, n: int, back: bool = False) -> Iterator[tuple[float, float, float]]:
-        """(distance rolled, body centre x, y) at ``n`` even steps over ``wall_look_m`` of the arc of wheel angle
-        ``alpha`` (rolled backwards with ``back``; the distance is then negative)."""
-        k = math.tan(alpha) / self.L
-        for i in range(1, n + 1):
-            d = self.profile.wall_look_m * i / n * (-1.0 if back else 1.0)
-            th = st.theta + k * d
-            if abs(k) > 1e-6:
-                x = st.x + (math.sin(th) - math.sin(st.theta)) / k
-                y = st.y - (math.cos(th) - math.cos(st.theta)) / k
-            else:
-                x, y = st.x + d * math.cos(st.theta), st.y + d * math.sin(st.theta)
-            yield d, x + self.body_offset * math.cos(th), y + self.body_offset * math.sin(th)
-
-    def _wheels_angle(self, st: WalkerState) -> float:
-        """The central angle of the wheels as they are — the arc the walker rolls on (the walker model's kinematics)."""
-        return central_angle(st.alpha_l, st.alpha_r, self.L, self.T, self.kappa_max)
-
-    def _arc_clearance(self, st: WalkerState, alpha_c: float) -> float:
-        assert self.clearance is not None
-        return min(self.clearance(x, y) for _d, x, y in self._arc_body(st, alpha_c, 4))
-
-    def _free_run(self, st: WalkerState, alpha: float, back: bool = False) -> float:
-        """How far the walker can roll (forwards, or backwards with ``back``) on the arc of wheel angle ``alpha``
-        before its body touches a wall (within ``wall_look_m``; inf beyond)."""
-        assert self.clearance is not None
-        n = 8
-        for d, x, y in self._arc_body(st, alpha, n, back):
-            if self.clearance(x, y) < 0.02:
-                return abs(d) - self.profile.wall_look_m / n
-        return math.inf
-
-    def _avoid_walls(self, st: WalkerState, alpha_c: float) -> float:
-        margin = self.profile.wall_margin_m
-        if self._arc_clearance(st, alpha_c) >= margin:
-            self.avoiding = False
-            return alpha_c
-        self.avoiding = True
-        best, best_c = alpha_c, -math.inf
-        for step in (0.1, 0.2, 0.3, 0.45, 0.6):
-            for sgn in (1.0, -1.0):
-                a = max(-self.alpha_limit, min(self.alpha_limit, alpha_c + sgn * step))
-                c = self._arc_clearance(st, a)
-                if c >= margin:
-                    return a
-                if c > best_c:
-                    best, best_c = a, c
-        return best
 
     def _switch_to_true_goal(self, st: WalkerState) -> None:
         self.convinced = True
@@ -249,9 +199,10 @@ class Person:
         alpha_c = math.atan(self.L * kappa) + self.noise + pr.drift_rad
         alpha_c = max(-self.alpha_limit, min(self.alpha_limit, alpha_c))
         alpha_c, slow = self.react_to_pedestrians(st, alpha_c)
-        if self.clearance is not None:
-            alpha_c = self._avoid_walls(st, alpha_c)
-        backing = self.backing_m > 0.0
+        walls = self.walls
+        if walls is not None:
+            alpha_c = walls.steer(st, alpha_c)
+        backing = walls is not None and walls.backing
         if backing:  # pulled back with the wheels the other way round, the front swings towards where they want to go
             alpha_c = -alpha_c
         k_c = math.tan(alpha_c) / self.L
@@ -266,7 +217,7 @@ class Person:
         for e, t in ((el, torque_l), (er, torque_r)):
             if e * t < 0:
                 opposing = True
-                if self.avoiding:  # keeping off a wall: nobody yields into it
+                if walls is not None and walls.avoiding:  # keeping off a wall: nobody yields into it
                     e *= 1.0 + max(pr.forcing, 1.0) * felt
                 else:
                     e *= (1.0 - pr.yielding * felt) * (1.0 + pr.forcing * felt)
@@ -286,40 +237,12 @@ class Person:
             self.arrived = True
         if self.arrived:
             v_des = 0.0
-        if self.clearance is not None:
-            # wheels that point at a wall (turned there by the torque against the person's hands, or not yet where
-            # the hands want them), or a wall just ahead whatever the hands do: the person slows down rather than
-            # walk into it (stopped, they keep opposing the torque; the guidance disengages from a person who
-            # opposes it)
-            want = v_des
-            run = self._free_run(st, self._wheels_angle(st))
-            if run <= pr.wall_look_m / 4 or (run < math.inf and self._free_run(st, alpha_c) > run):
-                v_des = min(v_des, math.sqrt(max(0.0, 2.0 * pr.accel_mps2 * (run - 0.05))))
-                if v_des == 0.0 and self.v == 0.0 and end_d < pr.stop_m:
-                    self.arrived = True  # held by a wall beside the end of their path: as close as they get
-            v_des = self._back_out(st, dt, want, v_des)
+        if walls is not None:  # slow before a wall, stop, back out of a corner
+            v_des, self.arrived = walls.limit_speed(st, dt, alpha_c, v_des, self.v, end_d, self.arrived)
         dv = max(-pr.accel_mps2 * 2 * dt, min(pr.accel_mps2 * dt, v_des - self.v))
-        self.v = max(-pr.back_speed_mps if (self.backing_m > 0.0 or self.v < 0.0) else 0.0, self.v + dv)
+        backing = walls is not None and walls.backing
+        self.v = max(-pr.back_speed_mps if (backing or self.v < 0.0) else 0.0, self.v + dv)
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
-
-    def _back_out(self, st: WalkerState, dt: float, want: float, v_des: float) -> float:
-        """A person held still by a wall short of their end (wanting to go on, every arc blocked) for
-        ``back_after_s`` pulls the walker back ``back_m`` (less if a wall is behind), then goes on: the speed to aim
-        for now (negative while backing)."""
-        pr = self.profile
-        if self.backing_m > 0.0:
-            self.backing_m -= abs(self.v) * dt
-            if self.backing_m <= 0.0 or self._free_run(st, self._wheels_angle(st), back=True) <= 0.0:
-                self.backing_m = 0.0
-                return 0.0
-            return -pr.back_speed_mps
-        if pr.back_m > 0.0 and want > 0.0 and v_des == 0.0 and self.v == 0.0 and not self.arrived:
-            self.held_s += dt
-            if self.held_s >= pr.back_after_s:
-                self.held_s, self.backing_m = 0.0, pr.back_m
-        else:
-            self.held_s = 0.0
-        return v_des
 
     def react_to_pedestrians(self, st: WalkerState, alpha_c: float) -> tuple[float, float]:
         """Step 6: (the steering angle stepped aside, the speed factor in [0, 1]) for the people around."""
