@@ -287,11 +287,14 @@ def time_vs_unguided(runs: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]
     """Per law, the time each person took to their goal ÷ the time the same person (map, profile, person) took
     without guidance (the ``unguided`` law), over the people who reached it under both: ``{"people", "median",
     "p90", "max", "missed"}`` (``missed``: reached unguided, not under this law). {} without unguided runs."""
-    key = lambda r: (r.get("map"), r["profile"], int(r.get("person", 0)))  # noqa: E731
-    alone = {key(r): r for r in runs if r["controller"] == "unguided" and r["goal_reached"] and r.get("goal_time_s")}
     out: dict[str, dict[str, Any]] = {}
     if not any(r["controller"] == "unguided" for r in runs):
         return out
+
+    def key(r: dict[str, Any]) -> tuple[Any, ...]:
+        return r.get("map"), r["profile"], int(r.get("person", 0))
+
+    alone = {key(r): r for r in runs if r["controller"] == "unguided" and r["goal_reached"] and r.get("goal_time_s")}
     for c in sorted({r["controller"] for r in runs} - {"unguided"}):
         mine = [r for r in runs if r["controller"] == c and key(r) in alone]
         q = np.array([r["goal_time_s"] / alone[key(r)]["goal_time_s"] for r in mine if r["goal_reached"]], float)

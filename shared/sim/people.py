@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 
 from shared.common.angles import wrap
-from shared.guidance.kinematics import ackermann_angles, max_curvature
+from shared.guidance.kinematics import ackermann_angles
 from shared.sim.intent import IntentPath
 from shared.sim.profiles import Profile
 from shared.sim.walker_model import WalkerState
@@ -119,7 +119,6 @@ class Person:
         self.goal = goal
         self.true_goal = true_goal if true_goal is not None else goal
         self.L, self.T, self.alpha_limit = wheelbase, track, alpha_limit
-        self.kappa_max = max_curvature(alpha_limit, wheelbase, track)
         self.rng = np.random.default_rng(seed)
         self.replan = replan
         self.rejoin = rejoin
@@ -127,7 +126,7 @@ class Person:
         self.rejoining = False
         self.body_offset = body_offset
         self.walls = (None if clearance is None else
-                      WallSense(profile, clearance, wheelbase, track, alpha_limit, self.kappa_max, body_offset))
+                      WallSense(profile, clearance, wheelbase, track, alpha_limit, body_offset))
         self.i = 0
         self.v = 0.0
         self.noise = 0.0

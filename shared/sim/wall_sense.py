@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from shared.guidance.kinematics import central_angle
+from shared.guidance.kinematics import central_angle, max_curvature
 from shared.sim.profiles import Profile
 from shared.sim.walker_model import WalkerState
 
@@ -35,11 +35,14 @@ class WallSense:
     wheelbase: float
     track: float
     alpha_limit: float
-    kappa_max: float
     body_offset: float
     avoiding: bool = False  # steering off a wall (rule 1)
     held_s: float = 0.0  # how long a wall has held them still (rule 3)
     backing_m: float = 0.0  # left to pull the walker back (> 0: backing out of a corner)
+    kappa_max: float = field(init=False)  # the tightest turn the wheels make (the walker model's kinematics)
+
+    def __post_init__(self) -> None:
+        self.kappa_max = max_curvature(self.alpha_limit, self.wheelbase, self.track)
 
     @property
     def backing(self) -> bool:

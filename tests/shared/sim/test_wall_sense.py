@@ -5,7 +5,6 @@ import math
 
 import pytest
 
-from shared.guidance.kinematics import max_curvature
 from shared.sim.profiles import Profile
 from shared.sim.walker_model import WalkerState
 from shared.sim.wall_sense import WallSense
@@ -14,7 +13,7 @@ WALL_X = 2.0
 
 
 def sense(**profile: float) -> WallSense:
-    return WallSense(Profile("p", **profile), lambda x, y: WALL_X - x, 0.6, 0.5, 1.2, max_curvature(1.2, 0.6, 0.5), 0.3)
+    return WallSense(Profile("p", **profile), lambda x, y: WALL_X - x, 0.6, 0.5, 1.2, 0.3)
 
 
 def test_free_run_is_the_distance_to_the_wall_along_the_arc_and_inf_beyond_the_look():
