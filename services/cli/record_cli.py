@@ -81,6 +81,8 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="replay timing at rate 1: received spacing vs recorded spacing (ms)")
     p.add_argument("--seconds", type=float, default=20.0, help="length of the synthetic recording")
     p.add_argument("--realtime", action="store_true", help="replay with `humanav replay --realtime`")
+    p.add_argument("--rounds", type=int, default=2, help="replays (each beside a floor run), pooled")
+    p.add_argument("--no-floor", action="store_true", help="skip the plain-zenoh publisher of the same schedule")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=bench_replay)
 
@@ -257,4 +259,5 @@ def bench_record_loop(args: argparse.Namespace) -> int:
 def bench_replay(args: argparse.Namespace) -> int:
     from services.reliability.recording import replay_timing
 
-    return _bench(lambda: replay_timing(seconds=args.seconds, realtime=args.realtime, say=_stderr))
+    return _bench(lambda: replay_timing(seconds=args.seconds, realtime=args.realtime, floor=not args.no_floor,
+                                       rounds=args.rounds, say=_stderr))

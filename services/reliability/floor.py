@@ -5,7 +5,13 @@ rate, in the topology of the stack under test: ``router`` (every process a clien
 congestion control and express publishers as the services; no humanav code on the path (no pydantic, no
 guidance): what is left of the stack's latency above this is ours.
 
+The floor of ``humanav bench replay`` is here too (``pace``): one plain zenoh process publishes a schedule of
+(offset, key, payload) at its times — sleep, then spin the last 1.5 ms, or under SCHED_FIFO sleep alone — through
+the same router to the same subscriber as the replay it is compared with: what is left of the replay's spacing
+error above it is ours.
+
     python -m services.reliability.floor end|relay --in KEY --out KEY --mode client|peer --connect EP [--listen EP]
+    python -m services.reliability.floor pace --schedule FILE --connect EP [--realtime]
 """
 
 from __future__ import annotations
@@ -122,6 +128,50 @@ def run_end(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_pace(args: argparse.Namespace) -> int:
+    """Publish the msgpack schedule ``--schedule`` ([offset_ns, key, payload] in order) at its times, BLOCK and
+    express like ``humanav replay``; print ``{"sent", "late_p99_ms"}`` as JSON."""
+    import os
+
+    import msgpack
+    import zenoh
+
+    with open(args.schedule, "rb") as fh:
+        schedule = msgpack.unpackb(fh.read())
+    spin = 0.0015
+    if args.realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # before the session: its threads inherit it
+            spin = 0.0
+        except (AttributeError, OSError):
+            pass
+    session = _session("client", args.connect, None)
+    late: list[float] = []
+    try:
+        pubs = {key: session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+                for key in {k for _o, k, _d in schedule}}  # fmt: skip
+        time.sleep(0.5)  # the subscriber's routes
+        t0 = time.perf_counter() + 0.005
+        for off, key, data in schedule:
+            target = t0 + off / 1e9
+            while True:
+                rem = target - time.perf_counter()
+                if rem <= 0:
+                    break
+                if rem > spin + 0.0005:
+                    time.sleep(rem - spin)
+                elif spin <= 0:
+                    time.sleep(rem)
+            pubs[key].put(data)
+            late.append((time.perf_counter() - target) * 1e3)
+        late.sort()
+        print(json.dumps({"sent": len(late), "late_p99_ms": round(late[int(0.99 * (len(late) - 1))], 4) if late else None}),
+              flush=True)  # fmt: skip
+    finally:
+        session.close()
+    return 0
+
+
 def raw_chain(endpoint: str, *, topology: str, seconds: float, rate_hz: float, warmup_s: float = 1.0,
               free_port: Callable[[], int]) -> dict[str, Any]:  # fmt: skip
     """Run the three-process raw chain against the router at ``endpoint``; latencies (ms), dropped, sent."""
@@ -160,9 +210,11 @@ def raw_chain(endpoint: str, *, topology: str, seconds: float, rate_hz: float, w
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m services.reliability.floor")
-    p.add_argument("role", choices=("end", "relay"))
-    p.add_argument("--in", required=True)
-    p.add_argument("--out", required=True)
+    p.add_argument("role", choices=("end", "relay", "pace"))
+    p.add_argument("--in", default=None)
+    p.add_argument("--out", default=None)
+    p.add_argument("--schedule", default=None, help="pace: msgpack [[offset_ns, key, payload], …]")
+    p.add_argument("--realtime", action="store_true", help="pace: SCHED_FIFO, as `humanav replay --realtime`")
     p.add_argument("--mode", choices=("client", "peer"), default="client")
     p.add_argument("--connect", required=True)
     p.add_argument("--listen", default=None)
@@ -170,6 +222,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--warmup", type=float, default=1.0)
     args = p.parse_args(argv)
+    if args.role == "pace":
+        if not args.schedule:
+            p.error("pace needs --schedule")
+        return run_pace(args)
+    if not (getattr(args, "in") and args.out):
+        p.error(f"{args.role} needs --in and --out")
     return run_end(args) if args.role == "end" else run_relay(args)
 
 

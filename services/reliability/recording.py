@@ -417,45 +417,16 @@ def synthetic_recording(path: Path, seconds: float = 20.0, seed: int = 0) -> int
     return len(events)
 
 
-def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """``humanav replay --rate 1`` of :func:`synthetic_recording` to this process's subscriber: the spacing
-    of consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) — over all keys interleaved, and per key
-    (each key's consecutive messages) — and the drift from the schedule."""
+def _spacing_samples(log: dict[tuple[str, int], int], rx: list[tuple[int, str]]) -> dict[str, Any]:
+    """Received vs recorded spacing (|Δrx − Δlog|, ms) of ``rx`` ((receive ns, key) in arrival order) against the
+    recording's log times: over all keys interleaved (``all``), per key (``own``), and the drift from the schedule."""
     import numpy as np
 
-    from services.harness import Harness
-
-    say = _say(say)
-    with tempfile.TemporaryDirectory(prefix="humanav-bench-replay-") as d, Harness(env={"HUMANAV_LOG_LEVEL": "WARNING"}) as h:
-        path = Path(d) / "synthetic.mcap"
-        n = synthetic_recording(path, seconds)
-        from shared.bus.mcap_io import load_recording
-
-        log = {(m.key, m.sequence): m.log_ns for m in load_recording(path)[1]}
-        rx: list[tuple[int, str, bytes]] = []
-        assert h.bus is not None
-
-        def on_sample(s: Any) -> None:
-            rx.append((time.perf_counter_ns(), str(s.key_expr), s.payload.to_bytes()))
-
-        h.bus.subscribe_raw(f"humanav/{h.keys.robot_id}/**", on_sample)
-        say(f"bench replay: {n} messages over {seconds:g} s at rate 1")
-        cmd = [sys.executable, "-m", "services.cli", "replay", str(path), "--rate", "1", "--keys",
-               "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp"] + (["--realtime"] if realtime else [])
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds * 3 + 60,
-                             env={**os.environ, **h.stack.env_for()})  # fmt: skip
-        if out.returncode != 0:
-            raise ReliabilityError(f"humanav replay failed: {out.stderr[-2000:]}")
-        from services.harness import wait_until
-
-        wait_until(lambda: len(rx) >= n, timeout=10)
-        summary = json.loads(out.stdout.strip().splitlines()[-1])
-    # recorded order = the order sent; match each received sample to its recorded log time by (key, position)
-    by_key: dict[str, list[int]] = {}
+    by_key: dict[str, list[int]] = {}  # recorded order = the order sent; match each received sample by (key, position)
     for (key, _seq), t in sorted(log.items(), key=lambda kv: kv[1]):
         by_key.setdefault(key, []).append(t)
     per_key: dict[str, list[tuple[int, int]]] = {}  # key → (log time, receive time) of its messages, in order
-    for t_rx, key, _data in rx:
+    for t_rx, key in rx:
         mine = per_key.setdefault(key, [])
         if len(mine) < len(by_key.get(key, [])):
             mine.append((by_key[key][len(mine)], t_rx))
@@ -465,14 +436,85 @@ def replay_timing(*, seconds: float = 20.0, realtime: bool = False, say: Callabl
     pairs = sorted(q for v in per_key.values() for q in v)
     lg = np.array([p[0] for p in pairs], dtype=np.int64)
     r = np.array([p[1] for p in pairs], dtype=np.int64)
-    spacing = np.abs(np.diff(r) - np.diff(lg)) / 1e6
     drift = ((r - r[0]) - (lg - lg[0])) / 1e6
-    drift -= np.median(drift)
-    return {"messages": n, "received": len(rx), "spacing_error_p50_ms": round(float(np.percentile(spacing, 50)), 4),
-            "spacing_error_p99_ms": round(float(np.percentile(spacing, 99)), 4),
-            "spacing_error_max_ms": round(float(spacing.max()), 4),
+    return {"received": len(rx), "all": np.abs(np.diff(r) - np.diff(lg)) / 1e6, "own": own,
+            "drift": np.abs(drift - np.median(drift))}  # fmt: skip
+
+
+def _spacing(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The spacing figures (ms) of one or more runs' :func:`_spacing_samples`, pooled."""
+    import numpy as np
+
+    def cat(k: str) -> Any:
+        return np.concatenate([s[k] for s in samples])
+
+    sp, own, drift = cat("all"), cat("own"), cat("drift")
+    return {"received": sum(s["received"] for s in samples),
+            "spacing_error_p50_ms": round(float(np.percentile(sp, 50)), 4),
+            "spacing_error_p99_ms": round(float(np.percentile(sp, 99)), 4),
+            "spacing_error_max_ms": round(float(sp.max()), 4),
             "per_key_spacing_error_p50_ms": round(float(np.percentile(own, 50)), 4),
             "per_key_spacing_error_p99_ms": round(float(np.percentile(own, 99)), 4),
-            "schedule_error_p99_ms": round(float(np.percentile(np.abs(drift), 99)), 4),
-            "replayer_late_p99_ms": summary.get("late_p99_ms"), "seconds": seconds, "realtime": realtime,
-            "replayer_stderr": out.stderr.strip()[-300:]}  # fmt: skip
+            "schedule_error_p99_ms": round(float(np.percentile(drift, 99)), 4)}  # fmt: skip
+
+
+def replay_timing(*, seconds: float = 20.0, realtime: bool = False, floor: bool = True, rounds: int = 2,
+                  say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+    """``humanav replay --rate 1`` of :func:`synthetic_recording` (``seconds`` long) to this process's subscriber,
+    ``rounds`` times: the spacing of consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) — over all
+    keys interleaved, and per key (each key's consecutive messages) — and the drift from the schedule, pooled over
+    the rounds. ``floor``: in every round, through the same router to the same subscriber, a plain zenoh process
+    (``services.reliability.floor pace``, no humanav code) publishes the same payloads at the same times, before
+    the replay in odd rounds and after it in even ones (``floor`` in the result, ``p99_over_floor`` the ratios)."""
+    import msgpack
+
+    from services.harness import Harness, wait_until
+    from shared.bus.mcap_io import load_recording
+
+    say = _say(say)
+    with tempfile.TemporaryDirectory(prefix="humanav-bench-replay-") as d, Harness(env={"HUMANAV_LOG_LEVEL": "WARNING"}) as h:
+        path = Path(d) / "synthetic.mcap"
+        n = synthetic_recording(path, seconds)
+        recorded = load_recording(path)[1]
+        log = {(m.key, m.sequence): m.log_ns for m in recorded}
+        rx: list[tuple[int, str]] = []
+        assert h.bus is not None
+
+        def on_sample(s: Any) -> None:
+            rx.append((time.perf_counter_ns(), str(s.key_expr)))
+
+        h.bus.subscribe_raw(f"humanav/{h.keys.robot_id}/**", on_sample)
+        env = {**os.environ, **h.stack.env_for()}
+        rt = ["--realtime"] if realtime else []
+        sched = Path(d) / "schedule.msgpack"
+        base = recorded[0].log_ns
+        sched.write_bytes(msgpack.packb([[m.log_ns - base, m.key, m.data] for m in recorded]))
+        cmds = {"replay": [sys.executable, "-m", "services.cli", "replay", str(path), "--rate", "1", "--keys",
+                           "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp", *rt],
+                "floor": [sys.executable, "-m", "services.reliability.floor", "pace", "--schedule", str(sched),
+                          "--connect", h.stack.endpoint, *rt]}  # fmt: skip
+        got: dict[str, list[dict[str, Any]]] = {"replay": [], "floor": []}
+        late: dict[str, list[float]] = {"replay": [], "floor": []}
+        stderr = ""
+        for i in range(max(1, rounds)):
+            order = ["replay"] if not floor else (["floor", "replay"] if i % 2 == 0 else ["replay", "floor"])
+            for what in order:
+                say(f"bench replay: round {i + 1}, {what}: {n} messages over {seconds:g} s at rate 1")
+                rx.clear()
+                out = subprocess.run(cmds[what], capture_output=True, text=True, timeout=seconds * 3 + 60, env=env)
+                if out.returncode != 0:
+                    raise ReliabilityError(f"{what} failed: {out.stderr[-2000:]}")
+                wait_until(lambda: len(rx) >= n, timeout=10)
+                got[what].append(_spacing_samples(log, list(rx)))
+                late[what].append(json.loads(out.stdout.strip().splitlines()[-1]).get("late_p99_ms") or 0.0)
+                if what == "replay":
+                    stderr = out.stderr.strip()[-300:]
+    res: dict[str, Any] = {"messages": n, "rounds": max(1, rounds), **_spacing(got["replay"]),
+                           "replayer_late_p99_ms": max(late["replay"]), "seconds": seconds, "realtime": realtime,
+                           "replayer_stderr": stderr}  # fmt: skip
+    if floor:
+        fl = _spacing(got["floor"])
+        res["floor"] = {**fl, "publisher_late_p99_ms": max(late["floor"])}
+        res["p99_over_floor"] = {k: round(res[k] / fl[k], 3) if fl[k] > 0 else None
+                                 for k in ("spacing_error_p99_ms", "per_key_spacing_error_p99_ms")}  # fmt: skip
+    return res

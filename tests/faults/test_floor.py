@@ -24,3 +24,29 @@ def test_stats_of_no_samples_and_of_some():
     assert _stats([]) == {"p50_ms": None, "p99_ms": None, "max_ms": None}
     s = _stats([1.0, 2.0, 3.0])
     assert s["p50_ms"] == 2.0 and s["max_ms"] == 3.0 and 2.9 < s["p99_ms"] <= 3.0
+
+
+def test_spacing_is_the_received_gaps_against_the_recorded_ones():
+    from services.reliability.recording import _spacing, _spacing_samples
+
+    log = {("a", i): i * 10_000_000 for i in range(50)}  # one key every 10 ms
+    on_time = [(5_000_000 + t, "a") for (_k, _i), t in sorted(log.items(), key=lambda kv: kv[1])]
+    s = _spacing([_spacing_samples(log, on_time)])
+    assert s["received"] == 50 and s["spacing_error_max_ms"] == 0.0 and s["per_key_spacing_error_p99_ms"] == 0.0
+    late = list(on_time)
+    late[20] = (late[20][0] + 2_000_000, "a")  # one arrives 2 ms late: the gap before it +2, the one after −2
+    s = _spacing([_spacing_samples(log, late)])
+    assert s["spacing_error_max_ms"] == 2.0 and s["spacing_error_p50_ms"] == 0.0
+    pooled = _spacing([_spacing_samples(log, on_time), _spacing_samples(log, late)])
+    assert pooled["received"] == 100 and pooled["spacing_error_max_ms"] == 2.0
+
+
+@pytest.mark.integration
+@pytest.mark.slow  # a router, `humanav replay` and the plain publisher, one after the other
+def test_bench_replay_measures_the_replay_and_its_floor_on_the_same_subscriber():
+    from services.reliability.recording import replay_timing
+
+    res = replay_timing(seconds=1.0, rounds=2)
+    assert res["messages"] == 335 and res["received"] == res["floor"]["received"] == 2 * 335
+    assert res["floor"]["publisher_late_p99_ms"] is not None and res["replayer_late_p99_ms"] is not None
+    assert set(res["p99_over_floor"]) == {"spacing_error_p99_ms", "per_key_spacing_error_p99_ms"}
