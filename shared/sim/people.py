@@ -44,7 +44,11 @@ forward speed. Per control step (:meth:`Person.act`):
    ``stop_s + tau_s`` away or more; at half speed at least for someone coming the other way). Anyone
    already that close in front slows them in proportion to the gap left; and they step aside,
    away from the side where the other will pass (up to ``max_aside_rad`` of steering) — before
-   the walls are considered (4.), so nobody steps aside into a wall (:class:`Reaction`).
+   the walls are considered (4.), so nobody steps aside into a wall. Standing still (stopped for
+   someone, or caught at the edge of their way) while someone still coming would pass the footprint
+   closer than ``comfort_m`` (they at constant velocity, within ``horizon_s``), the person pulls the
+   walker back at up to ``back_speed_mps``, in proportion to the room missing, ``back_m`` at most
+   per encounter and never into a wall behind (:class:`Reaction`).
 
 Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_file``, then
 ``settings.sim.profiles`` (name → parameters, merged over a same-named profile). The five
@@ -136,6 +140,7 @@ class Person:
         self.pedestrians: Callable[[], Any] | None = None  # the world's other people now (PedState-like), if any
         self.reaction = Reaction()
         self.yielding_to: str | None = None  # the id of the person being made room for, if any
+        self.stepped_back_m = 0.0  # how far they have pulled the walker back for the people around (≤ back_m)
 
     @property
     def remaining_m(self) -> float:
@@ -198,6 +203,7 @@ class Person:
         alpha_c = math.atan(self.L * kappa) + self.noise + pr.drift_rad
         alpha_c = max(-self.alpha_limit, min(self.alpha_limit, alpha_c))
         alpha_c, slow = self.react_to_pedestrians(st, alpha_c)
+        slow = self._step_back(st, dt, slow)
         walls = self.walls
         if walls is not None:
             alpha_c = walls.steer(st, alpha_c)
@@ -228,7 +234,7 @@ class Person:
         # ---- speed
         rem = self.remaining_m
         end_d = math.hypot(p.x[-1] - st.x, p.y[-1] - st.y)
-        v_des = slow * pr.speed_mps / (1.0 + 0.5 * abs(k_c))
+        v_des = slow * (pr.back_speed_mps if slow < 0 else pr.speed_mps / (1.0 + 0.5 * abs(k_c)))
         if rem < pr.stop_m or (j == len(p.s) - 1 and end_d < pr.stop_m):
             # the straight-line distance: a walker that ended up beside the end of its path still walks there
             v_des *= max(0.0, min(end_d, pr.stop_m) - 0.15) / pr.stop_m
@@ -240,11 +246,25 @@ class Person:
             v_des, self.arrived = walls.limit_speed(st, dt, alpha_c, v_des, self.v, end_d, self.arrived)
         dv = max(-pr.accel_mps2 * 2 * dt, min(pr.accel_mps2 * dt, v_des - self.v))
         backing = walls is not None and walls.backing
-        self.v = max(-pr.back_speed_mps if (backing or self.v < 0.0) else 0.0, self.v + dv)
+        self.v = max(-pr.back_speed_mps if (backing or self.v < 0.0 or v_des < 0.0) else 0.0, self.v + dv)
         return PersonAct(self.v, out[0], out[1], a_l, a_r, felt, opposing)
 
+    def _step_back(self, st: WalkerState, dt: float, slow: float) -> float:
+        """Step 6's pull back: ``slow`` (< 0: back at that share of ``back_speed_mps``) within ``back_m`` per
+        encounter and the free run behind the walker; 0 (stand) once either is used up."""
+        if slow >= 0.0:
+            if slow > 0.0:
+                self.stepped_back_m = 0.0  # walking on: the next encounter has its own
+            return slow
+        self.stepped_back_m += max(0.0, -self.v) * dt
+        room = self.profile.back_m - self.stepped_back_m
+        if self.walls is not None:
+            room = min(room, self.walls.free_run(st, self.walls.wheels_angle(st), back=True) - 0.05)
+        return slow if room > 0.0 else 0.0
+
     def react_to_pedestrians(self, st: WalkerState, alpha_c: float) -> tuple[float, float]:
-        """Step 6: (the steering angle stepped aside, the speed factor in [0, 1]) for the people around."""
+        """Step 6: (the steering angle stepped aside, the speed factor in [−1, 1]: < 0 pulls the walker back) for
+        the people around."""
         self.yielding_to = None
         if self.pedestrians is None:
             return alpha_c, 1.0
@@ -255,7 +275,8 @@ class Person:
         c, s = math.cos(st.theta), math.sin(st.theta)
         bx, by = st.x + self.body_offset * c, st.y + self.body_offset * s
         v = max(self.v, 0.3)
-        factor, aside, worst = 1.0, 0.0, math.inf
+        factor, aside, worst, back = 1.0, 0.0, math.inf, 0.0
+        standing = abs(self.v) < 0.05 or self.v < 0.0
         for q in people:
             rx, ry = q.x - bx, q.y - by
             if math.hypot(rx, ry) > r.look_m or rx * c + ry * s < -0.3:  # far, or behind the walker
@@ -279,11 +300,19 @@ class Person:
                 urgency = min(1.0, max(0.0, 1.0 - miss / r.comfort_m))
                 lat = -s * mx + c * my  # where they pass: left (> 0) or right of the walker
                 aside += -math.copysign(r.max_aside_rad * urgency, lat if abs(lat) > 1e-6 else 1.0)
+            if standing and f == 0.0:  # standing for them: do they pass the walker as it stands far enough off?
+                sx, sy = q.vx, q.vy
+                s2 = sx * sx + sy * sy
+                if s2 >= 0.04:
+                    t0 = max(0.0, min(r.horizon_s, -(rx * sx + ry * sy) / s2))
+                    left = math.hypot(rx + sx * t0, ry + sy * t0) - q.radius - r.body_radius_m
+                    if t0 > 0.0 and left < r.comfort_m:
+                        back = max(back, min(1.0, (r.comfort_m - left) / r.comfort_m + 0.25))
             if f < factor or miss < worst:
                 self.yielding_to = q.id
             factor, worst = min(factor, f), min(worst, miss)
         aside = max(-r.max_aside_rad, min(r.max_aside_rad, aside))
-        return max(-self.alpha_limit, min(self.alpha_limit, alpha_c + aside)), factor
+        return max(-self.alpha_limit, min(self.alpha_limit, alpha_c + aside)), (-back if back > 0.0 else factor)
 
     def _yield_to_crossing(self, q: Any, rx: float, ry: float, c: float, s: float) -> float | None:
         """Someone walking across the walker's way (more than 30° to its heading): the speed factor that lets them

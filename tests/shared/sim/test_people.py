@@ -341,3 +341,44 @@ def test_a_person_held_by_a_wall_pulls_the_walker_back_and_goes_on():
     assert vs[-1] >= 0.0 and not p.arrived  # and on again (towards the wall: held again, in time)
     held, _ = run(Profile("a", back_m=0.0))
     assert max(held) == 0.0 and min(held) == 0.0
+
+
+def test_a_person_standing_in_the_edge_of_someones_way_pulls_the_walker_back_to_let_them_pass():
+    """Caught standing at the edge of the way of someone crossing (their line 0.35 m from the footprint, less than
+    comfort_m), the person pulls the walker back — no more than back_m — until the other passes comfort_m off;
+    with back_m = 0 the walker stands where it is and they brush past 0.35 m off."""
+    from dataclasses import dataclass
+
+    class P:  # straight path along +x
+        x = np.linspace(0, 10, 101)
+        y = np.zeros(101)
+
+    @dataclass
+    class Ped:
+        x: float
+        y: float
+        vx: float = 0.0
+        vy: float = -1.0
+        radius: float = 0.25
+        id: str = "p1"
+
+    line_x = 1.0 + 0.3 + 0.33 + 0.25 + 0.35  # the footprint (0.3 m ahead of the axle) 0.35 m from their disc
+
+    def run(profile: Profile) -> tuple[float, float, Person]:
+        p = Person(profile, P, (10.0, 0.0), clearance=lambda cx, cy: 5.0, body_offset=0.3)
+        ped = Ped(line_x, 3.0)
+        p.pedestrians = lambda: [ped]
+        st, gap = WalkerState(x=1.0, y=0.0, theta=0.0), math.inf
+        for _ in range(500):  # 5 s: they come, pass and go
+            v = p.act(0.01, st).v
+            st = WalkerState(x=st.x + v * 0.01, y=0.0, theta=0.0)
+            ped.y += ped.vy * 0.01
+            gap = min(gap, math.hypot(ped.x - st.x - 0.3, ped.y) - 0.25 - 0.33)
+            if ped.y < -1.0:
+                break
+        return gap, st.x, p
+
+    gap, x, p = run(Profile("a", back_m=0.4, back_speed_mps=0.2))
+    assert gap >= 0.5 and 0.55 <= x < 1.0 and p.stepped_back_m <= 0.4 + 1e-6
+    gap, x, _ = run(Profile("a", back_m=0.0))
+    assert gap == pytest.approx(0.35, abs=0.02) and x == pytest.approx(1.0, abs=1e-6)
