@@ -37,7 +37,8 @@ forward speed. Per control step (:meth:`Person.act`):
    the others walk and make room as people do, for each one ahead within ``look_m``. Someone
    walking across the walker's way is let pass: the person brakes to stop before the stretch of
    their own path ahead within ``comfort_m`` of the other's line while the other is in it (unless
-   they are through it before the other comes, or already in it: nobody stops in somebody's way). For the
+   they are through it before the other comes; already well inside it, they walk on through only if that
+   is done before the other comes — at half their speed at least — else they stop and pull back, below). For the
    others, when the predicted closest approach (both at constant velocity, within ``horizon_s``)
    leaves less than ``comfort_m`` between the walker's footprint and them, the person slows (to a
    stop when the approach is less than ``stop_s`` away, full speed again when it is
@@ -319,8 +320,10 @@ class Person:
         pass. The person knows their own way ahead (the next ``look_m`` of their path, the footprint
         ``body_offset`` ahead of the rear axle): they stop (braking at ``accel_mps2``) before the stretch of it
         within ``comfort_m`` of the other's line while the other is in it — full speed when they are out of that
-        stretch before the other comes, when the other has passed, or when they are already in it (nobody stops
-        in somebody's way). None: not crossing, or their line does not come near the way."""
+        stretch before the other comes or when the other has passed. Already well inside it (0.3 m or more), they
+        walk on through when that is done, at half their speed at least, before the other comes (or the other is
+        more than ``horizon_s`` away), else they stop (0: and pull back, :meth:`react_to_pedestrians`). None: not
+        crossing, or their line does not come near the way."""
         r = self.reaction
         sq = math.hypot(q.vx, q.vy)
         if sq < 0.2 or abs(c * q.vy - s * q.vx) / sq < 0.5:
@@ -342,8 +345,11 @@ class Person:
         t_in = (float(lam[zone].min()) - clear) / sq
         t_out = (float(lam[zone].max()) + clear) / sq
         d_in, d_out = float(a[zone[0]]), float(a[zone[-1]])
-        if t_out <= 0.0 or delta[0] < clear - 0.3:  # they have passed, or the walker is well in their way already
+        if t_out <= 0.0:  # they have passed
             return 1.0
+        if delta[0] < clear - 0.3:  # well in their way already: on through it if that is done before they come
+            v_on = max(self.v, 0.5 * self.profile.speed_mps)
+            return 1.0 if d_out / v_on < t_in - 0.5 or t_in > r.horizon_s else 0.0
         if d_out / max(self.v, 0.05) < t_in - 0.5:  # through it before they come
             return 1.0
         # stop 0.2 m short of it (a walker stopped at its edge is not in it)

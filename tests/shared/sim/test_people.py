@@ -382,3 +382,41 @@ def test_a_person_standing_in_the_edge_of_someones_way_pulls_the_walker_back_to_
     assert gap >= 0.5 and 0.55 <= x < 1.0 and p.stepped_back_m <= 0.4 + 1e-6
     gap, x, _ = run(Profile("a", back_m=0.0))
     assert gap == pytest.approx(0.35, abs=0.02) and x == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_person_well_in_someones_way_walks_on_only_if_through_before_they_come():
+    """The walker's footprint 0.2 m from the line of someone crossing (well inside their way): with them 1.5 s off
+    the person does not walk on into them — they stop and pull back; with them 7 s off they walk on through."""
+    from dataclasses import dataclass
+
+    class P:  # straight path along +x
+        x = np.linspace(0, 10, 101)
+        y = np.zeros(101)
+
+    @dataclass
+    class Ped:
+        x: float
+        y: float
+        vx: float = 0.0
+        vy: float = -1.2
+        radius: float = 0.25
+        id: str = "p1"
+
+    def run(y0: float, seconds: float) -> tuple[float, float]:
+        p = Person(Profile("a", back_m=0.4, back_speed_mps=0.2), P, (10.0, 0.0), clearance=lambda cx, cy: 5.0,
+                   body_offset=0.3)  # fmt: skip
+        p.v = 0.1  # creeping
+        ped = Ped(1.0 + 0.3 + 0.2, y0)
+        p.pedestrians = lambda: [ped]
+        st, x_max = WalkerState(x=1.0, y=0.0, theta=0.0), 1.0
+        for _ in range(int(seconds / 0.01)):
+            v = p.act(0.01, st).v
+            st = WalkerState(x=st.x + v * 0.01, y=0.0, theta=0.0)
+            ped.y += ped.vy * 0.01
+            x_max = max(x_max, st.x)
+        return x_max, st.x
+
+    x_max, x = run(1.8, 1.5)  # they come before the walker could be through
+    assert x_max < 1.02 and x < 0.9
+    x_max, _ = run(8.4, 1.5)  # they are 7 s off: on through their way
+    assert x_max > 1.3
