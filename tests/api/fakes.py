@@ -6,20 +6,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from services.api.bus_bridge import RobotStates
+from services.api.bus_bridge import NullBridge
 from services.api.jobs import BuildResult
-from shared.bus.messages import InitialPose, Message, Mission, MissionCancel, Pose, SnapshotReply, SnapshotRequest
+from shared.bus.messages import InitialPose, Pose, SnapshotReply, SnapshotRequest
 
 
-class FakeBridge:
-    """Implements services.api.bus_bridge.Bridge: states are fed by the test, publications recorded.
+class FakeBridge(NullBridge):
+    """Implements services.api.bus_bridge.Bridge: states are fed by the test, publications recorded (as
+    :class:`NullBridge` records them), and it says it is connected.
 
     ``localiser``: a published initial pose becomes the robot's pose at once (epoch + 1), as the localiser
     would publish it. ``snapshot_reply``: what the recorder answers (None: no recorder)."""
 
     def __init__(self, robots: tuple[str, ...] = ("walker1",), *, localiser: bool = False) -> None:
-        self.states = RobotStates(robots)
-        self.published: list[Message] = []
+        super().__init__(robots)
         self.localiser = localiser
         self.snapshot_reply: SnapshotReply | None = None
         self.snapshot_requests: list[SnapshotRequest] = []
@@ -28,14 +28,8 @@ class FakeBridge:
     def connected(self) -> bool:
         return True
 
-    def publish_mission(self, mission: Mission) -> None:
-        self.published.append(mission)
-
-    def publish_cancel(self, cancel: MissionCancel) -> None:
-        self.published.append(cancel)
-
     def publish_initial_pose(self, pose: InitialPose) -> None:
-        self.published.append(pose)
+        super().publish_initial_pose(pose)
         if self.localiser:
             st = self.states.get(pose.robot_id)
             epoch = st.pose.epoch + 1 if st is not None and st.pose is not None else 1

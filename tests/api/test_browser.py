@@ -7,7 +7,10 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -36,9 +39,25 @@ def _to_page(box: dict, bounds: list[float], x: float, y: float) -> tuple[float,
     return box["x"] + (x - (x0 - pad)) * s, box["y"] + (y1 + pad - y) * s
 
 
-def test_click_on_the_map_sends_a_mission(harness, tmp_path):
+@contextmanager
+def _page(port: int) -> Iterator[tuple[Any, list[str]]]:
+    """Headless Chromium on the API's page at ``port``, loaded and ready: (the page, the errors it raises)."""
     from playwright.sync_api import sync_playwright
 
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1200, "height": 900})
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(f"http://127.0.0.1:{port}/")
+            page.wait_for_selector("body[data-ready='1']", timeout=30_000)
+            yield page, errors
+        finally:
+            browser.close()
+
+
+def test_click_on_the_map_sends_a_mission(harness, tmp_path):
     port = free_port()
     harness.start("api", env={"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": TOKEN}, timeout=90)
     stop = threading.Event()
@@ -69,41 +88,32 @@ def test_click_on_the_map_sends_a_mission(harness, tmp_path):
             warm_id = r.json()["mission_id"]
             missions.wait_for(lambda m: m.mission_id == warm_id, timeout=30)
             assert c.delete("/robots/walker1/destination").status_code == 200
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-            try:
-                page = browser.new_page(viewport={"width": 1200, "height": 900})
-                errors: list[str] = []
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                page.goto(f"http://127.0.0.1:{port}/")
-                page.wait_for_selector("body[data-ready='1']", timeout=30_000)
-                page.fill("#token", TOKEN)
-                page.dispatch_event("#token", "change")
-                page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.00')", timeout=30_000)
-                assert page.locator("#places button").count() >= 4  # cross: centre, west, east, north, south
-                box = page.locator("#canvas").bounding_box()
-                assert box is not None
-                info = page.evaluate("fetch('/maps/cross').then(r => r.json())")
-                px, py = _to_page(box, info["bounds"], 18.0, 10.0)  # east arm
-                page.mouse.click(px, py)
-                m = missions.wait_for(lambda m: m.mission_id != warm_id, timeout=30)
-                assert abs(m.goal_x_m - 18.0) < 0.1 and abs(m.goal_y_m - 10.0) < 0.1
-                page.wait_for_function("document.getElementById('message').textContent.includes('sent')", timeout=30_000)
-                page.wait_for_function(f"document.getElementById('s-mission').textContent.includes('{m.mission_id}')",
-                                       timeout=30_000)
-                page.wait_for_timeout(300)
-                SHOT.parent.mkdir(parents=True, exist_ok=True)
-                page.screenshot(path=str(SHOT), full_page=True)
-                # a click inside a wall block gets a clear refusal on the page, and no mission
-                n = len([x for x in missions.messages if x.mission_id != warm_id])
-                px, py = _to_page(box, info["bounds"], 4.0, 4.0)
-                page.mouse.click(px, py)
-                page.wait_for_function("document.getElementById('message').className === 'error'", timeout=30_000)
-                assert "422" in page.text_content("#message")
-                assert len([x for x in missions.messages if x.mission_id != warm_id]) == n
-                assert errors == []
-            finally:
-                browser.close()
+        with _page(port) as (page, errors):
+            page.fill("#token", TOKEN)
+            page.dispatch_event("#token", "change")
+            page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.00')", timeout=30_000)
+            assert page.locator("#places button").count() >= 4  # cross: centre, west, east, north, south
+            box = page.locator("#canvas").bounding_box()
+            assert box is not None
+            info = page.evaluate("fetch('/maps/cross').then(r => r.json())")
+            px, py = _to_page(box, info["bounds"], 18.0, 10.0)  # east arm
+            page.mouse.click(px, py)
+            m = missions.wait_for(lambda m: m.mission_id != warm_id, timeout=30)
+            assert abs(m.goal_x_m - 18.0) < 0.1 and abs(m.goal_y_m - 10.0) < 0.1
+            page.wait_for_function("document.getElementById('message').textContent.includes('sent')", timeout=30_000)
+            page.wait_for_function(f"document.getElementById('s-mission').textContent.includes('{m.mission_id}')",
+                                   timeout=30_000)
+            page.wait_for_timeout(300)
+            SHOT.parent.mkdir(parents=True, exist_ok=True)
+            page.screenshot(path=str(SHOT), full_page=True)
+            # a click inside a wall block gets a clear refusal on the page, and no mission
+            n = len([x for x in missions.messages if x.mission_id != warm_id])
+            px, py = _to_page(box, info["bounds"], 4.0, 4.0)
+            page.mouse.click(px, py)
+            page.wait_for_function("document.getElementById('message').className === 'error'", timeout=30_000)
+            assert "422" in page.text_content("#message")
+            assert len([x for x in missions.messages if x.mission_id != warm_id]) == n
+            assert errors == []
     finally:
         stop.set()
         pub.join(1)
@@ -112,8 +122,6 @@ def test_click_on_the_map_sends_a_mission(harness, tmp_path):
 def test_set_pose_on_the_page_starts_the_localiser(harness):
     """Start from nothing: the cross map has no markers; 'Set pose', a click and a drag east on the page put
     an InitialPose on the bus, the real localiser takes it and the page shows the walker there."""
-    from playwright.sync_api import sync_playwright
-
     from shared.bus.messages import InitialPose
 
     port = free_port()
@@ -121,34 +129,25 @@ def test_set_pose_on_the_page_starts_the_localiser(harness):
     harness.start("localiser", "api", env={"HUMANAV_API__PORT": str(port), "HUMANAV_API__TOKEN": TOKEN,
                                            "HUMANAV_API__POSE_CONFIRM_S": "3"}, timeout=90)  # fmt: skip
     initial = harness.collect(harness.keys.initial_pose, InitialPose)
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1200, "height": 900})
-            errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(f"http://127.0.0.1:{port}/")
-            page.wait_for_selector("body[data-ready='1']", timeout=30_000)
-            assert "Set pose" in page.text_content("#s-pose")  # no pose yet: the page says what to do
-            page.fill("#token", TOKEN)
-            page.dispatch_event("#token", "change")
-            page.click("#set-pose")
-            box = page.locator("#canvas").bounding_box()
-            assert box is not None
-            info = page.evaluate("fetch('/maps/cross').then(r => r.json())")
-            x0, y0 = _to_page(box, info["bounds"], 2.0, 10.0)
-            x1, y1 = _to_page(box, info["bounds"], 3.0, 11.0)  # heading north-east: 45°
-            page.mouse.move(x0, y0)
-            page.mouse.down()
-            page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2)
-            page.mouse.move(x1, y1)
-            page.mouse.up()
-            m = initial.wait_for(timeout=30)
-            assert abs(m.x_m - 2.0) < 0.1 and abs(m.y_m - 10.0) < 0.1 and abs(m.theta_rad - 0.785) < 0.05
-            assert m.source == "api" and m.map_hash
-            page.wait_for_function("document.getElementById('message').textContent.includes('pose set')", timeout=30_000)
-            page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.0')", timeout=30_000)
-            assert errors == []
-        finally:
-            browser.close()
+    with _page(port) as (page, errors):
+        assert "Set pose" in page.text_content("#s-pose")  # no pose yet: the page says what to do
+        page.fill("#token", TOKEN)
+        page.dispatch_event("#token", "change")
+        page.click("#set-pose")
+        box = page.locator("#canvas").bounding_box()
+        assert box is not None
+        info = page.evaluate("fetch('/maps/cross').then(r => r.json())")
+        x0, y0 = _to_page(box, info["bounds"], 2.0, 10.0)
+        x1, y1 = _to_page(box, info["bounds"], 3.0, 11.0)  # heading north-east: 45°
+        page.mouse.move(x0, y0)
+        page.mouse.down()
+        page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2)
+        page.mouse.move(x1, y1)
+        page.mouse.up()
+        m = initial.wait_for(timeout=30)
+        assert abs(m.x_m - 2.0) < 0.1 and abs(m.y_m - 10.0) < 0.1 and abs(m.theta_rad - 0.785) < 0.05
+        assert m.source == "api" and m.map_hash
+        page.wait_for_function("document.getElementById('message').textContent.includes('pose set')", timeout=30_000)
+        page.wait_for_function("document.getElementById('s-pose').textContent.startsWith('x 2.0')", timeout=30_000)
+        assert errors == []
     assert harness.status("localiser", pred=lambda s: s.counters.get("initial_pose.accepted", 0) == 1).info["epoch"] == "1"
