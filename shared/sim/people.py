@@ -48,8 +48,8 @@ forward speed. Per control step (:meth:`Person.act`):
    the walls are considered (4.), so nobody steps aside into a wall. Standing still (stopped for
    someone, or caught at the edge of their way) while someone still coming would pass the footprint
    closer than ``comfort_m`` (they at constant velocity, within ``horizon_s``), the person pulls the
-   walker back at up to ``back_speed_mps``, in proportion to the room missing, ``back_m`` at most
-   per encounter and never into a wall behind (:class:`Reaction`).
+   walker back at (0.25 + the room missing ÷ ``comfort_m``) × ``back_speed_mps``, all of it at most,
+   ``back_m`` at most per encounter and never into a wall behind (:class:`Reaction`).
 
 Profiles are data: ``shared/data/people.json``, then ``settings.sim.profiles_file``, then
 ``settings.sim.profiles`` (name → parameters, merged over a same-named profile). The five
