@@ -146,8 +146,8 @@ class Stack:
             self.children[name] = child
         return child
 
-    def start_router(self, extra_env: Mapping[str, str] | None = None) -> Child:
-        argv = [sys.executable, "-m", "services.cli", "router", "--listen", self.endpoint]
+    def start_router(self, extra_env: Mapping[str, str] | None = None, args: Iterable[str] = ()) -> Child:
+        argv = [sys.executable, "-m", "services.cli", "router", "--listen", self.endpoint, *args]
         if Path(self.router_config).is_file():  # an installed package has no deploy/: the router's built-in settings
             argv[4:4] = ["--config", self.router_config]
         return self._spawn("router", argv, self.env_for(extra_env))

@@ -16,9 +16,11 @@ DEFAULT_CONFIG = REPO_ROOT / "deploy" / "zenoh" / "router.json5"
 TOKEN_NAME = "router"
 
 
-def run_router(config: str | None = None, listen: list[str] | None = None) -> int:
+def run_router(config: str | None = None, listen: list[str] | None = None, *, realtime: bool = False) -> int:
     """Run the router until SIGINT/SIGTERM. ``listen`` overrides the file's endpoints (default: the
-    comma-separated ``HUMANAV_ROUTER_LISTEN``, else the file's). Raises shared.bus.session.BusError."""
+    comma-separated ``HUMANAV_ROUTER_LISTEN``, else the file's). ``realtime``: SCHED_FIFO before the session
+    opens (its threads inherit it); without the privilege it says so and runs on. Raises
+    shared.bus.session.BusError."""
     from services.base import setup_logging
     from shared.bus.keys import Keys
     from shared.bus.session import make_config, open_session
@@ -37,6 +39,12 @@ def run_router(config: str | None = None, listen: list[str] | None = None) -> in
     if builtin:
         cfg.insert_json5("scouting/gossip/enabled", "true")
         cfg.insert_json5("timestamping/enabled", '{"router": true, "peer": true, "client": false}')
+    if realtime:
+        from shared.common.realtime import realtime as make_realtime
+
+        why = make_realtime()
+        if why is not None:
+            print(f"router: cannot run real-time ({why}); on the default scheduler", file=sys.stderr, flush=True)
     session = open_session(cfg)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -20,6 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("router", help="run a Zenoh router (mode router) from deploy/zenoh/router.json5")
     p.add_argument("--config", default=None, help="json5 router config (default deploy/zenoh/router.json5)")
     p.add_argument("--listen", action="append", default=None, help="listen endpoint (repeatable); overrides the file")
+    p.add_argument("--realtime", action="store_true",
+                   help="SCHED_FIFO (needs the privilege): forwarding on time on a busy machine")
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("up", help="start the router and every service, stream their logs, stop on Ctrl-C")
@@ -73,7 +75,7 @@ def cmd_router(args: argparse.Namespace) -> int:
     from shared.bus.session import BusError
 
     try:
-        return run_router(args.config, args.listen)
+        return run_router(args.config, args.listen, realtime=args.realtime)
     except BusError as exc:
         raise CLIError(str(exc)) from exc
 

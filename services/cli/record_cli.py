@@ -170,8 +170,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     from shared.bus.keys import KeyError_, Keys
     from shared.bus.mcap_io import RecordingError, load_recording
-    from shared.bus.replay import Replayer, ReplayError, realtime, select
+    from shared.bus.replay import Replayer, ReplayError, select
     from shared.bus.session import BusError, open_bus
+    from shared.common.realtime import realtime
     from shared.settings import get_settings
 
     _recording(args.file)

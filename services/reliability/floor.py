@@ -12,6 +12,7 @@ error above it is ours.
 
     python -m services.reliability.floor end|relay --in KEY --out KEY --mode client|peer --connect EP [--listen EP]
     python -m services.reliability.floor pace --schedule FILE --connect EP [--realtime]
+    python -m services.reliability.floor listen --in KEYEXPR --count N --connect EP [--realtime]
 """
 
 from __future__ import annotations
@@ -128,23 +129,52 @@ def run_end(args: argparse.Namespace) -> int:
     return 0
 
 
+def _realtime(on: bool) -> bool:
+    """SCHED_FIFO for this process before its session opens (its threads inherit it); False without the privilege."""
+    if not on:
+        return False
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        return True
+    except (AttributeError, OSError):
+        return False
+
+
+def run_listen(args: argparse.Namespace) -> int:
+    """Receive ``--in`` until ``--count`` samples (or stdin closes, or 120 s); print the arrival of each,
+    ``[[perf_counter_ns, key], …]`` (CLOCK_MONOTONIC: comparable with other processes') as JSON."""
+    rt = _realtime(args.realtime)
+    session = _session("client", args.connect, None)
+    rx: list[tuple[int, str]] = []
+    done = threading.Event()
+
+    def on(sample: Any) -> None:
+        rx.append((time.perf_counter_ns(), str(sample.key_expr)))
+        if len(rx) >= args.count:
+            done.set()
+
+    try:
+        session.declare_subscriber(getattr(args, "in"), on)
+        print(f"ready{' realtime' if rt else ''}", flush=True)
+        threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+        done.wait(120)
+    finally:
+        session.close()
+    print(json.dumps(rx[: args.count]), flush=True)
+    return 0
+
+
 def run_pace(args: argparse.Namespace) -> int:
     """Publish the msgpack schedule ``--schedule`` ([offset_ns, key, payload] in order) at its times, BLOCK and
     express like ``humanav replay``; print ``{"sent", "late_p99_ms"}`` as JSON."""
-    import os
-
     import msgpack
     import zenoh
 
     with open(args.schedule, "rb") as fh:
         schedule = msgpack.unpackb(fh.read())
-    spin = 0.0015
-    if args.realtime:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # before the session: its threads inherit it
-            spin = 0.0
-        except (AttributeError, OSError):
-            pass
+    spin = 0.0 if _realtime(args.realtime) else 0.0015  # real-time: a sleep wakes on time, no spin needed
     session = _session("client", args.connect, None)
     late: list[float] = []
     try:
@@ -210,11 +240,12 @@ def raw_chain(endpoint: str, *, topology: str, seconds: float, rate_hz: float, w
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m services.reliability.floor")
-    p.add_argument("role", choices=("end", "relay", "pace"))
+    p.add_argument("role", choices=("end", "relay", "pace", "listen"))
     p.add_argument("--in", default=None)
     p.add_argument("--out", default=None)
     p.add_argument("--schedule", default=None, help="pace: msgpack [[offset_ns, key, payload], …]")
-    p.add_argument("--realtime", action="store_true", help="pace: SCHED_FIFO, as `humanav replay --realtime`")
+    p.add_argument("--realtime", action="store_true", help="pace, listen: SCHED_FIFO, as `humanav replay --realtime`")
+    p.add_argument("--count", type=int, default=0, help="listen: samples to wait for")
     p.add_argument("--mode", choices=("client", "peer"), default="client")
     p.add_argument("--connect", required=True)
     p.add_argument("--listen", default=None)
@@ -226,6 +257,10 @@ def main(argv: list[str] | None = None) -> int:
         if not args.schedule:
             p.error("pace needs --schedule")
         return run_pace(args)
+    if args.role == "listen":
+        if not getattr(args, "in") or args.count <= 0:
+            p.error("listen needs --in and --count > 0")
+        return run_listen(args)
     if not (getattr(args, "in") and args.out):
         p.error(f"{args.role} needs --in and --out")
     return run_end(args) if args.role == "end" else run_relay(args)

@@ -460,58 +460,73 @@ def _spacing(samples: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def replay_timing(*, seconds: float = 20.0, realtime: bool = False, floor: bool = True, rounds: int = 2,
                   say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
-    """``humanav replay --rate 1`` of :func:`synthetic_recording` (``seconds`` long) to this process's subscriber,
-    ``rounds`` times: the spacing of consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) — over all
-    keys interleaved, and per key (each key's consecutive messages) — and the drift from the schedule, pooled over
-    the rounds. ``floor``: in every round, through the same router to the same subscriber, a plain zenoh process
-    (``services.reliability.floor pace``, no humanav code) publishes the same payloads at the same times, before
-    the replay in odd rounds and after it in even ones (``floor`` in the result, ``p99_over_floor`` the ratios)."""
+    """``humanav replay --rate 1`` of :func:`synthetic_recording` (``seconds`` long) through a router to another
+    process (``services.reliability.floor listen``, a plain zenoh subscriber), ``rounds`` times: the spacing of
+    consecutive messages as received vs as recorded (|Δrx − Δlog|, ms) — over all keys interleaved, and per key
+    (each key's consecutive messages) — and the drift from the schedule, pooled over the rounds. ``floor``: in every
+    round, through the same router to a receiver of its own, a plain zenoh process (``services.reliability.floor
+    pace``, no humanav code) publishes the same payloads at the same times, before the replay in odd rounds and
+    after it in even ones (``floor`` in the result, ``p99_over_floor`` the ratios). ``realtime``: the whole chain
+    on SCHED_FIFO — the router (``humanav router --realtime``), the receiver, and the replay (``--realtime``) or
+    the floor's publisher; else all on the default scheduler."""
     import msgpack
 
-    from services.harness import Harness, wait_until
+    from services.launcher import Stack
     from shared.bus.mcap_io import load_recording
 
     say = _say(say)
-    with tempfile.TemporaryDirectory(prefix="humanav-bench-replay-") as d, Harness(env={"HUMANAV_LOG_LEVEL": "WARNING"}) as h:
+    rt = ["--realtime"] if realtime else []
+    with tempfile.TemporaryDirectory(prefix="humanav-bench-replay-") as d, \
+            Stack(env={"HUMANAV_LOG_LEVEL": "WARNING"}) as st:  # fmt: skip
+        st.start_router(args=rt)
+        st.wait_alive(["router"], timeout=30)
         path = Path(d) / "synthetic.mcap"
         n = synthetic_recording(path, seconds)
         recorded = load_recording(path)[1]
         log = {(m.key, m.sequence): m.log_ns for m in recorded}
-        rx: list[tuple[int, str]] = []
-        assert h.bus is not None
-
-        def on_sample(s: Any) -> None:
-            rx.append((time.perf_counter_ns(), str(s.key_expr)))
-
-        h.bus.subscribe_raw(f"humanav/{h.keys.robot_id}/**", on_sample)
-        env = {**os.environ, **h.stack.env_for()}
-        rt = ["--realtime"] if realtime else []
         sched = Path(d) / "schedule.msgpack"
         base = recorded[0].log_ns
         sched.write_bytes(msgpack.packb([[m.log_ns - base, m.key, m.data] for m in recorded]))
+        env = st.env_for()
         cmds = {"replay": [sys.executable, "-m", "services.cli", "replay", str(path), "--rate", "1", "--keys",
                            "odometry,wheels,markers,heartbeat/*", "--json", "--no-restamp", *rt],
                 "floor": [sys.executable, "-m", "services.reliability.floor", "pace", "--schedule", str(sched),
-                          "--connect", h.stack.endpoint, *rt]}  # fmt: skip
+                          "--connect", st.endpoint, *rt]}  # fmt: skip
+        listen = [sys.executable, "-m", "services.reliability.floor", "listen", "--in", f"humanav/{st.robot_id}/**",
+                  "--count", str(n), "--connect", st.endpoint, *rt]  # fmt: skip
         got: dict[str, list[dict[str, Any]]] = {"replay": [], "floor": []}
         late: dict[str, list[float]] = {"replay": [], "floor": []}
-        stderr = ""
+        stderr = receiver = ""
         for i in range(max(1, rounds)):
             order = ["replay"] if not floor else (["floor", "replay"] if i % 2 == 0 else ["replay", "floor"])
             for what in order:
                 say(f"bench replay: round {i + 1}, {what}: {n} messages over {seconds:g} s at rate 1")
-                rx.clear()
-                out = subprocess.run(cmds[what], capture_output=True, text=True, timeout=seconds * 3 + 60, env=env)
-                if out.returncode != 0:
-                    raise ReliabilityError(f"{what} failed: {out.stderr[-2000:]}")
-                wait_until(lambda: len(rx) >= n, timeout=10)
-                got[what].append(_spacing_samples(log, list(rx)))
+                rx = subprocess.Popen(listen, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, env=env)  # fmt: skip
+                try:
+                    assert rx.stdout is not None
+                    receiver = rx.stdout.readline().strip()
+                    if not receiver.startswith("ready"):
+                        raise ReliabilityError(f"the receiver did not start: {rx.stderr.read() if rx.stderr else ''}")
+                    time.sleep(0.3)  # its subscription reaches the router
+                    out = subprocess.run(cmds[what], capture_output=True, text=True, timeout=seconds * 3 + 60, env=env)
+                    if out.returncode != 0:
+                        raise ReliabilityError(f"{what} failed: {out.stderr[-2000:]}")
+                    try:
+                        arrivals, _ = rx.communicate(timeout=15)  # it stops at n, or when stdin closes
+                    except subprocess.TimeoutExpired as exc:
+                        raise ReliabilityError(f"the receiver did not finish after the {what}") from exc
+                finally:
+                    if rx.poll() is None:
+                        rx.kill()
+                        rx.wait(5)
+                got[what].append(_spacing_samples(log, [(int(t), str(k)) for t, k in json.loads(arrivals.strip())]))
                 late[what].append(json.loads(out.stdout.strip().splitlines()[-1]).get("late_p99_ms") or 0.0)
                 if what == "replay":
                     stderr = out.stderr.strip()[-300:]
     res: dict[str, Any] = {"messages": n, "rounds": max(1, rounds), **_spacing(got["replay"]),
                            "replayer_late_p99_ms": max(late["replay"]), "seconds": seconds, "realtime": realtime,
-                           "replayer_stderr": stderr}  # fmt: skip
+                           "receiver_realtime": receiver == "ready realtime", "replayer_stderr": stderr}  # fmt: skip
     if floor:
         fl = _spacing(got["floor"])
         res["floor"] = {**fl, "publisher_late_p99_ms": max(late["floor"])}

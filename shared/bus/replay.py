@@ -16,7 +16,6 @@ replayed controller heartbeat would stand in for a controller that is not there)
 
 from __future__ import annotations
 
-import os
 import re
 import threading
 import time
@@ -139,15 +138,6 @@ def wait_until(target: float, stop: threading.Event | None = None, spin_s: float
                 time.sleep(rem - spin_s)
         elif spin_s <= 0:
             time.sleep(rem)
-
-
-def realtime() -> str | None:
-    """Switch this process to SCHED_FIFO (priority 10); None on success, else why not (not permitted …)."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # type: ignore[attr-defined]
-        return None
-    except (AttributeError, OSError) as exc:
-        return f"{type(exc).__name__}: {exc}"
 
 
 @dataclass
