@@ -113,6 +113,12 @@ def run_service(cls: type[Service], settings: Settings | None = None, *, name: s
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
 
+    if settings.bus.realtime:  # before the session opens: its threads inherit the policy
+        from shared.common.realtime import realtime
+
+        why = realtime()
+        if why is not None:
+            log.warning("bus.realtime: cannot run real-time (%s); on the default scheduler", why)
     keys = Keys(settings.bus.robot_id)
     counters = Counters()
     started = time.monotonic()

@@ -18,8 +18,8 @@ TOKEN_NAME = "router"
 
 def run_router(config: str | None = None, listen: list[str] | None = None, *, realtime: bool = False) -> int:
     """Run the router until SIGINT/SIGTERM. ``listen`` overrides the file's endpoints (default: the
-    comma-separated ``HUMANAV_ROUTER_LISTEN``, else the file's). ``realtime``: SCHED_FIFO before the session
-    opens (its threads inherit it); without the privilege it says so and runs on. Raises
+    comma-separated ``HUMANAV_ROUTER_LISTEN``, else the file's). ``realtime`` (or ``bus.realtime``): SCHED_FIFO
+    before the session opens (its threads inherit it); without the privilege it says so and runs on. Raises
     shared.bus.session.BusError."""
     from services.base import setup_logging
     from shared.bus.keys import Keys
@@ -39,7 +39,7 @@ def run_router(config: str | None = None, listen: list[str] | None = None, *, re
     if builtin:
         cfg.insert_json5("scouting/gossip/enabled", "true")
         cfg.insert_json5("timestamping/enabled", '{"router": true, "peer": true, "client": false}')
-    if realtime:
+    if realtime or settings.bus.realtime:
         from shared.common.realtime import realtime as make_realtime
 
         why = make_realtime()

@@ -67,6 +67,12 @@ class BusSettings(_Section):
         description="peer mode: user:password dictionary a peer checks every session opening a direct link to it "
         "against (unauthenticated and unlisted users refused); list only the bus.peer_services users",
     )
+    realtime: bool = Field(
+        False,
+        description="every humanav service and the router on SCHED_FIFO (priority 10), set before its session opens "
+        "(needs root or CAP_SYS_NICE; without it a service says so and runs on): the control chain keeps its timing on a "
+        "busy machine",
+    )
 
 
 class MapSettings(_Section):

@@ -40,3 +40,18 @@ def reference_dir() -> Path:
     if not REFERENCE.is_dir():
         pytest.skip("../shared reference kit not present")
     return REFERENCE
+
+
+@pytest.fixture(scope="session")
+def realtime_permitted() -> bool:
+    """Whether this machine lets a process switch to SCHED_FIFO (tried in a thread of its own: the test process keeps
+    its policy)."""
+    import threading
+
+    from shared.common.realtime import realtime
+
+    out: list[str | None] = []
+    t = threading.Thread(target=lambda: out.append(realtime(1, whole_process=False)))
+    t.start()
+    t.join(10)
+    return out == [None]

@@ -28,6 +28,8 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--topology", choices=("router", "peer"), default=None,
                    help="bus topology of the stack (default: bus.topology); the raw chain runs in the same one")
     p.add_argument("--no-floor", action="store_true", help="skip the raw-zenoh chain run next to the stack")
+    p.add_argument("--realtime", action="store_true", default=None,
+                   help="router, services and the raw chain on SCHED_FIFO (default: bus.realtime)")
     p.add_argument("--json", action="store_true")
     add_profile_args(p, "the benchmark driver (the services run in their own processes)")
     p.set_defaults(func=bench_loop)
@@ -67,7 +69,7 @@ def bench_loop(args: argparse.Namespace) -> int:
         with profiled(args):
             res = loop_latency(seconds=args.seconds, rate_hz=args.rate, warmup_s=args.warmup,
                                crossing=args.scenario == "crossing", say=_stderr, topology=args.topology,
-                               floor=not args.no_floor)  # fmt: skip
+                               floor=not args.no_floor, realtime=args.realtime)  # fmt: skip
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
     print(json.dumps(res))

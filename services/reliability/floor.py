@@ -5,6 +5,8 @@ rate, in the topology of the stack under test: ``router`` (every process a clien
 congestion control and express publishers as the services; no humanav code on the path (no pydantic, no
 guidance): what is left of the stack's latency above this is ours.
 
+With ``--realtime`` every process runs SCHED_FIFO, as the stack does with ``bus.realtime``.
+
 The floor of ``humanav bench replay`` is here too (``pace``): one plain zenoh process publishes a schedule of
 (offset, key, payload) at its times — sleep, then spin the last 1.5 ms, or under SCHED_FIFO sleep alone — through
 the same router to the same subscriber as the replay it is compared with: what is left of the replay's spacing
@@ -52,6 +54,7 @@ def run_relay(args: argparse.Namespace) -> int:
     stdin closes."""
     import msgpack
 
+    _realtime(args.realtime)
     session = _session(args.mode, args.connect, args.listen)
     try:
         pub = _publisher(session, args.out)
@@ -73,6 +76,7 @@ def run_end(args: argparse.Namespace) -> int:
     round-trip latencies (ms) and the count of payloads never answered as JSON."""
     import msgpack
 
+    _realtime(args.realtime)
     session = _session(args.mode, args.connect, args.listen)
     sent: dict[int, int] = {}
     lat: list[float] = []
@@ -203,13 +207,15 @@ def run_pace(args: argparse.Namespace) -> int:
 
 
 def raw_chain(endpoint: str, *, topology: str, seconds: float, rate_hz: float, warmup_s: float = 1.0,
-              free_port: Callable[[], int]) -> dict[str, Any]:  # fmt: skip
-    """Run the three-process raw chain against the router at ``endpoint``; latencies (ms), dropped, sent."""
+              free_port: Callable[[], int], realtime: bool = False) -> dict[str, Any]:  # fmt: skip
+    """Run the three-process raw chain against the router at ``endpoint`` (each process on SCHED_FIFO with
+    ``realtime``); latencies (ms), dropped, sent."""
     mode = "peer" if topology == "peer" else "client"
 
     def argv(role: str, key_in: str, key_out: str) -> list[str]:
         a = [sys.executable, "-m", "services.reliability.floor", role, "--in", key_in, "--out", key_out, "--mode", mode,
-             "--connect", endpoint, "--rate", str(rate_hz), "--seconds", str(seconds), "--warmup", str(warmup_s)]  # fmt: skip
+             "--connect", endpoint, "--rate", str(rate_hz), "--seconds", str(seconds), "--warmup", str(warmup_s),
+             *(["--realtime"] if realtime else [])]  # fmt: skip
         if mode == "peer":
             a += ["--listen", f"tcp/127.0.0.1:{free_port()}"]
         return a
@@ -244,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--in", default=None)
     p.add_argument("--out", default=None)
     p.add_argument("--schedule", default=None, help="pace: msgpack [[offset_ns, key, payload], …]")
-    p.add_argument("--realtime", action="store_true", help="pace, listen: SCHED_FIFO, as `humanav replay --realtime`")
+    p.add_argument("--realtime", action="store_true",
+                   help="SCHED_FIFO before the session opens (bus.realtime, `humanav replay --realtime`)")
     p.add_argument("--count", type=int, default=0, help="listen: samples to wait for")
     p.add_argument("--mode", choices=("client", "peer"), default="client")
     p.add_argument("--connect", required=True)

@@ -29,38 +29,43 @@ def _stats(lat: Any) -> dict[str, float | None]:
             "max_ms": round(float(lat.max()), 3)}  # fmt: skip
 
 
-def raw_floor(*, topology: str, seconds: float, rate_hz: float) -> dict[str, Any]:
-    """The raw-zenoh chain (services/reliability/floor.py) through its own router, in ``topology``."""
+def raw_floor(*, topology: str, seconds: float, rate_hz: float, realtime: bool = False) -> dict[str, Any]:
+    """The raw-zenoh chain (services/reliability/floor.py) through its own router, in ``topology`` (router and
+    chain on SCHED_FIFO with ``realtime``)."""
     from services.launcher import Stack, free_port
     from services.reliability.floor import raw_chain
 
     with Stack(topology=topology) as st:
-        st.start_router()
+        st.start_router(args=["--realtime"] if realtime else [])
         st.wait_alive(["router"], timeout=30)
-        return raw_chain(st.endpoint, topology=topology, seconds=seconds, rate_hz=rate_hz, free_port=free_port)
+        return raw_chain(st.endpoint, topology=topology, seconds=seconds, rate_hz=rate_hz, free_port=free_port,
+                         realtime=realtime)  # fmt: skip
 
 
 def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: float = 2.0, crossing: bool = False,
                  say: Callable[[str], None] | None = None, topology: str | None = None,
-                 floor: bool = True) -> dict[str, Any]:  # fmt: skip
+                 floor: bool = True, realtime: bool | None = None) -> dict[str, Any]:  # fmt: skip
     """p50 / p99 / max command latency (ms), dropped and matched commands and the odometry rate over
     ``seconds`` after ``warmup_s``, the bridge publishing odometry at ``rate_hz``, the services in ``topology``
     (default ``bus.topology``). ``floor``: the raw-zenoh chain of the same topology runs in the same run, half its
-    ``seconds`` before the stack and half after (``floor`` in the result, ``p99_over_floor`` their ratio)."""
+    ``seconds`` before the stack and half after (``floor`` in the result, ``p99_over_floor`` their ratio).
+    ``realtime`` (default ``bus.realtime``): the router, the services and the floor's processes on SCHED_FIFO."""
     from shared.settings import get_settings
 
     topology = topology or get_settings().bus.topology
+    realtime = get_settings().bus.realtime if realtime is None else realtime
     say = say or (lambda m: None)
     floors: list[dict[str, Any]] = []
 
     def run_floor() -> None:
         say(f"bench: raw zenoh chain ({topology}), {seconds / 2:g} s")
-        floors.append(raw_floor(topology=topology, seconds=seconds / 2, rate_hz=rate_hz))
+        floors.append(raw_floor(topology=topology, seconds=seconds / 2, rate_hz=rate_hz, realtime=realtime))
 
     if floor:
         run_floor()
-    res = _loop(seconds=seconds, rate_hz=rate_hz, warmup_s=warmup_s, crossing=crossing, say=say, topology=topology)
-    res["topology"] = topology
+    res = _loop(seconds=seconds, rate_hz=rate_hz, warmup_s=warmup_s, crossing=crossing, say=say, topology=topology,
+                realtime=realtime)  # fmt: skip
+    res["topology"], res["realtime"] = topology, realtime
     if floor:
         run_floor()
         lat = [x for f in floors for x in f["latencies_ms"]]
@@ -72,7 +77,7 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
 
 
 def _loop(*, seconds: float, rate_hz: float, warmup_s: float, crossing: bool, say: Callable[[str], None] | None,
-          topology: str) -> dict[str, Any]:  # fmt: skip
+          topology: str, realtime: bool = False) -> dict[str, Any]:  # fmt: skip
     import numpy as np
 
     from services.harness import Harness
@@ -91,6 +96,7 @@ def _loop(*, seconds: float, rate_hz: float, warmup_s: float, crossing: bool, sa
         "HUMANAV_SIM__SCENARIO": json.dumps({"map": "cross", "start": list(start), "goal": list(goal), "profile": "diligent",
                                              **({"pedestrians": CROSSERS} if crossing else {})}),
         "HUMANAV_LOG_LEVEL": "WARNING",
+        "HUMANAV_BUS__REALTIME": "true" if realtime else "false",
     }
     from shared.bus.messages import ControllerDiagnostics
 

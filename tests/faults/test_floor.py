@@ -44,24 +44,13 @@ def test_spacing_is_the_received_gaps_against_the_recorded_ones():
 @pytest.mark.integration
 @pytest.mark.slow  # a router, `humanav replay` and the plain publisher, one after the other
 @pytest.mark.parametrize("realtime", [False, True])
-def test_bench_replay_measures_the_replay_and_its_floor_through_the_same_router(realtime: bool):
+def test_bench_replay_measures_the_replay_and_its_floor_through_the_same_router(realtime: bool, realtime_permitted: bool):
     from services.reliability.recording import replay_timing
 
     res = replay_timing(seconds=1.0, rounds=2, realtime=realtime)
     assert res["messages"] == 335 and res["received"] == res["floor"]["received"] == 2 * 335
-    assert res["realtime"] is realtime and res["receiver_realtime"] is (realtime and _may_run_realtime())
+    assert res["realtime"] is realtime and res["receiver_realtime"] is (realtime and realtime_permitted)
     assert res["floor"]["publisher_late_p99_ms"] is not None and res["replayer_late_p99_ms"] is not None
     assert set(res["p99_over_floor"]) == {"spacing_error_p99_ms", "per_key_spacing_error_p99_ms"}
 
 
-def _may_run_realtime() -> bool:
-    """Whether this machine lets a process switch to SCHED_FIFO (tried in a thread of its own)."""
-    import threading
-
-    from shared.common.realtime import realtime
-
-    out: list[str | None] = []
-    t = threading.Thread(target=lambda: out.append(realtime(1)))
-    t.start()
-    t.join(10)
-    return out == [None]

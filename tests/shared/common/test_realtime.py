@@ -1,4 +1,5 @@
-"""shared.common.realtime: SCHED_FIFO for a thread that keeps time, or why not."""
+"""shared.common.realtime: SCHED_FIFO for a thread that keeps time, or why not (the whole process: in
+tests/services/test_base.py, on a service process of its own)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ def test_realtime_switches_the_calling_thread_only_or_says_why_not():
     seen: dict[str, object] = {}
 
     def worker() -> None:  # a thread of its own: the test process keeps its scheduler
-        seen["why"] = realtime(5)
+        seen["why"] = realtime(5, whole_process=False)
         seen["policy"] = os.sched_getscheduler(0)
         seen["priority"] = os.sched_getparam(0).sched_priority
 
