@@ -9,8 +9,8 @@ With ``--realtime`` every process runs SCHED_FIFO, as the stack does with ``bus.
 
 The floor of ``humanav bench replay`` is here too (``pace``): one plain zenoh process publishes a schedule of
 (offset, key, payload) at its times — sleep, then spin the last 1.5 ms, or under SCHED_FIFO sleep alone — through
-the same router to the same subscriber as the replay it is compared with: what is left of the replay's spacing
-error above it is ours.
+the same router as the replay it is compared with, to a plain receiver like the replay's (``listen``, which prints
+each arrival's monotonic time): what is left of the replay's spacing error above it is ours.
 
     python -m services.reliability.floor end|relay --in KEY --out KEY --mode client|peer --connect EP [--listen EP]
     python -m services.reliability.floor pace --schedule FILE --connect EP [--realtime]
