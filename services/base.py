@@ -10,6 +10,7 @@ dropped / rejected counters on ``status/<name>``, and a graceful stop on SIGINT/
 
 from __future__ import annotations
 
+import gc
 import importlib
 import logging
 import os
@@ -130,6 +131,10 @@ def run_service(cls: type[Service], settings: Settings | None = None, *, name: s
             hb_pub = bus.publisher(keys.heartbeat(svc_name), Heartbeat)
             st_pub = bus.publisher(keys.status(svc_name), ServiceStatus)
             svc.setup()
+            # what start-up loaded (maps, models, roadmaps) is never scanned by the collector again: a full
+            # collection in the loop then walks only what the loop allocates, not the whole heap
+            gc.collect()
+            gc.freeze()
             bus.liveliness_token(keys.alive(svc_name))
             log.info("%s up (pid %d, robot %s)", svc_name, os.getpid(), keys.robot_id)
             hb_seq = 0
