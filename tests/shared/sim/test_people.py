@@ -1,6 +1,7 @@
 """Simulated people on the cross map: each profile behaves as named (walker + person model, no bus)."""
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -343,30 +344,30 @@ def test_a_person_held_by_a_wall_pulls_the_walker_back_and_goes_on():
     assert max(held) == 0.0 and min(held) == 0.0
 
 
+class _Straight:  # a person's path: straight along +x from the origin
+    x = np.linspace(0, 10, 101)
+    y = np.zeros(101)
+
+
+@dataclass
+class _Crosser:  # someone walking across it (PedState-like)
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = -1.0
+    radius: float = 0.25
+    id: str = "p1"
+
+
 def test_a_person_standing_in_the_edge_of_someones_way_pulls_the_walker_back_to_let_them_pass():
     """Caught standing at the edge of the way of someone crossing (their line 0.35 m from the footprint, less than
     comfort_m), the person pulls the walker back — no more than back_m — until the other passes comfort_m off;
     with back_m = 0 the walker stands where it is and they brush past 0.35 m off."""
-    from dataclasses import dataclass
-
-    class P:  # straight path along +x
-        x = np.linspace(0, 10, 101)
-        y = np.zeros(101)
-
-    @dataclass
-    class Ped:
-        x: float
-        y: float
-        vx: float = 0.0
-        vy: float = -1.0
-        radius: float = 0.25
-        id: str = "p1"
-
     line_x = 1.0 + 0.3 + 0.33 + 0.25 + 0.35  # the footprint (0.3 m ahead of the axle) 0.35 m from their disc
 
     def run(profile: Profile) -> tuple[float, float, Person]:
-        p = Person(profile, P, (10.0, 0.0), clearance=lambda cx, cy: 5.0, body_offset=0.3)
-        ped = Ped(line_x, 3.0)
+        p = Person(profile, _Straight, (10.0, 0.0), clearance=lambda cx, cy: 5.0, body_offset=0.3)
+        ped = _Crosser(line_x, 3.0, vy=-1.0)
         p.pedestrians = lambda: [ped]
         st, gap = WalkerState(x=1.0, y=0.0, theta=0.0), math.inf
         for _ in range(500):  # 5 s: they come, pass and go
@@ -387,26 +388,11 @@ def test_a_person_standing_in_the_edge_of_someones_way_pulls_the_walker_back_to_
 def test_a_person_well_in_someones_way_walks_on_only_if_through_before_they_come():
     """The walker's footprint 0.2 m from the line of someone crossing (well inside their way): with them 1.5 s off
     the person does not walk on into them — they stop and pull back; with them 7 s off they walk on through."""
-    from dataclasses import dataclass
-
-    class P:  # straight path along +x
-        x = np.linspace(0, 10, 101)
-        y = np.zeros(101)
-
-    @dataclass
-    class Ped:
-        x: float
-        y: float
-        vx: float = 0.0
-        vy: float = -1.2
-        radius: float = 0.25
-        id: str = "p1"
-
     def run(y0: float, seconds: float) -> tuple[float, float]:
-        p = Person(Profile("a", back_m=0.4, back_speed_mps=0.2), P, (10.0, 0.0), clearance=lambda cx, cy: 5.0,
+        p = Person(Profile("a", back_m=0.4, back_speed_mps=0.2), _Straight, (10.0, 0.0), clearance=lambda cx, cy: 5.0,
                    body_offset=0.3)  # fmt: skip
         p.v = 0.1  # creeping
-        ped = Ped(1.0 + 0.3 + 0.2, y0)
+        ped = _Crosser(1.0 + 0.3 + 0.2, y0, vy=-1.2)
         p.pedestrians = lambda: [ped]
         st, x_max = WalkerState(x=1.0, y=0.0, theta=0.0), 1.0
         for _ in range(int(seconds / 0.01)):
