@@ -114,7 +114,7 @@ def run_service(cls: type[Service], settings: Settings | None = None, *, name: s
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
 
-    if settings.bus.realtime:  # before the session opens: its threads inherit the policy
+    if settings.bus.realtime and svc_name in settings.bus.realtime_services:  # before the session: its threads inherit it
         from shared.common.realtime import realtime
 
         why = realtime()

@@ -69,9 +69,14 @@ class BusSettings(_Section):
     )
     realtime: bool = Field(
         False,
-        description="every humanav service and the router on SCHED_FIFO (priority 10), set before its session opens "
+        description="the bus.realtime_services and the router on SCHED_FIFO (priority 10), set before the session opens "
         "(needs root or CAP_SYS_NICE; without it a service says so and runs on): the control chain keeps its timing on a "
         "busy machine",
+    )
+    realtime_services: list[str] = Field(
+        ["motor-bridge", "localiser", "controller"],
+        description="bus.realtime: the services that run SCHED_FIFO (the control chain); the others — the API's route plans "
+        "and map builds, the classifier — stay on the default scheduler, so a busy one cannot starve the machine",
     )
 
 

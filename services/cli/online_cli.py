@@ -29,7 +29,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
                    help="bus topology of the stack (default: bus.topology); the raw chain runs in the same one")
     p.add_argument("--no-floor", action="store_true", help="skip the raw-zenoh chain run next to the stack")
     p.add_argument("--realtime", action="store_true", default=None,
-                   help="router, services and the raw chain on SCHED_FIFO (default: bus.realtime)")
+                   help="router, control chain (bus.realtime_services) and the raw chain on SCHED_FIFO (default: bus.realtime)")
     p.add_argument("--json", action="store_true")
     add_profile_args(p, "the benchmark driver (the services run in their own processes)")
     p.set_defaults(func=bench_loop)

@@ -49,7 +49,8 @@ def loop_latency(*, seconds: float = 10.0, rate_hz: float = 100.0, warmup_s: flo
     ``seconds`` after ``warmup_s``, the bridge publishing odometry at ``rate_hz``, the services in ``topology``
     (default ``bus.topology``). ``floor``: the raw-zenoh chain of the same topology runs in the same run, half its
     ``seconds`` before the stack and half after (``floor`` in the result, ``p99_over_floor`` their ratio).
-    ``realtime`` (default ``bus.realtime``): the router, the services and the floor's processes on SCHED_FIFO."""
+    ``realtime`` (default ``bus.realtime``): the router, the control chain (``bus.realtime_services``) and the floor's
+    processes on SCHED_FIFO."""
     from shared.settings import get_settings
 
     topology = topology or get_settings().bus.topology
