@@ -91,6 +91,14 @@ class Reaction:
     body_radius_m: float = 0.33
 
 
+def _approach(rx: float, ry: float, vx: float, vy: float, horizon_s: float) -> tuple[float, float, float]:
+    """Closest approach of someone at (rx, ry) moving at (vx, vy), both relative to the walker: (the time to it within
+    [0, ``horizon_s``], where they are then, x and y)."""
+    v2 = vx * vx + vy * vy
+    t = 0.0 if v2 < 1e-9 else max(0.0, min(horizon_s, -(rx * vx + ry * vy) / v2))
+    return t, rx + vx * t, ry + vy * t
+
+
 @dataclass
 class PersonAct:
     v: float
@@ -283,9 +291,7 @@ class Person:
             if math.hypot(rx, ry) > r.look_m or rx * c + ry * s < -0.3:  # far, or behind the walker
                 continue
             wx, wy = q.vx - v * c, q.vy - v * s  # their velocity relative to the walker
-            w2 = wx * wx + wy * wy
-            tca = 0.0 if w2 < 1e-9 else max(0.0, min(r.horizon_s, -(rx * wx + ry * wy) / w2))
-            mx, my = rx + wx * tca, ry + wy * tca
+            tca, mx, my = _approach(rx, ry, wx, wy, r.horizon_s)
             miss = math.hypot(mx, my) - q.radius - r.body_radius_m
             gap = math.hypot(rx, ry) - q.radius - r.body_radius_m
             f = self._yield_to_crossing(q, rx, ry, c, s)
@@ -302,11 +308,9 @@ class Person:
                 lat = -s * mx + c * my  # where they pass: left (> 0) or right of the walker
                 aside += -math.copysign(r.max_aside_rad * urgency, lat if abs(lat) > 1e-6 else 1.0)
             if standing and f == 0.0:  # standing for them: do they pass the walker as it stands far enough off?
-                sx, sy = q.vx, q.vy
-                s2 = sx * sx + sy * sy
-                if s2 >= 0.04:
-                    t0 = max(0.0, min(r.horizon_s, -(rx * sx + ry * sy) / s2))
-                    left = math.hypot(rx + sx * t0, ry + sy * t0) - q.radius - r.body_radius_m
+                if q.vx * q.vx + q.vy * q.vy >= 0.04:
+                    t0, px, py = _approach(rx, ry, q.vx, q.vy, r.horizon_s)
+                    left = math.hypot(px, py) - q.radius - r.body_radius_m
                     if t0 > 0.0 and left < r.comfort_m:
                         back = max(back, min(1.0, (r.comfort_m - left) / r.comfort_m + 0.25))
             if f < factor or miss < worst:
