@@ -137,11 +137,12 @@ class MissionGeometry:
         s = min(max(s, 0.0), float(self.rs[-1]))
         return float(np.interp(s, self.rs, self.rx)), float(np.interp(s, self.rs, self.ry))
 
-    def detour_at(self, x: float, y: float) -> Detour | None:
-        """The detour in force when the walker's nearest route sample lies on its stretch."""
+    def detour_at(self, x: float, y: float, i: int | None = None) -> Detour | None:
+        """The detour in force when the walker's nearest route sample (``i``, if already known) lies on its stretch."""
         if not self.detours:
             return None
-        i, _ = self.nearest(x, y)
+        if i is None:
+            i, _ = self.nearest(x, y)
         return next((d for d in self.detours.values() if d.i_in <= i <= d.i_out), None)
 
     def lookahead_heading(self, x: float, y: float, lookahead: float) -> float:
@@ -177,7 +178,7 @@ class MissionGeometry:
         """The reference at the walker's position: on a detour in force the detour's (``detour=False``: the
         behavioural map's cell reference regardless)."""
         i, dev = self.nearest(x, y)
-        d = self.detour_at(x, y) if detour else None
+        d = self.detour_at(x, y, i) if detour else None
         if d is not None:
             dd, j = d.tree.query((x, y))
             j = int(j)
