@@ -331,6 +331,8 @@ class SimScenario(_Section):
     timeout_s: float | None = Field(
         None, gt=0, description="this run's time limit (None = sim.mission_timeout_s); a recorded walk's run gets sim.track_time_factor × its unguided walking time"
     )
+    alone_s: float | None = Field(
+        None, ge=0, description="a recorded walk: the time its person takes to the goal alone, no torque (reported; set by demo --tracks planning)")
     start_file: str | None = Field(
         None, description="the person also waits until this file exists (the scenario runner creates it once the controller has the mission; at most 60 s)"
     )
@@ -359,8 +361,9 @@ class SimSettings(_Section):
     )
     mission_timeout_s: float = Field(40.0, gt=0, description="scenario runner: a run ends after this long without reaching the goal")
     track_time_factor: float = Field(
-        3.0, gt=0, description="scenario runner: a recorded walk's run (demo --tracks) lasts at least this × the walk's length ÷ the track person's speed "
-        "(long loop walks take longer than mission_timeout_s; --timeout overrides both)"
+        3.0, gt=0, description="scenario runner: a recorded walk's run (demo --tracks) lasts this × the time the same person takes to their goal "
+        "alone (no torque, simulated when the runs are planned; × the walk's length ÷ the person's speed if alone they do not get there), "
+        "at least mission_timeout_s (--timeout overrides both)"
     )
     replan_clearance_m: float = Field(
         0.4, ge=0.0, le=2.0, description="a persuaded simulated person replans to the mission goal on a roadmap with this clearance, so the walker's body (walker.body_radius_m) fits the path (0 = the default roadmap)")

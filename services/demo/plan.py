@@ -116,6 +116,22 @@ def _check_controllers(ctrls: Sequence[str]) -> None:
             raise DemoError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
 
 
+def walking_alone_s(settings: Any, scenario: dict[str, Any], fmap: Any, *, cap_s: float) -> float | None:
+    """Seconds the scenario's person takes to their goal with no guidance (no torque: ``controller.law=unguided``'s
+    world, simulated in process: :func:`shared.sim.scenario.run_offline`) — the goal within
+    ``controller.goal_tolerance_m``, or standing arrived at the end of their path; None if neither within ``cap_s``."""
+    from shared.settings import SimScenario
+    from shared.sim.scenario import SimWorld, run_offline
+
+    world = SimWorld(settings, SimScenario(**scenario), fmap=fmap)
+    tr = run_offline(world, cap_s + scenario.get("start_delay_s", 0.0), dt=1.0 / settings.sim.rate_hz)
+    if world.goal_reached_t is not None:
+        return float(world.goal_reached_t)
+    if world.started and world.person.arrived and world.person.v == 0.0 and len(tr.t):
+        return float(tr.t[-1] - world.t_start)
+    return None
+
+
 def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
                      controllers: Sequence[str] = DEFAULT_CONTROLLERS,
                      skipped: list[dict[str, str]] | None = None) -> list[RunSpec]:  # fmt: skip
@@ -123,8 +139,9 @@ def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
     the person walks the recorded path as their own intention (:func:`shared.sim.intent.recorded_path`: smoothed, and
     moved off the walls by the walker's body where the person came closer) from its first point, heading along it,
     to its last point, which is also the mission's goal; person k = the k-th file; the run's time limit is
-    ``sim.track_time_factor`` × the walk's length ÷ the person's speed, at least ``sim.mission_timeout_s``. A walk the
-    walker cannot make —
+    ``sim.track_time_factor`` × the time the same person takes to their goal alone (:func:`walking_alone_s`, in the
+    same world, no torque; ``scenario.alone_s``), at least ``sim.mission_timeout_s`` (× the walk's length ÷ the
+    person's speed if alone they do not get there). A walk the walker cannot make —
     its start and end not joined on the roadmap its body fits (``sim.replan_clearance_m``: the person walked out of
     a nook a walker does not fit through) — is planned for no controller and listed in ``skipped`` (file, reason).
     Raises :class:`DemoError`."""
@@ -165,11 +182,15 @@ def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
             pts = pts[np.linspace(0, len(pts) - 1, MAX_TRACK_POINTS).round().astype(int)]
         j = min(len(path.s) - 1, int(np.searchsorted(path.s, 0.5)))  # heading: towards the path 0.5 m on
         th0 = float(np.arctan2(path.y[j] - path.y[0], path.x[j] - path.x[0]))
-        limit = max(settings.sim.mission_timeout_s, settings.sim.track_time_factor * float(path.s[-1]) / prof.speed_mps)
-        sc = {"map": map_name, "profile": "track", "seed": k, "start_delay_s": 0.5, "timeout_s": round(limit, 1),
+        sc = {"map": map_name, "profile": "track", "seed": k, "start_delay_s": 0.5,
               "start": [float(pts[0, 0]), float(pts[0, 1]), th0],
               "goal": [float(pts[-1, 0]), float(pts[-1, 1])],
               "track": [[round(float(a), 4), round(float(b), 4)] for a, b in pts], "track_file": str(f)}  # fmt: skip
+        by_length = settings.sim.track_time_factor * float(path.s[-1]) / prof.speed_mps
+        alone = walking_alone_s(settings, sc, fmap, cap_s=settings.sim.track_time_factor * max(by_length, 1.0))
+        sc["alone_s"] = None if alone is None else round(alone, 2)
+        own = by_length if alone is None else settings.sim.track_time_factor * alone
+        sc["timeout_s"] = round(max(settings.sim.mission_timeout_s, own), 1)
         for ctrl in ctrls:
             specs.append(RunSpec(map_name, "track", ctrl, sc, index=len(specs), person=k))
     return specs

@@ -27,18 +27,18 @@ def test_each_track_file_is_one_person_per_controller(tmp_path) -> None:
     assert sc["start"][2] == pytest.approx(0.0, abs=0.2)  # heading along the walk: east
 
 
-def test_a_long_walk_gets_time_in_proportion_and_timeout_overrides_it(tmp_path) -> None:
+def test_a_long_walk_gets_time_in_proportion_to_the_persons_own_and_timeout_overrides_it(tmp_path) -> None:
     from services.demo.plan import RunSpec, run_time_limit
 
     s = load_settings()
     short = str(write_track_csv(tmp_path / "short.csv", np.linspace(0, 5, 20), np.linspace(4, 7, 20), np.full(20, 10.0)))
-    assert plan_track_specs("cross", [short], s, controllers=["behavioural"])[0].scenario["timeout_s"] == s.sim.mission_timeout_s
-    a = np.linspace(0.0, 1.0, 200)  # 4 times round a 1.5 m circle in the middle of the crossing: ≈ 38 m
-    x, y = 10.0 + 1.5 * np.cos(a * 8 * np.pi), 10.0 + 1.5 * np.sin(a * 8 * np.pi)
-    loop = str(write_track_csv(tmp_path / "loop.csv", a * 60.0, x, y))
-    spec = plan_track_specs("cross", [loop], s, controllers=["behavioural"])[0]
+    sc = plan_track_specs("cross", [short], s, controllers=["behavioural"])[0].scenario
+    assert 3.0 / 0.6 < sc["alone_s"] < 12.0 and sc["timeout_s"] == s.sim.mission_timeout_s  # 3 m alone: the floor
+    spec = plan_track_specs("cross", [_track(tmp_path)], s, controllers=["behavioural"])[0]  # a 9.4 m curve
     length = float(np.hypot(np.diff(spec.scenario["track"], axis=0)[:, 0], np.diff(spec.scenario["track"], axis=0)[:, 1]).sum())
-    assert spec.scenario["timeout_s"] == pytest.approx(s.sim.track_time_factor * length / 0.6, rel=0.05)
+    alone = spec.scenario["alone_s"]  # slower than the straight speed: they start from standing and slow in the curve
+    assert length / 0.6 < alone < 2.0 * length / 0.6
+    assert spec.scenario["timeout_s"] == pytest.approx(s.sim.track_time_factor * alone, abs=0.05)
     assert spec.scenario["timeout_s"] > s.sim.mission_timeout_s
     assert run_time_limit(spec, {"timeout": 40.0, "timeout_given": False}) == spec.scenario["timeout_s"]
     assert run_time_limit(spec, {"timeout": 12.0, "timeout_given": True}) == 12.0  # --timeout
@@ -66,6 +66,8 @@ def test_a_track_person_reaches_their_goal_with_our_guidance_in_process(tmp_path
     assert ours["goal_reached"] and ours["collisions"] == 0 and ours["intervention_fraction"] < 0.2
     alone = next(r for r in res["runs"] if r["controller"] == "unguided")  # the same person without any torque
     assert alone["goal_reached"] and alone["intervention_fraction"] == 0.0 and alone["max_torque_nm"] == 0.0
+    # the time limit's yardstick, simulated when the runs were planned, is this very run's time to the goal
+    assert specs[0].scenario["alone_s"] == pytest.approx(alone["goal_time_s"], abs=0.02)
     assert "intervention_ratio_track" in res["summary"]
 
 
