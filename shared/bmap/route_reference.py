@@ -292,23 +292,30 @@ def resolve_goal(fmap: FloorMap, goal: tuple[float, float] | str) -> tuple[tuple
 def _with_accepted(cells: list[CellRef], flats: np.ndarray, bmap: BehaviouralMap, tol: float, min_prior: float,
                    route_theta: np.ndarray, goal_theta: np.ndarray) -> list[CellRef]:
     """Each cell (flat index ``flats``) with its accepted modes (module doc, step 5); per cell the
-    route's heading there and the direction to the goal (NaN = none)."""
-    from dataclasses import replace
-
+    route's heading there and the direction to the goal (NaN = none). All cells' modes are tested at once."""
     m, off = bmap.modes, bmap._offsets
+    flats = np.asarray(flats, np.int64)
+    lo = np.where(flats >= 0, off[np.maximum(flats, 0)], 0).astype(np.int64)
+    cnt = np.where(flats >= 0, off[np.maximum(flats, 0) + 1] - lo, 0).astype(np.int64)
+    owner = np.repeat(np.arange(len(cells)), cnt)  # every mode of every cell, cell by cell, in the map's order
+    idx = (np.arange(len(owner)) - np.repeat(np.cumsum(cnt) - cnt, cnt)) + np.repeat(lo, cnt)
+    th = m["mode_theta"][idx]
+    rth = np.asarray(route_theta, float)
+    gth = np.asarray(goal_theta, float)
+    near = (angle_diff(th, rth[owner]) <= tol) | (angle_diff(th, gth[owner]) <= tol)  # NaN direction: never near
+    ok = (m["mode_prior"][idx] >= min_prior) & near
+    sel, sel_owner = idx[ok], owner[ok]
+    names = [CLASSES[int(k)] for k in m["mode_class"][sel]]
+    thetas = [float(v) for v in m["mode_theta"][sel]]
+    bounds = np.searchsorted(sel_owner, np.arange(len(cells) + 1))
     out = []
-    for c, flat, rth, gth in zip(cells, flats.tolist(), route_theta, goal_theta, strict=True):
+    for r, c in enumerate(cells):
         # on the route, the route's own behaviour there
-        acc: list[tuple[str, float]] = [(c.cls, float(rth))] if c.distance_cells == 0 else []
-        lo, hi = (int(off[flat]), int(off[flat + 1])) if flat >= 0 else (0, 0)
-        if hi > lo:
-            th = m["mode_theta"][lo:hi]
-            near = angle_diff(th, float(rth)) <= tol
-            if np.isfinite(gth):
-                near |= angle_diff(th, float(gth)) <= tol
-            ok = np.flatnonzero((m["mode_prior"][lo:hi] >= min_prior) & near)
-            acc += [(CLASSES[int(m["mode_class"][lo + i])], float(th[i])) for i in ok]
-        out.append(replace(c, modes=tuple(acc[:16])))
+        acc: list[tuple[str, float]] = [(c.cls, float(rth[r]))] if c.distance_cells == 0 else []
+        a, b = int(bounds[r]), int(bounds[r + 1])
+        acc += list(zip(names[a:b], thetas[a:b], strict=True))
+        out.append(CellRef(c.ix, c.iy, c.cls, c.theta, c.kappa, c.z, c.support, c.distance_cells, c.route_theta,
+                           c.route_kappa, c.matched, tuple(acc[:16])))
     return out
 
 
