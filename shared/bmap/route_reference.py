@@ -294,26 +294,20 @@ def _with_accepted(cells: list[CellRef], flats: np.ndarray, bmap: BehaviouralMap
     """Each cell (flat index ``flats``) with its accepted modes (module doc, step 5); per cell the
     route's heading there and the direction to the goal (NaN = none). All cells' modes are tested at once."""
     m, off = bmap.modes, bmap._offsets
-    flats = np.asarray(flats, np.int64)
-    lo = np.where(flats >= 0, off[np.maximum(flats, 0)], 0).astype(np.int64)
-    cnt = np.where(flats >= 0, off[np.maximum(flats, 0) + 1] - lo, 0).astype(np.int64)
+    f0 = np.maximum(np.asarray(flats, np.int64), 0)
+    lo, cnt = np.where(flats >= 0, off[f0], 0).astype(np.int64), np.where(flats >= 0, off[f0 + 1] - off[f0], 0)
     owner = np.repeat(np.arange(len(cells)), cnt)  # every mode of every cell, cell by cell, in the map's order
     idx = (np.arange(len(owner)) - np.repeat(np.cumsum(cnt) - cnt, cnt)) + np.repeat(lo, cnt)
-    th = m["mode_theta"][idx]
-    rth = np.asarray(route_theta, float)
-    gth = np.asarray(goal_theta, float)
+    th, rth, gth = m["mode_theta"][idx], np.asarray(route_theta, float), np.asarray(goal_theta, float)
     near = (angle_diff(th, rth[owner]) <= tol) | (angle_diff(th, gth[owner]) <= tol)  # NaN direction: never near
     ok = (m["mode_prior"][idx] >= min_prior) & near
-    sel, sel_owner = idx[ok], owner[ok]
-    names = [CLASSES[int(k)] for k in m["mode_class"][sel]]
-    thetas = [float(v) for v in m["mode_theta"][sel]]
-    bounds = np.searchsorted(sel_owner, np.arange(len(cells) + 1))
+    sel = idx[ok]
+    names, thetas = [CLASSES[int(k)] for k in m["mode_class"][sel]], [float(v) for v in m["mode_theta"][sel]]
+    bounds = np.searchsorted(owner[ok], np.arange(len(cells) + 1))
     out = []
-    for r, c in enumerate(cells):
-        # on the route, the route's own behaviour there
-        acc: list[tuple[str, float]] = [(c.cls, float(rth[r]))] if c.distance_cells == 0 else []
-        a, b = int(bounds[r]), int(bounds[r + 1])
-        acc += list(zip(names[a:b], thetas[a:b], strict=True))
+    for r, c in enumerate(cells):  # on the route, the route's own behaviour there first
+        acc = [(c.cls, float(rth[r]))] if c.distance_cells == 0 else []
+        acc += list(zip(names[bounds[r]:bounds[r + 1]], thetas[bounds[r]:bounds[r + 1]], strict=True))
         out.append(CellRef(c.ix, c.iy, c.cls, c.theta, c.kappa, c.z, c.support, c.distance_cells, c.route_theta,
                            c.route_kappa, c.matched, tuple(acc[:16])))
     return out

@@ -26,6 +26,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from shared.maps.model import FloorMap
+from shared.planning.chains import walk_to_goal
 from shared.planning.free_space import FreeSpaceChecker, free_space_checker
 
 
@@ -418,7 +419,7 @@ class PRM:
                 first[r] = int(idx[jj])
         # walk each point's shortest path towards the goal up to `lookahead` (all points a step at a time), then
         # pull it taut
-        own, c = self._goal_chains(first, pts[q_idx], pred, G, g, lookahead)
+        own, c = walk_to_goal(self.nodes, first, pts[q_idx], pred, G, g, lookahead)
         if not len(own):
             return out
         p0 = pts[q_idx[own]]
@@ -431,33 +432,6 @@ class PRM:
         src = pts[q_idx[done]]
         out[q_idx[done]] = np.arctan2(tgt[:, 1] - src[:, 1], tgt[:, 0] - src[:, 0])
         return out
-
-    def _goal_chains(self, first: np.ndarray, p: np.ndarray, pred: np.ndarray, G: int, g: np.ndarray,
-                     lookahead: float) -> tuple[np.ndarray, np.ndarray]:
-        """Each point ``p[r]`` with a first node ``first[r]`` (≥ 0): the nodes of its shortest path to the goal (``pred``
-        from the goal's Dijkstra; node ``G`` is the goal ``g``) from that one until the first one ``lookahead`` or more
-        away, or the goal. (owner r per chain point, chain points (M, 2)): owner by owner, each chain in order."""
-        act = np.flatnonzero(first >= 0)
-        v = first[act].astype(np.int64)
-        q = self.nodes[v]
-        p = p[act]
-        owners, steps, chain = [act], [np.zeros(len(act), np.int64)], [q.copy()]
-        live = (v != G) & (np.hypot(q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]) < lookahead)
-        step = 0
-        while live.any():
-            step += 1
-            li = np.flatnonzero(live)
-            nv = pred[v[li]].astype(np.int64)
-            at_goal = (nv == G) | (nv < 0)
-            nq = np.where(at_goal[:, None], g[None, :], self.nodes[np.clip(nv, 0, len(self.nodes) - 1)])
-            owners.append(act[li])
-            steps.append(np.full(len(li), step, np.int64))
-            chain.append(nq)
-            v[li], q[li] = nv, nq
-            live[li] = ~at_goal & (np.hypot(nq[:, 0] - p[li, 0], nq[:, 1] - p[li, 1]) < lookahead)
-        own, st = np.concatenate(owners), np.concatenate(steps)
-        order = np.lexsort((st, own))
-        return own[order], np.concatenate(chain)[order]
 
     def random_free_points(self, n: int, rng: np.random.Generator, *, region: Any = None) -> np.ndarray:
         """n points uniformly in the inflated free space that see a node of the largest component.
