@@ -415,6 +415,7 @@ class ApiSettings(_Section):
     events_hz: float = Field(10.0, ge=1.0, le=100.0, description="rate of the live status stream (/robots/{id}/events)")
     pose_max_age_s: float = Field(5.0, ge=0, description="a pose older than this cannot start a mission (0 = no limit)")
     max_jobs: int = Field(1, ge=1, description="concurrent behavioural-map build processes")
+    plan_process: bool = Field(True, description="destinations' route plans in a worker process of their own (spawned on first use or by the warm-up), off the API's interpreter lock; False = in the API process, one at a time")
     pose_confirm_s: float = Field(1.0, ge=0, le=30, description="POST /robots/{id}/pose waits this long for the localiser's first pose from the new initial pose (200); none by then: 202 (0 = do not wait)")
     snapshot_timeout_s: float = Field(2.0, gt=0, le=60, description="POST /robots/{id}/snapshot waits this long for the recorder's answer (none: 503)")
 

@@ -23,6 +23,7 @@ from services.api.context import ApiContext, ApiError
 from services.api.deps import UploadLimit
 from services.api.jobs import DEFAULT_TARGET, JobManager
 from services.api.openapi import AllowedMethods, install
+from services.api.plan_worker import PlanWorker
 from services.api.store import Store, StoreError
 from shared.maps.model import MapError
 from shared.settings import Settings, get_settings
@@ -48,7 +49,8 @@ def create_app(
         owns.append(store)
     bridge = bus_bridge if bus_bridge is not None else NullBridge(tuple(settings.api.robots))
     jobs = JobManager(store, max_jobs=settings.api.max_jobs, target=job_target)
-    ctx = ApiContext(settings=settings, store=store, bridge=bridge, jobs=jobs, owns=owns)
+    ctx = ApiContext(settings=settings, store=store, bridge=bridge, jobs=jobs, owns=owns,
+                     plan_worker=PlanWorker() if settings.api.plan_process else None)  # fmt: skip
     if settings.api.register_bundled:
         from services.api.bmap_access import register_bundled
 

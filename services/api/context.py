@@ -16,6 +16,7 @@ from typing import Any
 from services.api.bmap_access import BmapCache, geometry_key
 from services.api.bus_bridge import Bridge
 from services.api.jobs import JobManager
+from services.api.plan_worker import PlanFailed, PlanJob, PlannedRoute, PlanWorker, plan_in_this_process
 from services.api.status_cache import StatusCache, render
 from services.api.store import ArtefactRecord, Conflict, MissionRecord, NotFound, Store, StoreError
 from services.api.warmup import PlannerWarmup
@@ -58,6 +59,7 @@ class ApiContext:
     statuses: StatusCache = field(default_factory=StatusCache)
     status_renders: dict[str, Any] = field(default_factory=dict)  # robot → the asyncio future of its render
     planner: PlannerWarmup = field(default_factory=PlannerWarmup)
+    plan_worker: PlanWorker | None = None  # api.plan_process: route plans in a worker process
     _briefs: dict[str, tuple[int, float, MissionRecord | None, str | None]] = field(default_factory=dict)
     _plan_slots: threading.BoundedSemaphore = field(default_factory=lambda: threading.BoundedSemaphore(PLAN_SLOTS))
 
@@ -217,11 +219,37 @@ class ApiContext:
                 out[map_id] = (self.planner.key(fmap, art.id), fmap, bmap, map_id)
             return list(out.values())
 
-        def plan(fmap: Any, bmap: Any, start: tuple[float, float], goal: str) -> Any:
-            return route_plan(fmap, bmap, start, goal, mission_id="warm-up", robot_id="warm-up",
-                              goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
+        arts: dict[int, tuple[str, Any]] = {}  # id(fmap) → (map id, artefact) of the warm-up targets
 
-        self.planner.start(targets, plan)
+        def targets_by_map() -> list[tuple[str, Any, Any, Any]]:
+            out = targets()
+            arts.update({id(fmap): (label, self.store.get_artefact(self.store.get_map(label).active_bmap_id))
+                         for _key, fmap, _bmap, label in out})  # fmt: skip
+            return out
+
+        def plan(fmap: Any, bmap: Any, start: tuple[float, float], goal: str) -> Any:
+            if self.plan_worker is None:
+                return route_plan(fmap, bmap, start, goal, mission_id="warm-up", robot_id="warm-up",
+                                  goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
+            map_id, art = arts[id(fmap)]  # in the worker: it loads the map, the classifier and the roadmap there
+            return self.plan_route(map_id, fmap, art, bmap, start, goal, mission_id="warm-up", robot_id="warm-up")
+
+        self.planner.start(targets_by_map, plan)
+
+    def plan_route(self, map_id: str, fmap: Any, art: Any, bmap: Any, start: tuple[float, float], goal: Any, *,
+                   mission_id: str, robot_id: str) -> PlannedRoute:
+        """The route plan (the library's ``route_plan``): in the worker process (``api.plan_process``), else — or
+        when the worker is lost — here, one at a time. Raises :class:`PlanFailed`."""
+        job = PlanJob(map_file=str(self.store.map_path(self.store.get_map(map_id))), map_hash=fmap.content_hash(),
+                      bmap_file=str(self.store.root / art.path), start=(float(start[0]), float(start[1])), goal=goal,
+                      mission_id=mission_id, robot_id=robot_id,
+                      goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
+
+        def here() -> PlannedRoute:
+            with self._plan_slots:
+                return plan_in_this_process(job, fmap, bmap)
+
+        return here() if self.plan_worker is None else self.plan_worker.plan(job, here)
 
     def set_destination(self, robot_id: str, body: Any) -> dict[str, Any]:
         st = self.robot_or_404(robot_id)
@@ -245,32 +273,28 @@ class ApiContext:
                 "is the localiser running?", "stale_pose",
             )  # fmt: skip
         art, bmap = self.active_bmap(map_id, fmap)
-        from shared.bmap.artefact import BehaviouralMapError
-        from shared.bmap.route_reference import RouteError
-        from shared.guidance.missions import route_plan
-
         start = (float(st.pose.x_m), float(st.pose.y_m))
         goal: Any = body.place if body.place is not None else (float(body.x), float(body.y))
         mission_id = f"m-{time.strftime('%H%M%S')}-{secrets.token_hex(4)}"
         try:
-            with self.planner.first_use(self.planner.key(fmap, art.id)), self._plan_slots:  # waits for a warm-up
-                plan = route_plan(fmap, bmap, start, goal, mission_id=mission_id, robot_id=robot_id,
-                                  goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
-        except RouteError as exc:
-            kind = getattr(exc, "kind", "route")
-            status = 404 if kind == "unknown_place" else 422
-            raise ApiError(status, str(exc), kind) from None
-        except BehaviouralMapError as exc:  # e.g. built with another classifier than the one installed
-            raise ApiError(
-                409, f"the active behavioural map {art.id} of map {map_id!r} cannot be used: {exc} "
-                f"(POST /maps/{map_id}/behavioural-maps builds a new one)", "stale_bmap",
-            ) from None
+            with self.planner.first_use(self.planner.key(fmap, art.id)):  # waits for a warm-up
+                plan = self.plan_route(map_id, fmap, art, bmap, start, goal, mission_id=mission_id, robot_id=robot_id)
+        except PlanFailed as exc:
+            if exc.kind == "route":
+                kind = exc.route_kind or "route"
+                raise ApiError(404 if kind == "unknown_place" else 422, exc.message, kind) from None
+            if exc.kind == "bmap":  # e.g. built with another classifier than the one installed
+                raise ApiError(
+                    409, f"the active behavioural map {art.id} of map {map_id!r} cannot be used: {exc.message} "
+                    f"(POST /maps/{map_id}/behavioural-maps builds a new one)", "stale_bmap",
+                ) from None
+            raise ApiError(500, exc.message, "planner") from None
         mission = plan.mission
         if not mission.bmap_id:
             mission = mission.model_copy(update={"bmap_id": art.id[:128]})
         # publish first (the latency that matters), then record; a record that fails withdraws the mission
         self.bridge.publish_mission(mission)
-        route = plan.reference.to_geojson()
+        route = plan.route
         gx, gy = float(mission.goal_x_m), float(mission.goal_y_m)
         try:
             rec = self.store.add_mission(mission_id, robot_id, map_id, art.id, (gx, gy), body.place, route)
@@ -417,6 +441,9 @@ class ApiContext:
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self.jobs.shutdown()
+        if self.plan_worker is not None:
+            with contextlib.suppress(Exception):
+                self.plan_worker.close()
         for o in self.owns:
             with contextlib.suppress(Exception):
                 o.close()
