@@ -88,6 +88,7 @@ class Stack:
         self.router_config = str(router_config)
         self.children: dict[str, Child] = {}
         self.signalled: set[str] = set()  # children sent a signal through :meth:`signal` (their exit is expected)
+        self.closed = False  # :meth:`close`: nothing more is started (another thread may still be starting a run)
         self._lock = threading.Lock()
 
     # ------------------------------------------------------------------ env
@@ -114,16 +115,22 @@ class Stack:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             log_file = open(self.log_dir / f"{name}.log", "a", encoding="utf-8")  # noqa: SIM115
-        proc = subprocess.Popen(
-            argv,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            env=env,
-            cwd=str(REPO_ROOT),
-            start_new_session=True,  # Ctrl-C goes to us; we stop children in order
-        )
-        child = Child(name=name, argv=argv, proc=proc)
+        with self._lock:  # started and registered before close() looks, or not started at all
+            if self.closed:
+                if log_file is not None:
+                    log_file.close()
+                raise LaunchError(f"not starting {name}: the stack is shutting down")
+            proc = subprocess.Popen(
+                argv,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                env=env,
+                cwd=str(REPO_ROOT),
+                start_new_session=True,  # Ctrl-C goes to us; we stop children in order
+            )
+            child = Child(name=name, argv=argv, proc=proc)
+            self.children[name] = child
 
         def read() -> None:
             assert proc.stdout is not None
@@ -142,8 +149,6 @@ class Stack:
 
         child.reader = threading.Thread(target=read, name=f"log-{name}", daemon=True)
         child.reader.start()
-        with self._lock:
-            self.children[name] = child
         return child
 
     def start_router(self, extra_env: Mapping[str, str] | None = None, args: Iterable[str] = ()) -> Child:
@@ -253,11 +258,18 @@ class Stack:
             codes["router"] = self.stop("router", timeout)
         return codes
 
+    def close(self, timeout: float = 5.0) -> dict[str, int | None]:
+        """:meth:`stop_all` for good: a thread still starting services (a demo's run) gets a LaunchError instead of
+        a process nobody would stop."""
+        with self._lock:
+            self.closed = True
+        return self.stop_all(timeout)
+
     def __enter__(self) -> Stack:
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        self.stop_all()
+        self.close()
 
 
 def next_steps(settings: Any, names: list[str]) -> str | None:

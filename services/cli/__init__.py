@@ -10,7 +10,9 @@ The areas are listed in :func:`areas` (their order is the order of ``humanav --h
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from types import ModuleType
 from typing import Any
@@ -19,6 +21,17 @@ from typing import Any
 class CLIError(Exception):
     """An error a user can act on: printed without a traceback, exit code 2 (as is a
     :class:`shared.settings.SettingsError`, one line per bad field)."""
+
+
+class Terminated(BaseException):  # noqa: N818 - like KeyboardInterrupt, not an error: nothing catches it by accident
+    """SIGTERM arrived: raised in the main thread so that every ``finally`` runs — a command that started processes
+    (``humanav demo``'s stack, a benchmark's services, each in a session of its own) stops them on the way out
+    instead of leaving them running. Commands with their own SIGTERM handling (``up``, ``record``, a service) set
+    theirs over this one. Exit code 143."""
+
+
+def _terminate(_signum: int, _frame: Any) -> None:
+    raise Terminated()
 
 
 def load_map_arg(name: str) -> Any:
@@ -77,8 +90,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from shared.settings import SettingsError
 
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         rc = func(args)
+    except Terminated:
+        return 143
     except CLIError as exc:
         print(f"humanav: error: {exc}", file=sys.stderr)
         return 2

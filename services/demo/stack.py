@@ -207,7 +207,7 @@ class Slot:
             if self._bus_cm is not None:
                 self._bus_cm.__exit__(None, None, None)
         finally:
-            self.stack.stop_all()
+            self.stack.close()
 
 
 def _run_env(spec: RunSpec, settings: Any) -> dict[str, str]:
@@ -350,6 +350,8 @@ def run_stack(specs: list[RunSpec], ctx: dict[str, Any], *, parallel: int = 2, n
     (out / "logs").mkdir(parents=True, exist_ok=True)
     slots: list[Slot] = []
     results: Results = []
+    threads: list[threading.Thread] = []
+    stopping = threading.Event()
     try:
         main.start_router()
         main.wait_alive(["router"], timeout=30)
@@ -385,7 +387,7 @@ def run_stack(specs: list[RunSpec], ctx: dict[str, Any], *, parallel: int = 2, n
         def worker(slot: Slot) -> None:
             while True:
                 with qlock:
-                    if not queue:
+                    if not queue or stopping.is_set():
                         return
                     law = slot.env.get("controller", {}).get("HUMANAV_CONTROLLER__LAW")
                     mine = [i for i, q in enumerate(queue) if q.controller == (law or slot.preferred)]
@@ -400,16 +402,20 @@ def run_stack(specs: list[RunSpec], ctx: dict[str, Any], *, parallel: int = 2, n
                     results.append((spec.index, r))
                 say(progress_line(spec, r, time.monotonic() - t))
 
-        threads = [threading.Thread(target=worker, args=(s,), daemon=True) for s in slots]
+        threads += [threading.Thread(target=worker, args=(s,), daemon=True) for s in slots]
         for th in threads:
             th.start()
         for th in threads:
-            th.join()
+            while th.is_alive():  # in slices: a signal that lands on another thread still reaches the main one
+                th.join(0.2)
     except LaunchError as exc:
         say(f"demo: {exc}")
         return None
     finally:
+        stopping.set()  # (interrupted: SIGTERM or Ctrl-C) the slots take no new run; their stacks start nothing more
         for s in slots:
             s.close()
-        main.stop_all()
+        main.close()
+        for th in threads:  # a run in progress fails fast once its stack is down: no thread is left using a bus
+            th.join(10.0)  # session while the interpreter shuts down
     return results
