@@ -83,6 +83,11 @@ class BmapCache:
                 self._cache[key] = bm
         return bm
 
+    def has(self, path: Path) -> bool:
+        """Whether the artefact at ``path`` is loaded already."""
+        with self._lock:
+            return str(path) in self._cache
+
     def forget(self, path: Path) -> None:
         with self._lock:
             self._cache.pop(str(path), None)

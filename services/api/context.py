@@ -202,7 +202,7 @@ class ApiContext:
     # ------------------------------------------------------------------ planner warm-up
     def start_warmup(self) -> None:
         """Warm the route planner for the configured robots' default maps in a background thread."""
-        from shared.guidance.missions import route_plan
+        arts: dict[int, tuple[str, Any]] = {}  # id(fmap) → (map id, artefact) of the warm-up targets
 
         def targets() -> list[tuple[str, Any, Any, Any]]:
             out: dict[str, tuple[str, Any, Any, Any]] = {}
@@ -217,24 +217,14 @@ class ApiContext:
                     log.info("no planner warm-up for map %r: %s", map_id, exc.reason)
                     continue
                 out[map_id] = (self.planner.key(fmap, art.id), fmap, bmap, map_id)
+                arts[id(fmap)] = (map_id, art)
             return list(out.values())
 
-        arts: dict[int, tuple[str, Any]] = {}  # id(fmap) → (map id, artefact) of the warm-up targets
-
-        def targets_by_map() -> list[tuple[str, Any, Any, Any]]:
-            out = targets()
-            arts.update({id(fmap): (label, self.store.get_artefact(self.store.get_map(label).active_bmap_id))
-                         for _key, fmap, _bmap, label in out})  # fmt: skip
-            return out
-
         def plan(fmap: Any, bmap: Any, start: tuple[float, float], goal: str) -> Any:
-            if self.plan_worker is None:
-                return route_plan(fmap, bmap, start, goal, mission_id="warm-up", robot_id="warm-up",
-                                  goal_tolerance_m=self.settings.controller.goal_tolerance_m)  # fmt: skip
-            map_id, art = arts[id(fmap)]  # in the worker: it loads the map, the classifier and the roadmap there
+            map_id, art = arts[id(fmap)]  # with the worker: it loads the map, the classifier and the roadmap there
             return self.plan_route(map_id, fmap, art, bmap, start, goal, mission_id="warm-up", robot_id="warm-up")
 
-        self.planner.start(targets_by_map, plan)
+        self.planner.start(targets, plan)
 
     def plan_route(self, map_id: str, fmap: Any, art: Any, bmap: Any, start: tuple[float, float], goal: Any, *,
                    mission_id: str, robot_id: str) -> PlannedRoute:

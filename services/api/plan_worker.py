@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from services.api.bmap_access import BmapCache
+
 log = logging.getLogger("humanav.api.plan")
 
 
@@ -64,13 +66,15 @@ class PlanFailed(Exception):
 
 
 # ---------------------------------------------------------------------- in the worker process
-_MAPS: dict[tuple[str, str], Any] = {}
-_BMAPS: dict[str, Any] = {}
+_MAPS: dict[tuple[str, str], Any] = {}  # (file, content hash) → map
+_BMAPS = BmapCache()
 
 
-def _load(job: PlanJob) -> tuple[Any, Any]:
+def _load(job: PlanJob) -> tuple[Any, Any, bool]:
+    """The job's map and behavioural map, each read once; and whether this call read one."""
     key = (job.map_file, job.map_hash)
     fmap = _MAPS.get(key)
+    fresh = fmap is None or not _BMAPS.has(Path(job.bmap_file))
     if fmap is None:
         from shared import maps as map_io
 
@@ -81,26 +85,17 @@ def _load(job: PlanJob) -> tuple[Any, Any]:
         if len(_MAPS) > 32:
             _MAPS.clear()
         _MAPS[key] = fmap
-    bmap = _BMAPS.get(job.bmap_file)
-    if bmap is None:
-        from shared.bmap.artefact import BehaviouralMap
-
-        bmap = BehaviouralMap.load(job.bmap_file)
-        if len(_BMAPS) > 32:
-            _BMAPS.clear()
-        _BMAPS[job.bmap_file] = bmap
-    return fmap, bmap
+    return fmap, _BMAPS.load(Path(job.bmap_file)), fresh
 
 
-def plan_in_this_process(job: PlanJob, fmap: Any = None, bmap: Any = None) -> PlannedRoute:
-    """The plan (the library's :func:`route_plan`); raises :class:`PlanFailed`."""
+def plan_in_this_process(job: PlanJob, fmap: Any, bmap: Any) -> PlannedRoute:
+    """The plan (the library's :func:`route_plan`) on the job's map and behavioural map, loaded; raises
+    :class:`PlanFailed`."""
     from shared.bmap.artefact import BehaviouralMapError
     from shared.bmap.route_reference import RouteError
     from shared.guidance.missions import route_plan
 
     try:
-        if fmap is None or bmap is None:
-            fmap, bmap = _load(job)
         plan = route_plan(fmap, bmap, job.start, job.goal, mission_id=job.mission_id, robot_id=job.robot_id,
                           goal_tolerance_m=job.goal_tolerance_m)  # fmt: skip
         return PlannedRoute(plan.mission, plan.reference.to_geojson())
@@ -110,23 +105,19 @@ def plan_in_this_process(job: PlanJob, fmap: Any = None, bmap: Any = None) -> Pl
         raise PlanFailed("bmap", str(exc)) from None
 
 
-_FROZEN: list[int] = [-1]  # the number of loaded maps and behavioural maps when the heap was last frozen
-
-
 def _run(job: PlanJob) -> PlannedRoute:
     try:
-        out = plan_in_this_process(job)
+        fmap, bmap, fresh = _load(job)
+        out = plan_in_this_process(job, fmap, bmap)
     except PlanFailed:
         raise
     except Exception as exc:  # noqa: BLE001 - returned to the API as a 500 with the reason, the worker lives on
         raise PlanFailed("internal", f"route planning failed: {type(exc).__name__}: {exc}") from None
-    loaded = len(_MAPS) + len(_BMAPS)
-    if loaded != _FROZEN[0]:
-        # what a first plan loaded (torch, the classifier, the roadmap, the maps) out of the collector's way: a full
-        # collection otherwise walks that whole heap in the middle of a later plan (as the API does after warm-up)
+    if fresh:
+        # what a first plan on a map loaded (torch, the classifier, the roadmap, the maps) out of the collector's way:
+        # a full collection otherwise walks that whole heap in the middle of a later plan (as the API does when warm)
         gc.collect()
         gc.freeze()
-        _FROZEN[0] = loaded
     return out
 
 
