@@ -111,15 +111,13 @@ class Stack:
 
     # ------------------------------------------------------------------ processes
     def _spawn(self, name: str, argv: list[str], env: dict[str, str]) -> Child:
-        log_file = None
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            log_file = open(self.log_dir / f"{name}.log", "a", encoding="utf-8")  # noqa: SIM115
         with self._lock:  # started and registered before close() looks, or not started at all
             if self.closed:
-                if log_file is not None:
-                    log_file.close()
                 raise LaunchError(f"not starting {name}: the stack is shutting down")
+            log_file = None
+            if self.log_dir is not None:
+                self.log_dir.mkdir(parents=True, exist_ok=True)
+                log_file = open(self.log_dir / f"{name}.log", "a", encoding="utf-8")  # noqa: SIM115
             proc = subprocess.Popen(
                 argv,
                 stdout=subprocess.PIPE,

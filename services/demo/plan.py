@@ -187,6 +187,7 @@ def plan_track_specs(map_name: str, files: Sequence[str], settings: Any, *,
               "goal": [float(pts[-1, 0]), float(pts[-1, 1])],
               "track": [[round(float(a), 4), round(float(b), 4)] for a, b in pts], "track_file": str(f)}  # fmt: skip
         by_length = settings.sim.track_time_factor * float(path.s[-1]) / prof.speed_mps
+        # alone, they get the factor times the length-based limit before they count as not getting there
         alone = walking_alone_s(settings, sc, fmap, cap_s=settings.sim.track_time_factor * max(by_length, 1.0))
         sc["alone_s"] = None if alone is None else round(alone, 2)
         own = by_length if alone is None else settings.sim.track_time_factor * alone
