@@ -101,10 +101,13 @@ def cmd_tracks_import(args: argparse.Namespace) -> int:
     from shared.sim.recorded import RecordedError, import_tracks
 
     try:
-        r = import_tracks(args.file, args.format, args.out, min_length_m=args.min_length, margin_m=args.margin)
+        r = import_tracks(args.file, args.format, args.out, min_length_m=args.min_length, margin_m=args.margin,
+                          split_stops_s=args.split_at_stops, stop_radius_m=args.stop_radius)  # fmt: skip
     except RecordedError as exc:
         raise CLIError(str(exc)) from exc
-    print(f"{len(r.tracks)} tracks ≥ {args.min_length:g} m written to {args.out} ({r.skipped_short} shorter skipped)"
+    what = "walks" if args.split_at_stops > 0 else "tracks"
+    print(f"{len(r.tracks)} {what} ≥ {args.min_length:g} m written to {args.out} ({r.skipped_short} shorter skipped)"
+          + (f"; {r.split_tracks} tracks cut at {r.stops} stops" if args.split_at_stops > 0 else "")
           + (f"; open floor map {r.map_path}" if r.map_path else ""))
     return 0
 
@@ -132,4 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--out", required=True, help="output directory")
     i.add_argument("--min-length", type=float, default=4.0, help="skip tracks shorter than this (m, path length)")
     i.add_argument("--margin", type=float, default=2.0, help="eth-ucy: open floor = the tracks' extent plus this margin (m)")
+    i.add_argument("--split-at-stops", type=float, default=0.0, metavar="S",
+                   help="cut each track into its walks where the person stands still at least S seconds (0: whole tracks)")
+    i.add_argument("--stop-radius", type=float, default=0.3, help="standing still = staying within this radius (m)")
     i.set_defaults(func=cmd_tracks_import)

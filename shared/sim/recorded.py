@@ -9,7 +9,11 @@
   floor* map is written beside the tracks: a rectangle around every recorded position plus a
   margin (``--margin``, default 2 m), no obstacles (GeoJSON).
 
-Tracks shorter than ``min_length_m`` (path length) are skipped and counted.
+Tracks shorter than ``min_length_m`` (path length) are skipped and counted. With ``split_stops_s`` > 0 a track is
+cut at every stop (:func:`stops`: the person stays within ``stop_radius_m`` for at least that long) into its walks
+— ``<dataset>_<id>_w<k>.csv``, each from where the person sets off to where they stop — since a person who stops at a
+place and then walks on went to two destinations one after the other (THÖR's people walk between goal points and
+stop at them); the standing still itself is in no walk.
 :func:`wrong_goals` picks, for every track, "a destination the person did not walk to": the end of
 another track at least 4 m from its own end and at least 60° off its direction (start → end), and at least 1 m
 from its start (somewhere to be guided to), chosen by a seeded random draw among those (None where no track
@@ -40,6 +44,37 @@ class ImportResult:
     tracks: list[Path]
     skipped_short: int
     map_path: Path | None
+    split_tracks: int = 0  # tracks cut into walks at their stops (``split_stops_s`` > 0)
+    stops: int = 0  # the stops they were cut at (standing still at a track's start or end included)
+
+
+def stops(t: np.ndarray, x: np.ndarray, y: np.ndarray, min_s: float, radius_m: float = 0.3) -> list[tuple[int, int]]:
+    """The stops of a track: maximal runs of samples ``[i, j]`` (indices, inclusive) that stay within ``radius_m`` of
+    the run's first sample for at least ``min_s`` seconds, in order and not overlapping."""
+    out: list[tuple[int, int]] = []
+    i, n = 0, len(t)
+    while i < n - 1:
+        d = np.hypot(x[i:] - x[i], y[i:] - y[i])
+        away = np.flatnonzero(d > radius_m)
+        j = i + (int(away[0]) - 1 if len(away) else n - 1 - i)
+        if j > i and t[j] - t[i] >= min_s:
+            out.append((i, j))
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
+def walks(t: np.ndarray, x: np.ndarray, y: np.ndarray, min_stop_s: float,
+          radius_m: float = 0.3) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:  # fmt: skip
+    """A track cut at its :func:`stops` into walks: each from the last sample of a stop (or the track's start) to
+    the first sample of the next stop (or the track's end); the samples standing still are in none."""
+    bounds, start = [], 0
+    for i, j in stops(t, x, y, min_stop_s, radius_m):
+        bounds.append((start, i))
+        start = j
+    bounds.append((start, len(t) - 1))
+    return [(t[a:b + 1], x[a:b + 1], y[a:b + 1]) for a, b in bounds if b > a]
 
 
 def open_floor_map(name: str, xs: np.ndarray, ys: np.ndarray, margin: float = 2.0) -> Any:
@@ -56,10 +91,20 @@ def open_floor_map(name: str, xs: np.ndarray, ys: np.ndarray, margin: float = 2.
 
 
 def import_tracks(src: str | Path, fmt: str, out_dir: str | Path, *, min_length_m: float = 4.0,
-                  margin_m: float = 2.0) -> ImportResult:  # fmt: skip
+                  margin_m: float = 2.0, split_stops_s: float = 0.0, stop_radius_m: float = 0.3) -> ImportResult:  # fmt: skip
     """Write ``<out_dir>/<dataset>_<id>.csv`` per track of at least ``min_length_m`` (and, for ``eth-ucy``,
-    ``<out_dir>/<dataset>_open.geojson``)."""
-    from shared.behaviour.pedestrians import PedestrianDataError, read_thor_tracks, read_tracks, track_length
+    ``<out_dir>/<dataset>_open.geojson``); with ``split_stops_s`` > 0, ``<dataset>_<id>_w<k>.csv`` per walk of at
+    least ``min_length_m`` (k = 1, 2, … in the order walked) for a track with stops, the whole track's name without."""
+    if split_stops_s < 0 or stop_radius_m <= 0:
+        raise RecordedError(f"a stop is at least split_stops_s >= 0 s within stop_radius_m > 0 m (got {split_stops_s:g} s, "
+                            f"{stop_radius_m:g} m)")
+    from shared.behaviour.pedestrians import (
+        PedestrianDataError,
+        Track,
+        read_thor_tracks,
+        read_tracks,
+        track_length,
+    )
     from shared.behaviour.tracks import write_track_csv
     from shared.maps.geojson import write_geojson
 
@@ -72,19 +117,25 @@ def import_tracks(src: str | Path, fmt: str, out_dir: str | Path, *, min_length_
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    short = 0
+    short = split = n_stops = 0
     for tr in tracks:
-        if len(tr) < 2 or track_length(tr) < min_length_m:
-            short += 1
-            continue
-        written.append(write_track_csv(out / f"{tr.dataset}_{tr.pid}.csv", tr.t, tr.x, tr.y))
+        pieces = [(tr.t, tr.x, tr.y)]
+        n = len(stops(tr.t, tr.x, tr.y, split_stops_s, stop_radius_m)) if split_stops_s > 0 and len(tr) > 1 else 0
+        if n:
+            pieces, split, n_stops = walks(tr.t, tr.x, tr.y, split_stops_s, stop_radius_m), split + 1, n_stops + n
+        for k, (t, x, y) in enumerate(pieces):
+            if len(t) < 2 or track_length(Track(tr.dataset, tr.pid, t, x, y)) < min_length_m:
+                short += 1
+                continue
+            name = f"{tr.dataset}_{tr.pid}" + (f"_w{k + 1}" if n else "")
+            written.append(write_track_csv(out / f"{name}.csv", t, x, y))
     map_path = None
     if fmt == "eth-ucy" and tracks:
         xs = np.concatenate([tr.x for tr in tracks])
         ys = np.concatenate([tr.y for tr in tracks])
         stem = tracks[0].dataset
         map_path = write_geojson(open_floor_map(f"{stem}_open", xs, ys, margin_m), out / f"{stem}_open.geojson")
-    return ImportResult(written, short, map_path)
+    return ImportResult(written, short, map_path, split, n_stops)
 
 
 def _direction(a: tuple[float, float], b: tuple[float, float]) -> float:
