@@ -173,6 +173,52 @@ def _post_destination(port: int, token: str, robot_id: str, map_id: str, goal: A
     return r.json()["mission_id"], "api"
 
 
+def _map_files(spec_map: str) -> dict[str, tuple[str, bytes]]:
+    """The upload form of a map file as a user would send it: the file, and for a ROS ``.yaml`` its image."""
+    path = Path(spec_map)
+    files = {"file": (path.name, path.read_bytes())}
+    if path.suffix.lower() in (".yaml", ".yml"):
+        import yaml
+
+        image = (yaml.safe_load(path.read_text()) or {}).get("image")
+        if isinstance(image, str) and image:
+            img = (path.parent / image).resolve()
+            files["image"] = (img.name, img.read_bytes())
+    return files
+
+
+def register_map(port: int, token: str, spec_map: str, fmap: Any, *, timeout_s: float = 600.0) -> tuple[str, str | None]:
+    """A map the API does not know (a file, not a bundled name) made known as a user would: uploaded (``POST
+    /maps``) and its behavioural map built (``POST /maps/{id}/behavioural-maps``, waited for). (the API's map id,
+    None) — or (``spec_map``, why not) when it cannot be: the runs then send their missions on the bus, noted."""
+    import httpx
+
+    auth = {"Authorization": f"Bearer {token}"}
+    base = f"http://127.0.0.1:{port}"
+    try:
+        with httpx.Client(base_url=base, headers=auth, timeout=60.0) as c:
+            r = c.post("/maps", files=_map_files(spec_map))
+            if r.status_code != 201:
+                return spec_map, f"POST /maps ({spec_map}) → {r.status_code}: {r.text[:200]}"
+            map_id = r.json()["id"]
+            if r.json()["content_hash"] != fmap.content_hash():
+                return spec_map, f"the API read {spec_map} as other walls than the services do (content hash differs)"
+            r = c.post(f"/maps/{map_id}/behavioural-maps", json={"workers": 1})
+            if r.status_code != 202:
+                return spec_map, f"POST /maps/{map_id}/behavioural-maps → {r.status_code}: {r.text[:200]}"
+            job, deadline = r.json()["id"], time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                j = c.get(f"/maps/{map_id}/behavioural-maps/jobs/{job}").json()
+                if j["state"] == "done":
+                    return map_id, None
+                if j["state"] in ("failed", "cancelled"):
+                    return spec_map, f"the API's behavioural-map build of {map_id} {j['state']}: {str(j.get('error'))[:200]}"
+                time.sleep(0.2)
+            return spec_map, f"the API's behavioural-map build of {map_id} took more than {timeout_s:g} s"
+    except (OSError, httpx.HTTPError, ValueError, KeyError) as exc:
+        return spec_map, f"cannot register {spec_map} with the API: {exc}"
+
+
 class Slot:
     """One robot on the shared router: its persistent services and its recorder."""
 
@@ -264,7 +310,8 @@ def run_one(slot: Slot, spec: RunSpec, ctx: dict[str, Any]) -> dict[str, Any]:
     mission_id: str | None = None
     via = ""
     if ctx.get("api_port") and not ctx.get("no_api"):
-        mission_id, via = _post_destination(ctx["api_port"], ctx["api_token"], slot.robot_id, spec.map, sc["goal"])
+        map_id = ctx.get("api_maps", {}).get(spec.map, spec.map)
+        mission_id, via = _post_destination(ctx["api_port"], ctx["api_token"], slot.robot_id, map_id, sc["goal"])
         if mission_id is None:
             notes.append(via)
     if mission_id is None:
@@ -380,6 +427,15 @@ def run_stack(specs: list[RunSpec], ctx: dict[str, Any], *, parallel: int = 2, n
                 say(f"demo: warning: classifier not running for {slot.robot_id}: {str(exc)[-300:]}")
         if ctx.get("api_port"):
             main.wait_alive(["api"], timeout=90)
+            from shared.maps.loading import BUNDLED
+
+            for m in dict.fromkeys(sp.map for sp in specs):
+                if m not in BUNDLED:  # a map file: uploaded and its behavioural map built, as a user would
+                    map_id, why = register_map(ctx["api_port"], token, m, ctx["maps"][m])
+                    ctx.setdefault("api_maps", {})[m] = map_id
+                    if why is not None:
+                        ctx.setdefault("global_notes", []).append(why)
+                        say(f"demo: warning: {why}; its runs send their missions on the bus")
         say(f"demo: {len(specs)} runs in {n_slots} slot(s); stack up after {time.monotonic() - t0:.1f} s")
         queue = list(specs)
         qlock = threading.Lock()

@@ -46,3 +46,27 @@ def test_demo_crossing_a_person_through_all_processes(tmp_path):
     assert run["obstacles_max"] >= 1, "the controller never kept an obstacle from perception"
     assert run["detour_s"] + run["blocked_s"] > 0 and run["max_rejoin_m"] is not None
     assert (out / "crossing_cross.png").is_file() and p.returncode == 0, p.stderr[-2000:]
+
+
+KIT_ROOM = REPO.parent / "shared" / "data" / "pedestrians" / "thor3" / "thor3_map.yaml"
+
+
+@pytest.mark.skipif(not KIT_ROOM.is_file(), reason="kit's THÖR3 room not present")
+def test_demo_on_a_map_file_sends_the_destination_through_the_api(tmp_path):
+    """A map the API does not ship (the kit's THÖR3 room, ROS yaml + pgm) is uploaded and its behavioural map
+    built through the API before the runs, so a recorded person's destination goes ``POST /robots/…/destination``
+    like a user's, not on the bus."""
+    track = tmp_path / "walk.csv"
+    track.write_text("t,x,y\n" + "".join(f"{0.4 * i:.1f},{-2.0 + 0.2 * i:.2f},0.5\n" for i in range(26)))
+    out = tmp_path / "room"
+    cmd = [sys.executable, "-m", "services.cli", "demo", "--map", str(KIT_ROOM), "--tracks", str(track),
+           "--controllers", "behavioural", "--parallel", "1", "--out", str(out), "--no-plots", "--json"]  # fmt: skip
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert p.stdout.strip(), p.stderr[-3000:]
+    result = json.loads(p.stdout.strip().splitlines()[-1])
+    (run,) = result["runs"]
+    assert "error" not in run, run
+    assert run["mission_via"] == "api" and not run.get("notes"), (run, p.stderr[-2000:])
+    assert "notes" not in result["summary"], result["summary"]
+    assert run["goal_reached"] and run["collisions"] == 0, (run, p.stderr[-2000:])
+    assert p.returncode == 0, p.stderr[-2000:]
