@@ -139,7 +139,7 @@ class SimWorld:
                                            person=scenario.seed, track=scenario.track,
                                            body_clearance_m=(settings.walker.body_radius_m + settings.walker.body_offset_m
                                                              + self.profile.wall_margin_m),
-                                           bridge=lambda a, b, th: self._plan_to(a[0], a[1], th, b))
+                                           bridge=lambda a, b, th: self._plan_to(a[0], a[1], th, b, fitting=True))
         except Exception as exc:  # noqa: BLE001 - PathError / MapError with a reason
             raise ScenarioError(f"no intended path for profile {self.profile.name!r}: {exc}") from None
         self.intended = path
@@ -183,25 +183,25 @@ class SimWorld:
         return self._signal
 
     def _replan(self, x: float, y: float, theta: float) -> Any:
-        """The persuaded person's new path to the mission goal: on a roadmap whose clearance lets the walker's body
-        through (``sim.replan_clearance_m``), else on the default one."""
+        """The persuaded person's new path to the mission goal (:meth:`_plan_to`)."""
+        return self._plan_to(x, y, theta, self.goal)
+
+    def _plan_to(self, x: float, y: float, theta: float, target: tuple[float, float], *, fitting: bool = False) -> Any:
+        """A path from the walker to ``target``: on a roadmap whose clearance lets the walker's body through
+        (``sim.replan_clearance_m``), else — the walker stands where that roadmap does not reach, e.g. pushed into a
+        pocket narrower than the clearance at its mouth — on the default one (the way they came in); ``fitting``:
+        that roadmap only (raises if it has no path: a recorded walk's gap is bridged only by a way the walker fits)."""
         from shared.planning.paths import PathError, get_prm, plan_path
         from shared.planning.prm import PRMError
 
         c = float(self.settings.sim.replan_clearance_m)
         if c > 0:
             try:
-                return plan_path(get_prm(self.fmap, clearance=c), (x, y), self.goal, theta0=theta)
+                return plan_path(get_prm(self.fmap, clearance=c), (x, y), target, theta0=theta)
             except (PathError, PRMError, ValueError):
-                pass
-        return plan_path(self.fmap, (x, y), self.goal, theta0=theta)
-
-    def _plan_to(self, x: float, y: float, theta: float, target: tuple[float, float]) -> Any:
-        """A path from the walker to ``target`` the walker's body fits (the persuaded person's roadmap)."""
-        from shared.planning.paths import get_prm, plan_path
-
-        c = float(self.settings.sim.replan_clearance_m)
-        return plan_path(get_prm(self.fmap, clearance=c) if c > 0 else self.fmap, (x, y), target, theta0=theta)
+                if fitting:
+                    raise
+        return plan_path(self.fmap, (x, y), target, theta0=theta)
 
     @property
     def state(self) -> WalkerState:

@@ -14,6 +14,7 @@ from shared.sim.people import Person
 from shared.sim.profiles import Profile, ProfileError, get_profile, load_profiles
 from shared.sim.scenario import DEMO_SCENARIOS, make_world, resolve_point, run_offline
 from shared.sim.walker_model import WalkerState
+from tests.factories import KIT
 
 CROSS = DEMO_SCENARIOS["cross"]
 GOAL = tuple(CROSS["goal"])
@@ -229,6 +230,29 @@ def test_a_track_person_pushed_off_their_path_plans_their_way_back():
     st = WalkerState(x=8.0, y=10.0, theta=0.0)  # 2 m east of where their path turns north
     p.act(0.01, st)
     assert p.rejoining and math.hypot(p.path.x[0] - 8.0, p.path.y[0] - 10.0) < 0.3
+    assert math.hypot(p.path.x[-1] - w.intended.x[-1], p.path.y[-1] - w.intended.y[-1]) < 1e-6
+
+
+@pytest.mark.skipif(not (KIT / "data/pedestrians/thor3/thor3_map.yaml").is_file(), reason="kit's THÖR3 room not present")
+def test_a_track_person_pushed_into_a_pocket_the_walker_fits_plans_their_way_back_out():
+    """THÖR3: the walker pushed into the pocket south of the thin wall (6.1, 1.35), where the roadmap of the walker's
+    clearance does not reach (its mouth is narrower); the person plans back the way they came in (the default
+    roadmap) instead of pursuing their path through the wall (they stood there, backing and stopping, until the
+    run's time was up)."""
+    from shared.planning.paths import PathError
+    from shared.settings import SimScenario
+    from shared.sim.scenario import SimWorld
+
+    room = str(KIT / "data/pedestrians/thor3/thor3_map.yaml")
+    pts = np.column_stack([np.linspace(4.9, 1.0, 40), np.linspace(2.8, 4.2, 40)])
+    sc = SimScenario(map=room, profile="track", start=[*pts[0], 3.0], goal=list(pts[-1]), track=pts.tolist())
+    w = SimWorld(load_settings(), sc)
+    p = w.person
+    with pytest.raises(PathError, match="different roadmap components"):  # the clearance roadmap has no way from there
+        w._plan_to(6.12, 1.35, 3.06, (4.9, 2.8), fitting=True)
+    p.act(0.01, WalkerState(x=6.12, y=1.35, theta=3.06))
+    assert p.rejoining and math.hypot(p.path.x[0] - 6.12, p.path.y[0] - 1.35) < 0.3
+    assert bool(w.fmap.contains(p.path.x, p.path.y).all())
     assert math.hypot(p.path.x[-1] - w.intended.x[-1], p.path.y[-1] - w.intended.y[-1]) < 1e-6
 
 
