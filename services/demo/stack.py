@@ -175,15 +175,13 @@ def _post_destination(port: int, token: str, robot_id: str, map_id: str, goal: A
 
 def _map_files(spec_map: str) -> dict[str, tuple[str, bytes]]:
     """The upload form of a map file as a user would send it: the file, and for a ROS ``.yaml`` its image."""
+    from shared.maps.ros import ros_image_path
+
     path = Path(spec_map)
     files = {"file": (path.name, path.read_bytes())}
     if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        image = (yaml.safe_load(path.read_text()) or {}).get("image")
-        if isinstance(image, str) and image:
-            img = (path.parent / image).resolve()
-            files["image"] = (img.name, img.read_bytes())
+        img = ros_image_path(path)
+        files["image"] = (img.name, img.read_bytes())
     return files
 
 

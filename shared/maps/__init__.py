@@ -32,7 +32,7 @@ from shared.maps.model import (
 )
 from shared.maps.plot import add_polygon_patches, plot_map
 from shared.maps.polygon_text import read_polygon_txt
-from shared.maps.ros import read_ros_bytes, read_ros_yaml
+from shared.maps.ros import read_ros_bytes, read_ros_yaml, ros_image_path
 from shared.maps.sidecars import read_markers_json, with_danger_zones, with_markers, with_places
 
 __all__ = [
@@ -57,6 +57,7 @@ __all__ = [
     "read_polygon_txt",
     "read_ros_bytes",
     "read_ros_yaml",
+    "ros_image_path",
     "ring_polygon",
     "to_geojson",
     "validate_map",

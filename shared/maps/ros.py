@@ -296,16 +296,28 @@ def _ros_map(fields: dict[str, Any], image: bytes, name: str, file: str | None) 
     return validate_map(fmap, file=file)
 
 
-@guard
-def read_ros_yaml(yaml_path: str | Path) -> FloorMap:
-    """Read a ROS map_server map: the YAML file and the image it names (relative to it)."""
-    yp = Path(yaml_path)
-    fields = _parse_yaml(read_bytes(yp, MAX_YAML_BYTES), str(yp))
+def _image_path(yp: Path, fields: dict[str, Any]) -> Path:
     ip = Path(fields["image"])
     if not ip.is_absolute():
         ip = yp.parent / ip
     if not ip.is_file():
         raise MapError(f"image file {fields['image']!r} named by the YAML does not exist ({ip})", file=str(yp))
+    return ip
+
+
+@guard
+def ros_image_path(yaml_path: str | Path) -> Path:
+    """The image file a ROS map's YAML names (relative to the YAML); MapError if the YAML is bad or the file missing."""
+    yp = Path(yaml_path)
+    return _image_path(yp, _parse_yaml(read_bytes(yp, MAX_YAML_BYTES), str(yp)))
+
+
+@guard
+def read_ros_yaml(yaml_path: str | Path) -> FloorMap:
+    """Read a ROS map_server map: the YAML file and the image it names (relative to it)."""
+    yp = Path(yaml_path)
+    fields = _parse_yaml(read_bytes(yp, MAX_YAML_BYTES), str(yp))
+    ip = _image_path(yp, fields)
     image = read_bytes(ip, limit=4 * MAX_PIXELS + 4096)
     return _ros_map(fields, image, yp.stem or "ros-map", str(ip))
 

@@ -69,8 +69,13 @@ def walks(t: np.ndarray, x: np.ndarray, y: np.ndarray, min_stop_s: float,
           radius_m: float = 0.3) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:  # fmt: skip
     """A track cut at its :func:`stops` into walks: each from the last sample of a stop (or the track's start) to
     the first sample of the next stop (or the track's end); the samples standing still are in none."""
+    return _cut(t, x, y, stops(t, x, y, min_stop_s, radius_m))
+
+
+def _cut(t: np.ndarray, x: np.ndarray, y: np.ndarray,
+         spans: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:  # fmt: skip
     bounds, start = [], 0
-    for i, j in stops(t, x, y, min_stop_s, radius_m):
+    for i, j in spans:
         bounds.append((start, i))
         start = j
     bounds.append((start, len(t) - 1))
@@ -119,10 +124,10 @@ def import_tracks(src: str | Path, fmt: str, out_dir: str | Path, *, min_length_
     written: list[Path] = []
     short = split = n_stops = 0
     for tr in tracks:
-        pieces = [(tr.t, tr.x, tr.y)]
-        n = len(stops(tr.t, tr.x, tr.y, split_stops_s, stop_radius_m)) if split_stops_s > 0 and len(tr) > 1 else 0
-        if n:
-            pieces, split, n_stops = walks(tr.t, tr.x, tr.y, split_stops_s, stop_radius_m), split + 1, n_stops + n
+        spans = stops(tr.t, tr.x, tr.y, split_stops_s, stop_radius_m) if split_stops_s > 0 and len(tr) > 1 else []
+        n = len(spans)
+        pieces = _cut(tr.t, tr.x, tr.y, spans) if n else [(tr.t, tr.x, tr.y)]
+        split, n_stops = split + (n > 0), n_stops + n
         for k, (t, x, y) in enumerate(pieces):
             if len(t) < 2 or track_length(Track(tr.dataset, tr.pid, t, x, y)) < min_length_m:
                 short += 1

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from shared.maps.geojson import read_geojson, to_geojson
 from shared.maps.loading import read_map
 from shared.maps.model import MapError
-from shared.maps.ros import read_ros_bytes, read_ros_yaml
+from shared.maps.ros import read_ros_bytes, read_ros_yaml, ros_image_path
 from tests.factories import FAST_HYPOTHESIS as FAST
 from tests.factories import only_map_error
 
@@ -181,6 +181,10 @@ def test_ros_missing_image_and_bad_yaml(tmp_path: Path) -> None:
     with pytest.raises(MapError, match="'nothere.pgm' named by the YAML does not exist") as info:
         read_ros_yaml(y)
     assert info.value.file == str(y)
+    with pytest.raises(MapError, match="'nothere.pgm' named by the YAML does not exist"):
+        ros_image_path(y)
+    (tmp_path / "nothere.pgm").write_bytes(b"P5 1 1 255\n\x00")
+    assert ros_image_path(y) == tmp_path / "nothere.pgm"  # relative to the YAML
     y.write_text("image: [unclosed\nresolution: 0.1\n")
     with pytest.raises(MapError, match="invalid YAML"):
         read_ros_yaml(y)
