@@ -111,7 +111,7 @@ class Stack:
 
     # ------------------------------------------------------------------ processes
     def _spawn(self, name: str, argv: list[str], env: dict[str, str]) -> Child:
-        with self._lock:  # started and registered before close() looks, or not started at all
+        with self._lock:  # started, its log read and registered before close() looks, or not started at all
             if self.closed:
                 raise LaunchError(f"not starting {name}: the stack is shutting down")
             log_file = None
@@ -128,26 +128,28 @@ class Stack:
                 start_new_session=True,  # Ctrl-C goes to us; we stop children in order
             )
             child = Child(name=name, argv=argv, proc=proc)
+            # its reader running before another thread (close() on SIGTERM) can find the child to stop and join
+            child.reader = threading.Thread(target=self._read_log, args=(child, log_file), name=f"log-{name}",
+                                            daemon=True)  # fmt: skip
+            child.reader.start()
             self.children[name] = child
-
-        def read() -> None:
-            assert proc.stdout is not None
-            for raw in proc.stdout:
-                line = raw.decode("utf-8", "replace").rstrip("\n")
-                child.tail.append(line)
-                if log_file is not None:
-                    log_file.write(line + "\n")
-                    log_file.flush()
-                if self.stream is not None:
-                    with contextlib.suppress(Exception):
-                        self.stream.write(f"[{name}] {line}\n")
-                        self.stream.flush()
-            if log_file is not None:
-                log_file.close()
-
-        child.reader = threading.Thread(target=read, name=f"log-{name}", daemon=True)
-        child.reader.start()
         return child
+
+    def _read_log(self, child: Child, log_file: Any) -> None:
+        """A child's output, line by line, into its tail, its log file and (if set) the stream."""
+        assert child.proc.stdout is not None
+        for raw in child.proc.stdout:
+            line = raw.decode("utf-8", "replace").rstrip("\n")
+            child.tail.append(line)
+            if log_file is not None:
+                log_file.write(line + "\n")
+                log_file.flush()
+            if self.stream is not None:
+                with contextlib.suppress(Exception):
+                    self.stream.write(f"[{child.name}] {line}\n")
+                    self.stream.flush()
+        if log_file is not None:
+            log_file.close()
 
     def start_router(self, extra_env: Mapping[str, str] | None = None, args: Iterable[str] = ()) -> Child:
         argv = [sys.executable, "-m", "services.cli", "router", "--listen", self.endpoint, *args]
@@ -246,13 +248,17 @@ class Stack:
             c.proc.terminate()
 
     def stop_all(self, timeout: float = 5.0) -> dict[str, int | None]:
+        """Every child stopped, the router last. Another thread (a demo's run) may be stopping or starting children
+        meanwhile: the children are taken once, under the lock, and one it stopped first is simply gone."""
         codes: dict[str, int | None] = {}
-        names = [n for n in self.children if n != "router"]
+        with self._lock:
+            children = dict(self.children)
+        names = [n for n in children if n != "router"]
         for n in reversed(names):
-            self._terminate(self.children[n])
+            self._terminate(children[n])
         for n in reversed(names):
             codes[n] = self.stop(n, timeout)
-        if "router" in self.children:
+        if "router" in children:
             codes["router"] = self.stop("router", timeout)
         return codes
 

@@ -90,7 +90,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from shared.settings import SettingsError
 
-    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+    ours = threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    if ours:
         signal.signal(signal.SIGTERM, _terminate)
     try:
         rc = func(args)
@@ -108,6 +109,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `humanav settings --markdown | head`
         sys.stderr.close()
         return 0
+    finally:  # a SIGTERM once the command is done ends the process as usual, not with a Terminated traceback (1)
+        if ours:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
     return int(rc or 0)
 
 

@@ -51,7 +51,7 @@ def test_sigterm_to_a_demo_stops_the_stack_it_started(tmp_path) -> None:
         assert wait_until(lambda: len(_children(p.pid)) >= 4, timeout=60), "".join(lines)[-2000:]
         kids = _children(p.pid)
         p.send_signal(signal.SIGTERM)
-        assert p.wait(60) == 143
+        assert p.wait(60) == 143, "".join(lines)[-3000:]
         assert wait_until(lambda: not any(_running(k) for k in kids), timeout=30), [k for k in kids if _running(k)]
     finally:
         if p.poll() is None:

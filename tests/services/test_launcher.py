@@ -1,4 +1,4 @@
-"""services/launcher.py: the bus topology each started service gets (no processes started here)."""
+"""services/launcher.py: the topology each service gets; stopping children while another thread starts and stops them."""
 
 from __future__ import annotations
 
@@ -70,3 +70,69 @@ def test_stop_all_signals_each_service_once_so_a_graceful_shutdown_ends_with_0(t
     t0 = time.monotonic()
     assert st.stop_all(timeout=10) == {"first": 0, "late": 0}
     assert time.monotonic() - t0 >= 1.4  # each shut down through its handler
+
+
+def test_close_while_another_thread_stops_and_starts_services_stops_everything(tmp_path):
+    """A demo's run thread stops its services and starts new ones while the main thread closes the stack (SIGTERM):
+    one it stopped first is gone without an error, one it starts after close is refused, nothing is left running.
+    (The children were read without the lock: a KeyError out of close(), the demo ending with 1, not 143.)"""
+    import os
+    import sys
+
+    import pytest
+
+    from services.launcher import LaunchError
+
+    st = Stack(topology="router")
+    argv = [sys.executable, "-c", "import time\nwhile True: time.sleep(0.05)"]
+    for n in ("a", "b"):
+        st._spawn(n, argv, dict(os.environ))  # noqa: SLF001 - the launcher's own spawn
+    procs = [c.proc for c in st.children.values()]
+    terminate, refused = Stack._terminate, []
+
+    def racing(c):  # the run thread, between two of close()'s steps: it stops "a" and starts "c"
+        if c.name == "b" and not refused:
+            st.stop("a")
+            with pytest.raises(LaunchError, match="shutting down"):
+                st._spawn("c", argv, dict(os.environ))  # noqa: SLF001
+            refused.append("c")
+        terminate(c)
+
+    st._terminate = racing  # type: ignore[method-assign]
+    codes = st.close(timeout=10)
+    assert refused == ["c"] and "c" not in st.children and not st.children
+    assert codes["b"] is not None and all(p.poll() is not None for p in procs)
+
+
+def test_close_from_another_thread_while_a_service_is_starting_waits_for_its_log_reader(monkeypatch):
+    """close() (the demo's main thread on SIGTERM) finding a child whose log reader was not started yet joined it:
+    RuntimeError out of close(), the demo ending with 1, not 143. The other thread now waits for the start."""
+    import os
+    import sys
+    import threading
+
+    import services.launcher as launcher
+
+    st = Stack(topology="router")
+    errors: list[BaseException] = []
+    closer: list[threading.Thread] = []
+
+    def close() -> None:
+        try:
+            st.close(timeout=10)
+        except BaseException as exc:  # noqa: BLE001 - the test reports it
+            errors.append(exc)
+
+    class Reader(threading.Thread):
+        def start(self) -> None:  # the moment just before a reader starts: the other thread closes the stack
+            if not closer:
+                closer.append(threading.Thread(target=close))
+                closer[0].start()
+                closer[0].join(1.0)  # done at once before the fix; blocked on the stack's lock after it
+            super().start()
+
+    monkeypatch.setattr(launcher.threading, "Thread", Reader)
+    child = st._spawn("svc", [sys.executable, "-c", "import time; time.sleep(30)"], dict(os.environ))  # noqa: SLF001
+    closer[0].join(20)
+    assert not errors, errors
+    assert not closer[0].is_alive() and child.proc.poll() is not None and not st.children
