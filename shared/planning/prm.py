@@ -162,7 +162,7 @@ class PRM:
         return len(self.component_sizes)
 
     def prepare_queries(self) -> None:  # before a fork pool starts: the workers inherit the lazy query geometry
-        _ = self._apsp, self.node_clearance, self._raw_checker
+        _ = self._apsp, self.node_clearance, self._raw_checker  # (the shortest-path rows: filled where they are used)
 
     @cached_property
     def checker(self) -> FreeSpaceChecker:
@@ -190,15 +190,29 @@ class PRM:
         return self.checker.distance(self.nodes)
 
     @cached_property
-    def _apsp(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """All-pairs shortest paths (distances, predecessors) for small roadmaps, else None."""
+    def _apsp(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, csr_matrix] | None:
+        """Shortest paths between roadmap nodes for small roadmaps (else None): (distances, predecessors, which rows
+        are filled, the graph), each source's row filled on first use by :meth:`_rows_from` — a query reads only its
+        start's nodes' rows, so a generation process computes the rows its starts touch, not all N at start-up."""
         n = len(self.nodes)
         if n > _APSP_MAX_NODES:
             return None
         rows, cols, w = self._graph
         g = csr_matrix((w, (rows, cols)), shape=(n, n))
-        dist, pred = dijkstra(g, directed=True, return_predecessors=True)
-        return dist, pred.astype(np.int32)
+        return np.empty((n, n)), np.empty((n, n), dtype=np.int32), np.zeros(n, dtype=bool), g
+
+    def _rows_from(self, src: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distances, predecessors) with the rows of the nodes ``src`` filled (one Dijkstra call for those missing;
+        each row is what an all-pairs run gives it)."""
+        assert self._apsp is not None
+        dist, pred, have, g = self._apsp
+        need = src[~have[src]]
+        if len(need):
+            need = np.unique(need)
+            d, p = dijkstra(g, directed=True, indices=need, return_predecessors=True)
+            dist[need], pred[need] = d, p
+            have[need] = True  # (after the rows: another thread reading them sees them whole)
+        return dist, pred
 
     @cached_property
     def _graph(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -322,9 +336,8 @@ class PRM:
         if direct_clear:
             dd = min(ds_, dg_)
             direct = float(np.hypot(*(g - s)) * self._point_cost_factor(np.array([dd]))[0])
-        apsp = self._apsp
-        if apsp is not None:
-            dist, pred = apsp
+        if self._apsp is not None:
+            dist, pred = self._rows_from(si)
             tot = sc[:, None] + dist[np.ix_(si, gi)] + gc[None, :]
             a, b = np.unravel_index(np.argmin(tot), tot.shape)
             if not np.isfinite(tot[a, b]) and not np.isfinite(direct):

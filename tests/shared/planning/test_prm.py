@@ -102,6 +102,25 @@ def test_large_roadmap_path_matches_small_roadmap_path(prm: PRM, monkeypatch: py
     assert np.allclose(a, b)
 
 
+def test_shortest_path_rows_are_computed_for_the_starts_nodes_only_and_equal_all_pairs() -> None:
+    """The table's rows are filled on first use (a generation process computes the rows its starts touch, not all
+    N at start-up), each equal to an all-pairs Dijkstra's row."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    q = PRM.build(cross_map(), seed=3)
+    q.shortest_path((9, 1), (1, 9))
+    dist, pred, have, _ = q._apsp  # noqa: SLF001 - the table itself
+    n = len(q.nodes)
+    assert 0 < have.sum() < n / 4  # the rows of the start's visible nodes
+    rows, cols, w = q._graph  # noqa: SLF001
+    d_all, p_all = dijkstra(csr_matrix((w, (rows, cols)), shape=(n, n)), directed=True, return_predecessors=True)
+    assert np.array_equal(dist[have], d_all[have]) and np.array_equal(pred[have], p_all[have])
+    before = have.sum()
+    q.shortest_path((9, 1), (9, 19))  # the same start: no row more
+    assert have.sum() == before
+
+
 @pytest.mark.parametrize(
     "start,goal,words",
     [
