@@ -105,10 +105,11 @@ def get_prm(fmap: FloorMap, seed: int | None = None, **params: Any) -> PRM:
 
 # ---------------------------------------------------------------------- single path
 def _plan(prm: PRM, start: np.ndarray, goal: np.ndarray, theta0: float | None, theta1: float | None,
-          stats: FitStats, rng: np.random.Generator | None = None) -> SampledPath | None:
+          stats: FitStats, rng: np.random.Generator | None = None, route: np.ndarray | None = None) -> SampledPath | None:
+    """The G2 path along the roadmap's shortest path from start to goal (``route``: that path, already found)."""
     from shared.settings import get_settings
 
-    pts = prm.shortest_path(start, goal)
+    pts = prm.shortest_path(start, goal) if route is None else route
     jitter = get_settings().paths.jitter_m if rng is not None else 0.0
     return fit_collision_free(pts, prm.fmap, theta0=theta0, theta1=theta1, stats=stats,
                               roadmap_clearance=prm.clearance, jitter=jitter, rng=rng)
@@ -243,35 +244,65 @@ def _areas(fmap: FloorMap, areas: Iterable[Any] | None) -> tuple[Any, ...]:
     return tuple(out)
 
 
-def _one_path(prm: PRM, job: _Job, i: int) -> tuple[SampledPath | None, int, Counter, float]:
+def _draw(prm: PRM, job: _Job, i: int, attempt: int) -> tuple[np.random.Generator, int, float | None, Any, Any] | None:
+    """Attempt ``attempt`` of path ``i``: its generator (the fit draws from it next), label, expected turn, start and
+    goal; None when no pair far enough apart was found. Raises PRMError (a place with no free point)."""
+    rng = np.random.default_rng([job.seed, i, attempt])
+    if job.protocol == "cross":
+        assert job.layout is not None
+        label = i % 3
+        rot = job.rotations[(i // 3) % len(job.rotations)]
+        start = _uniform_in(job.layout.region("south", rot), rng)
+        goal = _uniform_in(job.layout.region(_GOAL_ARM[label], rot), rng)
+        return rng, label, _EXPECTED_TURN[label], start, goal
+    if job.areas:
+        ia, ib = rng.choice(len(job.areas), size=2, replace=False)
+        start = prm.random_free_points(1, rng, region=job.areas[ia])[0]
+        goal = prm.random_free_points(1, rng, region=job.areas[ib])[0]
+        return rng, LABEL_UNKNOWN, None, start, goal
+    for _ in range(100):
+        start, goal = prm.random_free_points(2, rng)
+        if np.hypot(*(goal - start)) >= job.min_dist:
+            return rng, LABEL_UNKNOWN, None, start, goal
+    return None
+
+
+def _first_attempts(prm: PRM, job: _Job, indices: Sequence[int]) -> dict[int, Any]:
+    """Attempt 0 of each path of a chunk drawn, and all its pairs routed in one :meth:`PRM.shortest_paths` call:
+    per index what :func:`_one_path` would have drawn and routed itself (a draw's PRMError or None kept as such)."""
+    drawn: dict[int, Any] = {}
+    for i in indices:
+        try:
+            drawn[i] = _draw(prm, job, i, 0)
+        except PRMError as exc:
+            drawn[i] = exc
+    ok = [i for i in indices if isinstance(drawn[i], tuple)]
+    if ok:
+        routes = prm.shortest_paths([drawn[i][3] for i in ok], [drawn[i][4] for i in ok])
+        for i, r in zip(ok, routes, strict=True):
+            drawn[i] = (*drawn[i], r)
+    return drawn
+
+
+def _one_path(prm: PRM, job: _Job, i: int, first: Any = None) -> tuple[SampledPath | None, int, Counter, float]:
+    """Path ``i``: up to _MAX_ATTEMPTS draws until one is routed, fitted and (cross) turns as its label says.
+    ``first``: attempt 0 already drawn and routed (:func:`_first_attempts`)."""
     reasons: Counter = Counter()
     for attempt in range(_MAX_ATTEMPTS):
-        rng = np.random.default_rng([job.seed, i, attempt])
         label = LABEL_UNKNOWN
-        expected = None
-        rot = 0
         try:
-            if job.protocol == "cross":
-                assert job.layout is not None
-                label = i % 3
-                rot = job.rotations[(i // 3) % len(job.rotations)]
-                start = _uniform_in(job.layout.region("south", rot), rng)
-                goal = _uniform_in(job.layout.region(_GOAL_ARM[label], rot), rng)
-                expected = _EXPECTED_TURN[label]
-            elif job.areas:
-                ia, ib = rng.choice(len(job.areas), size=2, replace=False)
-                start = prm.random_free_points(1, rng, region=job.areas[ia])[0]
-                goal = prm.random_free_points(1, rng, region=job.areas[ib])[0]
-            else:
-                for _ in range(100):
-                    start, goal = prm.random_free_points(2, rng)
-                    if np.hypot(*(goal - start)) >= job.min_dist:
-                        break
-                else:
-                    reasons["pair_too_close"] += 1
-                    continue
+            d = first if attempt == 0 and first is not None else _draw(prm, job, i, attempt)
+            if isinstance(d, PRMError):
+                raise d
+            if d is None:
+                reasons["pair_too_close"] += 1
+                continue
+            rng, label, expected, start, goal = d[:5]
+            route = d[5] if len(d) > 5 else None
+            if isinstance(route, PRMError):
+                raise route
             st = FitStats()
-            path = _plan(prm, start, goal, None, None, st, rng)
+            path = _plan(prm, start, goal, None, None, st, rng, route=route)
         except PRMError as exc:
             msg = str(exc)
             key = "different_components" if "components" in msg else "unreachable" if "cannot see" in msg else "prm"
@@ -312,8 +343,9 @@ def _run_chunk(
     prm, job = _W["prm"], _W["job"]
     c0 = time.process_time()
     out = []
+    first = _first_attempts(prm, job, indices)
     for i in indices:
-        path, label, reasons, jump = _one_path(prm, job, i)
+        path, label, reasons, jump = _one_path(prm, job, i, first[i])
         arrs = None if path is None else (path.s, path.x, path.y, path.theta, path.kappa)
         out.append((i, arrs, label, dict(reasons), jump))
     return out, time.process_time() - c0

@@ -275,42 +275,79 @@ class PRM:
         idx, cost = self._attach(p, what, inside, clear)
         return idx, cost, inside, clear
 
-    def _attach_pair(self, s: np.ndarray, g: np.ndarray) -> tuple[tuple[Any, ...], tuple[Any, ...], bool]:
-        """:meth:`_attach_endpoint` of start and goal and whether the direct segment is clear (the checker
-        :meth:`shortest_path` uses), in few geometry calls: per point / segment tests, the same answers."""
-        ends = np.stack([s, g])
+    def _attach_pairs(self, S: np.ndarray, G: np.ndarray) -> list[tuple[tuple[Any, ...], tuple[Any, ...], bool]]:
+        """Per (start, goal) row of S, G (P, 2), both ends in the map: :meth:`_attach_endpoint` of each and whether
+        the direct segment is clear (the checker :meth:`shortest_path` uses), for all pairs in few geometry calls.
+        Every test is per point or per segment, so a pair gets the same answers alone as in a batch."""
+        P = len(S)
+        ends = np.empty((2 * P, 2))
+        ends[0::2], ends[1::2] = S, G
         ins = self.checker.inside(ends[:, 0], ends[:, 1])
-        clear = np.zeros(2)
+        clear = np.zeros(2 * P)
         if ins.any():
             clear[ins] = self.checker.distance(ends[ins])
         kq = min(16, len(self.nodes))
         d, idx = self._kdtree.query(ends, k=kq, distance_upper_bound=3.0 * self.max_edge)
-        d, idx = d.reshape(2, kq), idx.reshape(2, kq)
-        cand = [idx[e][np.isfinite(d[e])] for e in range(2)]
-        both_in = bool(ins.all())
-        vis: dict[int, np.ndarray] = {}
-        direct = False
-        for grp in [[0, 1]] if both_in or not ins.any() else [[0], [1]]:
-            chk = self.checker if ins[grp[0]] else self._raw_checker
-            with_direct = (chk is self.checker) == both_in  # the direct segment's checker: exactly one group
-            p0 = [np.repeat(ends[e][None], len(cand[e]), 0) for e in grp] + ([s[None]] if with_direct else [])
-            p1 = [self.nodes[cand[e]] for e in grp] + ([g[None]] if with_direct else [])
-            ok = chk.segments_clear(np.concatenate(p0), np.concatenate(p1))
-            direct = bool(ok[-1]) if with_direct else direct
-            at = 0
-            for k, e in enumerate(grp):
-                vis[e] = ok[at : at + len(cand[e])]
-                at += len(cand[e])
-                if not ins[e]:  # the segment may not enter walls; nodes are inside anyway
-                    vis[e] = vis[e] & chk.inside(p1[k][:, 0], p1[k][:, 1])
-        out = []
-        for e, what in ((0, "start"), (1, "goal")):
-            if len(cand[e]) and vis[e].any():
-                ii = cand[e][vis[e]]
-                out.append((ii, self._attach_cost(ends[e], ii, float(clear[e])), bool(ins[e]), float(clear[e])))
-            else:  # the wider search of _attach
-                out.append(self._attach_endpoint(ends[e], what))
-        return out[0], out[1], direct
+        d, idx = d.reshape(2 * P, kq), idx.reshape(2 * P, kq)
+        cand = [idx[e][np.isfinite(d[e])] for e in range(2 * P)]
+        both_in = ins[0::2] & ins[1::2]
+        # an end's segments to its candidate nodes are tested in the free space it lies in (the roadmap's inflated
+        # one, else the raw one, where the nodes must be inside too); the direct segment in the inflated space only
+        # when both ends are in it
+        p0: dict[bool, list[np.ndarray]] = {True: [], False: []}
+        p1: dict[bool, list[np.ndarray]] = {True: [], False: []}
+        where: list[tuple[bool, int, int]] = []  # per end: (inflated?, offset, count); then per pair its direct segment
+        at = {True: 0, False: 0}
+        for e in range(2 * P):
+            inf = bool(ins[e])
+            p0[inf].append(np.repeat(ends[e][None], len(cand[e]), 0))
+            p1[inf].append(self.nodes[cand[e]])
+            where.append((inf, at[inf], len(cand[e])))
+            at[inf] += len(cand[e])
+        for q in range(P):
+            inf = bool(both_in[q])
+            p0[inf].append(S[q][None])
+            p1[inf].append(G[q][None])
+            where.append((inf, at[inf], 1))
+            at[inf] += 1
+        ok = {inf: (self.checker if inf else self._raw_checker).segments_clear(np.concatenate(p0[inf]),
+                                                                                  np.concatenate(p1[inf]))
+              for inf in (True, False) if at[inf]}  # fmt: skip
+        vis = [ok[f][o : o + c] if c else np.zeros(0, dtype=bool) for f, o, c in where[: 2 * P]]
+        out_ends = [e for e in range(2 * P) if not ins[e] and len(cand[e])]
+        if out_ends:  # the segment may not enter walls; nodes are inside anyway
+            q = np.concatenate([self.nodes[cand[e]] for e in out_ends])
+            inside = self._raw_checker.inside(q[:, 0], q[:, 1])
+            o = 0
+            for e in out_ends:
+                vis[e] = vis[e] & inside[o : o + len(cand[e])]
+                o += len(cand[e])
+        seen = [cand[e][vis[e]] if len(cand[e]) else cand[e] for e in range(2 * P)]
+        counts = [len(x) for x in seen]
+        cost = self._attach_cost(np.repeat(ends, counts, axis=0), np.concatenate(seen), np.repeat(clear, counts))
+        out: list[tuple[tuple[Any, ...], tuple[Any, ...], bool]] = []
+        o = 0
+        for q in range(P):
+            pair = []
+            for e, what in ((2 * q, "start"), (2 * q + 1, "goal")):
+                if counts[e]:
+                    pair.append((seen[e], cost[o : o + counts[e]], bool(ins[e]), float(clear[e])))
+                else:  # the wider search of _attach
+                    pair.append(self._attach_endpoint(ends[e], what))
+                o += counts[e]
+            f, od, _ = where[2 * P + q]
+            out.append((pair[0], pair[1], bool(ok[f][od])))
+        return out
+
+    def _valid_ends(self, S: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """Per pair: both ends finite and in the map's free space (else :meth:`_check_point` says why)."""
+        fin = np.isfinite(S).all(axis=1) & np.isfinite(G).all(axis=1)
+        ok = fin.copy()
+        if fin.any():
+            xs, ys = np.concatenate([S[fin, 0], G[fin, 0]]), np.concatenate([S[fin, 1], G[fin, 1]])
+            inside = self._raw_checker.inside(xs, ys)
+            ok[fin] = inside[: fin.sum()] & inside[fin.sum() :]
+        return ok
 
     def shortest_path(self, start: Any, goal: Any, *, return_nodes: bool = False) -> Any:
         """Waypoints (K,2) from start to goal along the roadmap (start and goal included).
@@ -321,11 +358,39 @@ class PRM:
         """
         s = np.asarray(start, float).reshape(2)
         g = np.asarray(goal, float).reshape(2)
-        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(g))
-                and self._raw_checker.inside(np.array([s[0], g[0]]), np.array([s[1], g[1]])).all()):
+        if not self._valid_ends(s[None], g[None])[0]:
             self._check_point(s, "start")  # raises the reason
             self._check_point(g, "goal")
-        (si, sc, s_in, ds_), (gi, gc, g_in, dg_), direct_clear = self._attach_pair(s, g)
+        return self._route(s, g, self._attach_pairs(s[None], g[None])[0], return_nodes)
+
+    def shortest_paths(self, starts: Any, goals: Any) -> list[np.ndarray | PRMError]:
+        """:meth:`shortest_path` of each (start, goal) pair — the same waypoints, or the PRMError that query
+        raises, in the list instead of raised — with the geometry of all pairs in few calls (path generation
+        routes a chunk of pairs at once)."""
+        S = np.asarray(starts, float).reshape(-1, 2)
+        G = np.asarray(goals, float).reshape(-1, 2)
+        out: list[np.ndarray | PRMError] = [PRMError("")] * len(S)
+        valid = self._valid_ends(S, G)
+        for q in np.flatnonzero(~valid):
+            try:
+                self._check_point(S[q], "start")
+                self._check_point(G[q], "goal")
+            except PRMError as exc:
+                out[q] = exc
+        vq = np.flatnonzero(valid)
+        if len(vq):
+            for q, att in zip(vq, self._attach_pairs(S[vq], G[vq]), strict=True):
+                try:
+                    out[q] = self._route(S[q], G[q], att, False)
+                except PRMError as exc:
+                    out[q] = exc
+        return out
+
+    def _route(self, s: np.ndarray, g: np.ndarray, attached: tuple[tuple[Any, ...], tuple[Any, ...], bool],
+               return_nodes: bool) -> Any:  # fmt: skip
+        """The rest of :meth:`shortest_path` once both ends are attached: the cheapest way through the roadmap
+        (or the direct segment)."""
+        (si, sc, s_in, ds_), (gi, gc, g_in, dg_), direct_clear = attached
         if self.n_components > 1 and len(np.intersect1d(self.components[si], self.components[gi])) == 0:
             raise PRMError(
                 f"start ({s[0]:.3f}, {s[1]:.3f}) and goal ({g[0]:.3f}, {g[1]:.3f}) are in different "

@@ -136,3 +136,22 @@ def test_cross_layout_rejects_non_cross_maps() -> None:
         cross_layout(room)
     with pytest.raises(PathError, match="multiples of 90"):
         generate_cross_paths(cross_map(), 3, rotations=(45,), workers=1)
+
+
+@pytest.mark.parametrize("protocol", ["cross", "random"])
+def test_a_chunk_routed_at_once_gives_each_path_it_would_get_alone(protocol: str) -> None:
+    """Generation draws attempt 0 of a chunk's paths and routes all its pairs in one call: every path, label,
+    reason and κ jump is the one the path gets drawing and routing alone."""
+    from shared.planning.paths import _first_attempts, _Job, _one_path
+
+    fmap = cross_map()
+    prm = get_prm(fmap, 0)
+    job = _Job(protocol=protocol, seed=3, count=24, min_dist=4.0, layout=cross_layout(fmap) if protocol == "cross" else None)
+    idx = list(range(24))
+    first = _first_attempts(prm, job, idx)
+    for i in idx:
+        (a, la, ra, ja), (b, lb, rb, jb) = _one_path(prm, job, i, first[i]), _one_path(prm, job, i)
+        assert (la, ra, ja) == (lb, rb, jb)
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("s", "x", "y", "theta", "kappa"))

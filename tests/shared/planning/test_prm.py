@@ -121,6 +121,25 @@ def test_shortest_path_rows_are_computed_for_the_starts_nodes_only_and_equal_all
     assert have.sum() == before
 
 
+def test_shortest_paths_of_many_pairs_equal_each_query_alone_errors_included(prm: PRM) -> None:
+    """Generation routes a chunk of pairs at once: each entry is the single query's waypoints, or its error."""
+    rng = np.random.default_rng(4)
+    pts = prm.random_free_points(40, rng)
+    starts, goals = list(pts[:20]), list(pts[20:])
+    starts += [(4, 4), (10, 1), (float("nan"), 1), (9.9, 0.05)]  # a wall, outside, not finite, off the inflation
+    goals += [(10, 10), (10, -5), (10, 10), (1, 9.9)]
+    out = prm.shortest_paths(starts, goals)
+    assert len(out) == len(starts)
+    for s, g, r in zip(starts, goals, out, strict=True):
+        try:
+            alone = prm.shortest_path(s, g)
+        except PRMError as exc:
+            assert isinstance(r, PRMError) and str(r) == str(exc)
+        else:
+            assert isinstance(r, np.ndarray) and np.array_equal(r, alone)
+    assert sum(isinstance(r, PRMError) for r in out) == 3
+
+
 @pytest.mark.parametrize(
     "start,goal,words",
     [
