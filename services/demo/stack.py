@@ -191,6 +191,8 @@ def register_map(port: int, token: str, spec_map: str, fmap: Any, *, timeout_s: 
     None) — or (``spec_map``, why not) when it cannot be: the runs then send their missions on the bus, noted."""
     import httpx
 
+    from services.api.client import build_behavioural_map
+
     auth = {"Authorization": f"Bearer {token}"}
     base = f"http://127.0.0.1:{port}"
     try:
@@ -201,18 +203,14 @@ def register_map(port: int, token: str, spec_map: str, fmap: Any, *, timeout_s: 
             map_id = r.json()["id"]
             if r.json()["content_hash"] != fmap.content_hash():
                 return spec_map, f"the API read {spec_map} as other walls than the services do (content hash differs)"
-            r = c.post(f"/maps/{map_id}/behavioural-maps", json={"workers": 1})
-            if r.status_code != 202:
-                return spec_map, f"POST /maps/{map_id}/behavioural-maps → {r.status_code}: {r.text[:200]}"
-            job, deadline = r.json()["id"], time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                j = c.get(f"/maps/{map_id}/behavioural-maps/jobs/{job}").json()
-                if j["state"] == "done":
-                    return map_id, None
-                if j["state"] in ("failed", "cancelled"):
-                    return spec_map, f"the API's behavioural-map build of {map_id} {j['state']}: {str(j.get('error'))[:200]}"
-                time.sleep(0.2)
-            return spec_map, f"the API's behavioural-map build of {map_id} took more than {timeout_s:g} s"
+            j = build_behavioural_map(c, map_id, timeout_s=timeout_s)
+            if j["state"] == "done":
+                return map_id, None
+            if j["state"] == "refused":
+                return spec_map, f"POST /maps/{map_id}/behavioural-maps → {j['status_code']}: {j['detail']}"
+            if j["state"] == "timeout":
+                return spec_map, f"the API's behavioural-map build of {map_id} took more than {timeout_s:g} s"
+            return spec_map, f"the API's behavioural-map build of {map_id} {j['state']}: {str(j.get('error'))[:200]}"
     except (OSError, httpx.HTTPError, ValueError, KeyError) as exc:
         return spec_map, f"cannot register {spec_map} with the API: {exc}"
 

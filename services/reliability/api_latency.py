@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from services.api.client import build_behavioural_map
 from services.reliability.common import ReliabilityError
 from services.reliability.load import wait_planner
 
@@ -28,15 +29,9 @@ def ensure_bmap(client: Any, robot_id: str, body: dict[str, Any], timeout: float
         return r
     map_id = body.get("map_id") or client.get(f"/robots/{robot_id}/status").json()["map_id"]
     say(f"{r.json()['detail']}\nbuilding a behavioural map of {map_id} first")
-    job = client.post(f"/maps/{map_id}/behavioural-maps", json={"workers": 1}).json()
-    deadline = time.monotonic() + timeout
-    while True:
-        j = client.get(f"/maps/{map_id}/behavioural-maps/jobs/{job['id']}").json()
-        if j["state"] in ("done", "failed", "cancelled"):
-            break
-        if time.monotonic() > deadline:
-            break
-        time.sleep(0.2)
+    j = build_behavioural_map(client, map_id, timeout_s=timeout)
+    if j["state"] != "done":
+        say(f"the behavioural-map build of {map_id} ended {j['state']}: {str(j.get('error') or j.get('detail'))[:200]}")
     return client.post(f"/robots/{robot_id}/destination", json=body)
 
 

@@ -34,7 +34,7 @@ class PRMError(ValueError):
     """A roadmap cannot be built or a query cannot be answered; the message says why."""
 
 
-_APSP_MAX_NODES = 3000  # roadmaps up to this size precompute all-pairs shortest paths (≤ 100 MB)
+_APSP_MAX_NODES = 3000  # roadmaps up to this size keep a table of shortest paths, filled per source (≤ 100 MB)
 
 
 @dataclass(eq=False)
