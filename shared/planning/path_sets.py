@@ -21,7 +21,8 @@ from shared.planning.paths import PathError, cross_layout, generate_cross_paths,
 from shared.planning.sampling import PathSet, PathSetError
 
 #: sources of the path generator (relative to the repository root), hashed into the cache key.
-GENERATOR_SOURCES = ("shared/planning/paths.py", "shared/planning/prm.py", "shared/planning/clothoid_spline.py")
+GENERATOR_SOURCES = ("shared/planning/paths.py", "shared/planning/plan.py", "shared/planning/prm.py",
+                     "shared/planning/fitting.py", "shared/planning/clothoid_spline.py")
 
 
 PROTOCOLS = ("auto", "random", "cross")

@@ -1,7 +1,7 @@
 """Synthetic human-like paths: roadmap shortest paths smoothed into G2 clothoid splines.
 
 * :func:`plan_path` — one path (start → goal) on a cached roadmap; used online for the
-  route reference.
+  route reference (made in :mod:`shared.planning.plan`, found here too).
 * :func:`generate_random_paths` — random start/goal pairs in free space at least
   ``paths.min_pair_distance_m`` apart (optionally drawn from named places / areas); label -1.
 * :func:`generate_cross_paths` — the paper's cross-intersection protocol: paths from the
@@ -36,15 +36,15 @@ import shapely.affinity
 from shapely.geometry import Point, Polygon, box
 
 from shared.maps.model import FloorMap
-from shared.planning.fitting import FitStats, fit_collision_free
+from shared.planning.fitting import FitStats
+from shared.planning.plan import PathError as PathError  # (re-exported: where generation's callers find it)
+from shared.planning.plan import get_prm as get_prm
+from shared.planning.plan import plan_on_roadmap, roadmap_params
+from shared.planning.plan import plan_path as plan_path
 from shared.planning.prm import PRM, PRMError
 from shared.planning.sampling import CLASSES, LABEL_UNKNOWN, PathSet, SampledPath
 
 _MAX_ATTEMPTS = 25
-
-
-class PathError(ValueError):
-    """A path cannot be produced; the message says why."""
 
 
 @dataclass
@@ -65,78 +65,6 @@ class GenerationStats:
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> GenerationStats:
         return cls(**meta.get("stats", {}))
-
-
-# ---------------------------------------------------------------------- roadmap cache
-_PRMS: dict[tuple[Any, ...], PRM] = {}
-
-
-def _prm_params(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    from shared.settings import get_settings
-
-    c = get_settings().prm
-    p = {
-        "density": c.density_per_m2,
-        "clearance": c.clearance_m,
-        "k": c.k_neighbours,
-        "max_edge": c.max_edge_m,
-        "wall_penalty": c.wall_penalty,
-        "comfort": c.comfort_m,
-    }
-    p.update({k: v for k, v in (overrides or {}).items() if v is not None})
-    return p
-
-
-def get_prm(fmap: FloorMap, seed: int | None = None, **params: Any) -> PRM:
-    """Roadmap of ``fmap`` cached per (map hash, parameters, seed)."""
-    from shared.settings import get_settings
-
-    seed = get_settings().prm.seed if seed is None else int(seed)
-    p = _prm_params(params)
-    key = (fmap.content_hash(), seed, *sorted(p.items()))
-    prm = _PRMS.get(key)
-    if prm is None:
-        if len(_PRMS) >= 16:
-            _PRMS.pop(next(iter(_PRMS)))
-        prm = PRM.build(fmap, seed=seed, **p)
-        _PRMS[key] = prm
-    return prm
-
-
-# ---------------------------------------------------------------------- single path
-def _plan(prm: PRM, start: np.ndarray, goal: np.ndarray, theta0: float | None, theta1: float | None,
-          stats: FitStats, rng: np.random.Generator | None = None, route: np.ndarray | None = None) -> SampledPath | None:
-    """The G2 path along the roadmap's shortest path from start to goal (``route``: that path, already found)."""
-    from shared.settings import get_settings
-
-    pts = prm.shortest_path(start, goal) if route is None else route
-    jitter = get_settings().paths.jitter_m if rng is not None else 0.0
-    return fit_collision_free(pts, prm.fmap, theta0=theta0, theta1=theta1, stats=stats,
-                              roadmap_clearance=prm.clearance, jitter=jitter, rng=rng)
-
-
-def plan_path(
-    fmap_or_prm: FloorMap | PRM,
-    start: Any,
-    goal: Any,
-    *,
-    theta0: float | None = None,
-    theta1: float | None = None,
-    seed: int | None = None,
-) -> SampledPath:
-    """Smooth collision-free path from start to goal (optionally leaving at heading theta0).
-
-    Raises :class:`PathError` (with the roadmap's reason) when there is none.
-    """
-    prm = fmap_or_prm if isinstance(fmap_or_prm, PRM) else get_prm(fmap_or_prm, seed)
-    st = FitStats()
-    try:
-        path = _plan(prm, np.asarray(start, float), np.asarray(goal, float), theta0, theta1, st)
-    except PRMError as exc:
-        raise PathError(str(exc)) from exc
-    if path is None:
-        raise PathError(f"no collision-free smooth path from {tuple(start)} to {tuple(goal)} ({st.reason})")
-    return path
 
 
 # ---------------------------------------------------------------------- protocols
@@ -302,7 +230,7 @@ def _one_path(prm: PRM, job: _Job, i: int, first: Any = None) -> tuple[SampledPa
             if isinstance(route, PRMError):
                 raise route
             st = FitStats()
-            path = _plan(prm, start, goal, None, None, st, rng, route=route)
+            path = plan_on_roadmap(prm, start, goal, None, None, st, rng, route=route)
         except PRMError as exc:
             msg = str(exc)
             key = "different_components" if "components" in msg else "unreachable" if "cannot see" in msg else "prm"
@@ -354,7 +282,7 @@ def _run_chunk(
 def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
               prm_params: dict[str, Any] | None, meta_extra: dict[str, Any]) -> PathSet:
     t0 = time.perf_counter()
-    params = _prm_params(prm_params)
+    params = roadmap_params(prm_params)
     if workers is None:
         workers = os.cpu_count() or 1
     workers = max(1, min(int(workers), max(1, job.count // 16)))

@@ -1,4 +1,5 @@
-"""Probabilistic roadmap (PRM) over the free space of a :class:`~shared.maps.model.FloorMap`.
+"""Probabilistic roadmap (PRM) over the free space of a :class:`~shared.maps.model.FloorMap`: one algorithm, the
+roadmap built and queried (shortest paths, one or a batch; headings towards a goal; free points), in one class.
 
 Nodes are drawn uniformly in the free space shrunk by a clearance (paper: 4 nodes per m²),
 each node is joined to its k nearest neighbours (``scipy.spatial.cKDTree``) and every
