@@ -195,9 +195,9 @@ def _draw(prm: PRM, job: _Job, i: int, attempt: int) -> tuple[np.random.Generato
     return None
 
 
-def _first_attempts(prm: PRM, job: _Job, indices: Sequence[int]) -> dict[int, Any]:
+def _first_attempts(prm: PRM, job: _Job, indices: Sequence[int]) -> dict[int, tuple[Any, Any]]:
     """Attempt 0 of each path of a chunk drawn, and all its pairs routed in one :meth:`PRM.shortest_paths` call:
-    per index what :func:`_one_path` would have drawn and routed itself (a draw's PRMError or None kept as such)."""
+    per index (what :func:`_draw` gave or raised, the route or the PRMError routing it raised; None if not routed)."""
     drawn: dict[int, Any] = {}
     for i in indices:
         try:
@@ -205,28 +205,25 @@ def _first_attempts(prm: PRM, job: _Job, indices: Sequence[int]) -> dict[int, An
         except PRMError as exc:
             drawn[i] = exc
     ok = [i for i in indices if isinstance(drawn[i], tuple)]
-    if ok:
-        routes = prm.shortest_paths([drawn[i][3] for i in ok], [drawn[i][4] for i in ok])
-        for i, r in zip(ok, routes, strict=True):
-            drawn[i] = (*drawn[i], r)
-    return drawn
+    routes = dict(zip(ok, prm.shortest_paths([drawn[i][3] for i in ok], [drawn[i][4] for i in ok]), strict=True)) if ok else {}
+    return {i: (drawn[i], routes.get(i)) for i in indices}
 
 
-def _one_path(prm: PRM, job: _Job, i: int, first: Any = None) -> tuple[SampledPath | None, int, Counter, float]:
+def _one_path(prm: PRM, job: _Job, i: int,
+              first: tuple[Any, Any] | None = None) -> tuple[SampledPath | None, int, Counter, float]:
     """Path ``i``: up to _MAX_ATTEMPTS draws until one is routed, fitted and (cross) turns as its label says.
     ``first``: attempt 0 already drawn and routed (:func:`_first_attempts`)."""
     reasons: Counter = Counter()
     for attempt in range(_MAX_ATTEMPTS):
         label = LABEL_UNKNOWN
         try:
-            d = first if attempt == 0 and first is not None else _draw(prm, job, i, attempt)
+            d, route = first if attempt == 0 and first is not None else (_draw(prm, job, i, attempt), None)
             if isinstance(d, PRMError):
                 raise d
             if d is None:
                 reasons["pair_too_close"] += 1
                 continue
-            rng, label, expected, start, goal = d[:5]
-            route = d[5] if len(d) > 5 else None
+            rng, label, expected, start, goal = d
             if isinstance(route, PRMError):
                 raise route
             st = FitStats()

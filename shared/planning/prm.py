@@ -163,7 +163,7 @@ class PRM:
         return len(self.component_sizes)
 
     def prepare_queries(self) -> None:  # before a fork pool starts: the workers inherit the lazy query geometry
-        _ = self._apsp, self.node_clearance, self._raw_checker  # (the shortest-path rows: filled where they are used)
+        _ = self._sp_table, self.node_clearance, self._raw_checker  # (the shortest-path rows: filled where they are used)
 
     @cached_property
     def checker(self) -> FreeSpaceChecker:
@@ -191,7 +191,7 @@ class PRM:
         return self.checker.distance(self.nodes)
 
     @cached_property
-    def _apsp(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, csr_matrix] | None:
+    def _sp_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, csr_matrix] | None:
         """Shortest paths between roadmap nodes for small roadmaps (else None): (distances, predecessors, which rows
         are filled, the graph), each source's row filled on first use by :meth:`_rows_from` — a query reads only its
         start's nodes' rows, so a generation process computes the rows its starts touch, not all N at start-up."""
@@ -205,8 +205,8 @@ class PRM:
     def _rows_from(self, src: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(distances, predecessors) with the rows of the nodes ``src`` filled (one Dijkstra call for those missing;
         each row is what an all-pairs run gives it)."""
-        assert self._apsp is not None
-        dist, pred, have, g = self._apsp
+        assert self._sp_table is not None
+        dist, pred, have, g = self._sp_table
         need = src[~have[src]]
         if len(need):
             need = np.unique(need)
@@ -370,7 +370,7 @@ class PRM:
         routes a chunk of pairs at once)."""
         S = np.asarray(starts, float).reshape(-1, 2)
         G = np.asarray(goals, float).reshape(-1, 2)
-        out: list[np.ndarray | PRMError] = [PRMError("")] * len(S)
+        out: list[Any] = [None] * len(S)  # every entry is set below: invalid ends always raise in _check_point
         valid = self._valid_ends(S, G)
         for q in np.flatnonzero(~valid):
             try:
@@ -402,7 +402,7 @@ class PRM:
         if direct_clear:
             dd = min(ds_, dg_)
             direct = float(np.hypot(*(g - s)) * self._point_cost_factor(np.array([dd]))[0])
-        if self._apsp is not None:
+        if self._sp_table is not None:
             dist, pred = self._rows_from(si)
             tot = sc[:, None] + dist[np.ix_(si, gi)] + gc[None, :]
             a, b = np.unravel_index(np.argmin(tot), tot.shape)

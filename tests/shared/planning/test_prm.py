@@ -110,7 +110,7 @@ def test_shortest_path_rows_are_computed_for_the_starts_nodes_only_and_equal_all
 
     q = PRM.build(cross_map(), seed=3)
     q.shortest_path((9, 1), (1, 9))
-    dist, pred, have, _ = q._apsp  # noqa: SLF001 - the table itself
+    dist, pred, have, _ = q._sp_table  # noqa: SLF001 - the table itself
     n = len(q.nodes)
     assert 0 < have.sum() < n / 4  # the rows of the start's visible nodes
     rows, cols, w = q._graph  # noqa: SLF001
