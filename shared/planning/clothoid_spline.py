@@ -42,6 +42,15 @@ _TOL = 1e-10  # curvature continuity tolerance (1/m)
 _G1_TOL = 1e-12
 
 
+def _gl_sum(f: np.ndarray) -> np.ndarray:
+    """``f @ _GL_W`` for f (N, q), summed node by node in a fixed order: elementwise, so a row's value does not
+    depend on the other rows (a BLAS product's summation order depends on the array's size and alignment)."""
+    acc = f[:, 0] * _GL_W[0]
+    for q in range(1, len(_GL_W)):
+        acc = acc + f[:, q] * _GL_W[q]
+    return acc
+
+
 class SplineError(ValueError):
     """The waypoints cannot be fitted (too few, non-finite, or Newton did not converge)."""
 
@@ -324,7 +333,7 @@ class G2Spline:
         mid = 0.5 * (tb + ta)
         tq = mid[:, None] + half[:, None] * _GL_X[None, :]
         th = self.theta[j][:, None] + (self.k0[j][:, None] + 0.5 * self.dk[j][:, None] * tq) * tq
-        return half * (np.cos(th) @ _GL_W), half * (np.sin(th) @ _GL_W)
+        return half * _gl_sum(np.cos(th)), half * _gl_sum(np.sin(th))
 
     def evaluate(self, s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         x, y, th, k, _ = self._eval(np.atleast_1d(np.asarray(s, float)))
