@@ -26,6 +26,7 @@ continuity through the kept waypoints; smoothness comes from shortcutting instea
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,6 +50,16 @@ def _gl_sum(f: np.ndarray) -> np.ndarray:
     for q in range(1, len(_GL_W)):
         acc = acc + f[:, q] * _GL_W[q]
     return acc
+
+
+def _quad(theta: np.ndarray, k0: np.ndarray, dk: np.ndarray, j: np.ndarray, ta: np.ndarray,
+          tb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """∫ cos θ, ∫ sin θ over [ta, tb] of span j (Gauss–Legendre; node headings θ, κ0, κ′ per span)."""
+    half = 0.5 * (tb - ta)
+    mid = 0.5 * (tb + ta)
+    tq = mid[:, None] + half[:, None] * _GL_X[None, :]
+    th = theta[j][:, None] + (k0[j][:, None] + 0.5 * dk[j][:, None] * tq) * tq
+    return half * _gl_sum(np.cos(th)), half * _gl_sum(np.sin(th))
 
 
 class SplineError(ValueError):
@@ -267,73 +278,51 @@ class G2Spline:
                    iterations=it)
 
     # ------------------------------------------------------------------ evaluation
-    def _eval(self, s: np.ndarray, step: float | None = None) -> tuple[np.ndarray, ...]:
-        """x, y, θ, κ at arc lengths s and the span index of each.
+    def _eval(self, s: np.ndarray) -> tuple[np.ndarray, ...]:
+        """x, y, θ, κ at arc lengths s (any order) and the span index of each.
 
         Positions are integrated (Gauss–Legendre) between consecutive evaluation points and
         span starts (each interval lies inside one span) and summed from the span's start
-        waypoint; intervals longer than _ANCHOR are split first. ``step``: s is ``arange(n) * step``
-        (ascending, gaps ≤ step): the evaluation grid is then merged directly, with the same
-        points in the same order as the general sort (same results).
+        waypoint; intervals longer than _ANCHOR are split first.
         """
         s = np.asarray(s, float)
         sn = self.s_nodes
         m = len(self.L)
-        if step is not None and step <= 0.5 * _ANCHOR:
-            # samples ascending, span starts inserted before equal samples (= the lexsort below), no anchors
-            pos = np.searchsorted(s, sn[:-1], side="left") + np.arange(m)
-            grid = np.insert(s, pos - np.arange(m), sn[:-1])
-            sel = np.ones(len(grid), dtype=bool)
-            sel[pos] = False
-            j = np.cumsum(~sel) - 1
-            order = None
-        else:
-            order = np.argsort(s, kind="stable")
-            ss = s[order]
-            # evaluation grid: requested points + span starts + anchors inside long gaps
-            grid = np.concatenate([ss, sn[:-1]])
-            tag = np.concatenate([np.arange(len(ss)), np.full(m, -1)])
-            gaps = np.diff(np.sort(grid))
-            if len(gaps) and gaps.max() > _ANCHOR:
-                extra = np.concatenate([np.arange(sn[j], sn[j + 1], _ANCHOR)[1:] for j in range(m)] or [np.zeros(0)])
-                grid = np.concatenate([grid, extra])
-                tag = np.concatenate([tag, np.full(len(extra), -1)])
-            o = np.lexsort((tag, grid))  # span starts (tag -1) before samples at the same s
-            grid, tag = grid[o], tag[o]
-            j = np.clip(np.searchsorted(sn, grid, side="right") - 1, 0, m - 1)
-            sel = tag >= 0
+        order = np.argsort(s, kind="stable")
+        ss = s[order]
+        # evaluation grid: requested points + span starts + anchors inside long gaps
+        grid = np.concatenate([ss, sn[:-1]])
+        tag = np.concatenate([np.arange(len(ss)), np.full(m, -1)])
+        gaps = np.diff(np.sort(grid))
+        if len(gaps) and gaps.max() > _ANCHOR:
+            extra = np.concatenate([np.arange(sn[j], sn[j + 1], _ANCHOR)[1:] for j in range(m)] or [np.zeros(0)])
+            grid = np.concatenate([grid, extra])
+            tag = np.concatenate([tag, np.full(len(extra), -1)])
+        o = np.lexsort((tag, grid))  # span starts (tag -1) before samples at the same s
+        grid, tag = grid[o], tag[o]
+        j = np.clip(np.searchsorted(sn, grid, side="right") - 1, 0, m - 1)
+        sel = tag >= 0
         t = grid - sn[j]
         start = np.concatenate([[True], j[1:] != j[:-1]])
         t_prev = np.where(start, 0.0, np.concatenate([[0.0], t[:-1]]))
-        dx, dy = self._quad(j, t_prev, t)
+        dx, dy = _quad(self.theta, self.k0, self.dk, j, t_prev, t)
         cx, cy = np.cumsum(dx), np.cumsum(dy)
         first = np.maximum.accumulate(np.where(start, np.arange(len(grid)), 0))
         bx = np.concatenate([[0.0], cx])[first]
         by = np.concatenate([[0.0], cy])[first]
         x = self.waypoints[j, 0] + (cx - bx)
         y = self.waypoints[j, 1] + (cy - by)
-        if order is None:
-            X, Y, J = x[sel], y[sel], j[sel]
-        else:
-            out_idx = order[tag[sel]]
-            X = np.empty(len(s))
-            Y = np.empty(len(s))
-            J = np.empty(len(s), dtype=np.int64)
-            X[out_idx] = x[sel]
-            Y[out_idx] = y[sel]
-            J[out_idx] = j[sel]
+        out_idx = order[tag[sel]]
+        X = np.empty(len(s))
+        Y = np.empty(len(s))
+        J = np.empty(len(s), dtype=np.int64)
+        X[out_idx] = x[sel]
+        Y[out_idx] = y[sel]
+        J[out_idx] = j[sel]
         T = s - sn[J]
         theta = self.theta[J] + self.k0[J] * T + 0.5 * self.dk[J] * T * T
         kappa = self.k0[J] + self.dk[J] * T
         return X, Y, theta, kappa, J
-
-    def _quad(self, j: np.ndarray, ta: np.ndarray, tb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """∫ cos θ, ∫ sin θ over [ta, tb] of span j (Gauss–Legendre)."""
-        half = 0.5 * (tb - ta)
-        mid = 0.5 * (tb + ta)
-        tq = mid[:, None] + half[:, None] * _GL_X[None, :]
-        th = self.theta[j][:, None] + (self.k0[j][:, None] + 0.5 * self.dk[j][:, None] * tq) * tq
-        return half * _gl_sum(np.cos(th)), half * _gl_sum(np.sin(th))
 
     def evaluate(self, s: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         x, y, th, k, _ = self._eval(np.atleast_1d(np.asarray(s, float)))
@@ -345,15 +334,73 @@ class G2Spline:
             from shared.settings import get_settings
 
             ds = get_settings().paths.sample_ds_m
-        if not ds > 0:
-            raise SplineError(f"sampling step must be positive, got {ds}")
-        n = int(np.floor(self.length / ds + 1e-9)) + 1
-        s = np.arange(n) * ds
-        x, y, th, k, _ = self._eval(s, ds)
-        return SampledPath(s=s, x=x, y=y, theta=th, kappa=k)
+        return sample_splines([self], ds)[0][0]
 
     def sample_with_spans(self, ds: float) -> tuple[SampledPath, np.ndarray]:
-        n = int(np.floor(self.length / ds + 1e-9)) + 1
-        s = np.arange(n) * ds
-        x, y, th, k, j = self._eval(s, ds)
-        return SampledPath(s=s, x=x, y=y, theta=th, kappa=k), j
+        """:meth:`sample` and the span index of each sample."""
+        return sample_splines([self], ds)[0]
+
+
+def sample_splines(splines: Sequence[G2Spline], ds: float) -> list[tuple[SampledPath, np.ndarray]]:
+    """Each spline sampled at s = 0, ds, 2ds, ... ≤ its length, with the span index of each sample, in one
+    vectorised pass over all of them: a spline gets bit for bit what it gets alone (every operation is
+    elementwise, the running sums are per spline).
+
+    Along a span, positions are integrated from sample to sample (the first from the span's start waypoint), each
+    step at most ``ds`` ≤ ½ _ANCHOR long, so no anchors are needed."""
+    if not ds > 0:
+        raise SplineError(f"sampling step must be positive, got {ds}")
+    if ds > 0.5 * _ANCHOR:
+        out = []
+        for sp in splines:
+            s = np.arange(int(np.floor(sp.length / ds + 1e-9)) + 1) * ds
+            x, y, th, k, j = sp._eval(s)
+            out.append((SampledPath(s=s, x=x, y=y, theta=th, kappa=k), j))
+        return out
+    if not splines:
+        return []
+    ss, js = [], []
+    for sp in splines:
+        s = np.arange(int(np.floor(sp.length / ds + 1e-9)) + 1) * ds
+        ss.append(s)
+        js.append(np.searchsorted(sp.s_nodes[:-1], s, side="right") - 1)  # span starts at or before each sample
+    ns = np.array([len(s) for s in ss])
+    span0 = np.concatenate([[0], np.cumsum([len(sp.L) for sp in splines])[:-1]])
+    S = np.concatenate(ss)
+    J = np.concatenate(js) + np.repeat(span0, ns)  # span index into the concatenated spans
+    SN = np.concatenate([sp.s_nodes[:-1] for sp in splines])
+    TH = np.concatenate([sp.theta[:-1] for sp in splines])
+    K0 = np.concatenate([sp.k0 for sp in splines])
+    DK = np.concatenate([sp.dk for sp in splines])
+    W = np.concatenate([sp.waypoints[:-1] for sp in splines])
+    T = S - SN[J]
+    first = np.ones(len(S), dtype=bool)  # the first sample of a span (spans are unique across splines)
+    first[1:] = J[1:] != J[:-1]
+    t_prev = np.where(first, 0.0, np.concatenate([[0.0], T[:-1]]))
+    dx, dy = _quad(TH, K0, DK, J, t_prev, T)
+    # running sums per spline: rows of a zero-padded matrix (a cumsum along a row adds in order, as the 1-D one)
+    row = np.repeat(np.arange(len(ns)), ns)
+    col = np.arange(len(S)) - np.repeat(np.concatenate([[0], np.cumsum(ns)[:-1]]), ns)
+    pad = np.zeros((2, len(ns), int(ns.max())))
+    pad[0, row, col] = dx
+    pad[1, row, col] = dy
+    cum = np.cumsum(pad, axis=2)
+    cx, cy = cum[0, row, col], cum[1, row, col]
+    # each span's sums start after the last sample before it (0 at a spline's start)
+    f = np.maximum.accumulate(np.where(first, np.arange(len(S)), 0))
+    at_start = col[f] == 0
+    prev = np.maximum(f - 1, 0)
+    bx = np.where(at_start, 0.0, cx[prev])
+    by = np.where(at_start, 0.0, cy[prev])
+    X = W[J, 0] + (cx - bx)
+    Y = W[J, 1] + (cy - by)
+    theta = TH[J] + K0[J] * T + 0.5 * DK[J] * T * T
+    kappa = K0[J] + DK[J] * T
+    out = []
+    a = 0
+    for s, j in zip(ss, js, strict=True):
+        b = a + len(s)
+        out.append((SampledPath(s=s, x=X[a:b].copy(), y=Y[a:b].copy(), theta=theta[a:b].copy(),
+                                kappa=kappa[a:b].copy()), j))
+        a = b
+    return out

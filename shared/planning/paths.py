@@ -36,10 +36,10 @@ import shapely.affinity
 from shapely.geometry import Point, Polygon, box
 
 from shared.maps.model import FloorMap
-from shared.planning.fitting import FitStats
+from shared.planning.fitting import FitRequest, FitStats
 from shared.planning.plan import PathError as PathError  # (re-exported: where generation's callers find it)
+from shared.planning.plan import fit_routes, plan_on_roadmap, roadmap_params
 from shared.planning.plan import get_prm as get_prm
-from shared.planning.plan import plan_on_roadmap, roadmap_params
 from shared.planning.plan import plan_path as plan_path
 from shared.planning.prm import PRM, PRMError
 from shared.planning.sampling import CLASSES, LABEL_UNKNOWN, PathSet, SampledPath
@@ -195,9 +195,10 @@ def _draw(prm: PRM, job: _Job, i: int, attempt: int) -> tuple[np.random.Generato
     return None
 
 
-def _first_attempts(prm: PRM, job: _Job, indices: Sequence[int]) -> dict[int, tuple[Any, Any]]:
-    """Attempt 0 of each path of a chunk drawn, and all its pairs routed in one :meth:`PRM.shortest_paths` call:
-    per index (what :func:`_draw` gave or raised, the route or the PRMError routing it raised; None if not routed)."""
+def _first_attempts(prm: PRM, job: _Job, indices: Sequence[int]) -> dict[int, tuple[Any, Any, Any]]:
+    """Attempt 0 of each path of a chunk drawn, all its pairs routed in one :meth:`PRM.shortest_paths` call and all
+    its routes fitted in one :func:`fit_routes` call: per index (what :func:`_draw` gave or raised, the route or the
+    PRMError routing it raised, (path or None, its FitStats); None where not routed / not fitted)."""
     drawn: dict[int, Any] = {}
     for i in indices:
         try:
@@ -206,18 +207,21 @@ def _first_attempts(prm: PRM, job: _Job, indices: Sequence[int]) -> dict[int, tu
             drawn[i] = exc
     ok = [i for i in indices if isinstance(drawn[i], tuple)]
     routes = dict(zip(ok, prm.shortest_paths([drawn[i][3] for i in ok], [drawn[i][4] for i in ok]), strict=True)) if ok else {}
-    return {i: (drawn[i], routes.get(i)) for i in indices}
+    routed = [i for i in ok if not isinstance(routes[i], PRMError)]
+    reqs = [FitRequest(routes[i], rng=drawn[i][0]) for i in routed]
+    fitted = {i: (path, r.stats) for i, r, path in zip(routed, reqs, fit_routes(prm, reqs), strict=True)}
+    return {i: (drawn[i], routes.get(i), fitted.get(i)) for i in indices}
 
 
 def _one_path(prm: PRM, job: _Job, i: int,
-              first: tuple[Any, Any] | None = None) -> tuple[SampledPath | None, int, Counter, float]:
+              first: tuple[Any, Any, Any] | None = None) -> tuple[SampledPath | None, int, Counter, float]:
     """Path ``i``: up to _MAX_ATTEMPTS draws until one is routed, fitted and (cross) turns as its label says.
-    ``first``: attempt 0 already drawn and routed (:func:`_first_attempts`)."""
+    ``first``: attempt 0 already drawn, routed and fitted (:func:`_first_attempts`)."""
     reasons: Counter = Counter()
     for attempt in range(_MAX_ATTEMPTS):
         label = LABEL_UNKNOWN
         try:
-            d, route = first if attempt == 0 and first is not None else (_draw(prm, job, i, attempt), None)
+            d, route, fitted = first if attempt == 0 and first is not None else (_draw(prm, job, i, attempt), None, None)
             if isinstance(d, PRMError):
                 raise d
             if d is None:
@@ -226,8 +230,11 @@ def _one_path(prm: PRM, job: _Job, i: int,
             rng, label, expected, start, goal = d
             if isinstance(route, PRMError):
                 raise route
-            st = FitStats()
-            path = plan_on_roadmap(prm, start, goal, None, None, st, rng, route=route)
+            if fitted is not None:
+                path, st = fitted
+            else:
+                st = FitStats()
+                path = plan_on_roadmap(prm, start, goal, None, None, st, rng, route=route)
         except PRMError as exc:
             msg = str(exc)
             key = "different_components" if "components" in msg else "unreachable" if "cannot see" in msg else "prm"
@@ -284,7 +291,7 @@ def _generate(fmap: FloorMap, job: _Job, *, workers: int | None, progress: bool,
         workers = os.cpu_count() or 1
     workers = max(1, min(int(workers), max(1, job.count // 16)))
     n = job.count
-    chunk = max(4, min(16, math.ceil(n / (workers * 8))))
+    chunk = max(4, min(32, math.ceil(n / (workers * 8))))
     chunks = [list(range(a, min(n, a + chunk))) for a in range(0, n, chunk)]
     results: list[Any] = []
     bar = None

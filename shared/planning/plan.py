@@ -4,12 +4,13 @@ generation (:mod:`shared.planning.paths`) and the online route reference make th
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from shared.maps.model import FloorMap
-from shared.planning.fitting import FitStats, fit_collision_free
+from shared.planning.fitting import FitRequest, FitStats, fit_collision_free_many
 from shared.planning.prm import PRM, PRMError
 from shared.planning.sampling import SampledPath
 
@@ -59,12 +60,18 @@ def get_prm(fmap: FloorMap, seed: int | None = None, **params: Any) -> PRM:
 def plan_on_roadmap(prm: PRM, start: np.ndarray, goal: np.ndarray, theta0: float | None, theta1: float | None,
           stats: FitStats, rng: np.random.Generator | None = None, route: np.ndarray | None = None) -> SampledPath | None:
     """The G2 path along the roadmap's shortest path from start to goal (``route``: that path, already found)."""
+    pts = prm.shortest_path(start, goal) if route is None else route
+    return fit_routes(prm, [FitRequest(pts, theta0, theta1, rng, stats)])[0]
+
+
+def fit_routes(prm: PRM, requests: Sequence[FitRequest]) -> list[SampledPath | None]:
+    """Routes on the roadmap (each request's waypoints) fitted into collision-free G2 paths, all at once
+    (:func:`~shared.planning.fitting.fit_collision_free_many`; the roadmap's clearance, ``paths.jitter_m`` for the
+    requests that carry a generator)."""
     from shared.settings import get_settings
 
-    pts = prm.shortest_path(start, goal) if route is None else route
-    jitter = get_settings().paths.jitter_m if rng is not None else 0.0
-    return fit_collision_free(pts, prm.fmap, theta0=theta0, theta1=theta1, stats=stats,
-                              roadmap_clearance=prm.clearance, jitter=jitter, rng=rng)
+    return fit_collision_free_many(requests, prm.fmap, roadmap_clearance=prm.clearance,
+                                   jitter=get_settings().paths.jitter_m)
 
 
 def plan_path(

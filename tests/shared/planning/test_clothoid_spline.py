@@ -155,3 +155,25 @@ def test_unrepairable_path_is_dropped() -> None:
     st_ = FitStats()
     assert fit_collision_free(through_wall, fmap, max_repairs=2, stats=st_) is None
     assert st_.reason == "collision"
+
+
+def test_splines_sampled_together_get_what_they_get_alone() -> None:
+    from shared.planning.clothoid_spline import sample_splines
+
+    rng = np.random.default_rng(2)
+    splines = [G2Spline.fit(np.cumsum(rng.uniform(0.3, 2.0, size=(n, 2)) * [1, rng.choice([-1, 1])], axis=0))
+               for n in (2, 3, 6, 11)]
+    together = sample_splines(splines, 0.1)
+    for sp, (path, span) in zip(splines, together, strict=True):
+        alone, span_alone = sp.sample_with_spans(0.1)
+        assert np.array_equal(span, span_alone)
+        assert all(np.array_equal(getattr(path, k), getattr(alone, k)) for k in ("s", "x", "y", "theta", "kappa"))
+        # and the fixed-step pass agrees with the general evaluation (different code) to round-off
+        x, y, th, k = sp.evaluate(path.s)
+        assert np.allclose(path.x, x, atol=1e-12) and np.allclose(path.y, y, atol=1e-12)
+        assert np.allclose(path.theta, th, atol=1e-12) and np.allclose(path.kappa, k, atol=1e-12)
+    coarse = sample_splines(splines, 0.3)  # steps longer than half an anchor: the general evaluation
+    assert all(np.allclose(np.diff(p.s), 0.3) for p, _ in coarse)
+    with pytest.raises(SplineError, match="positive"):
+        sample_splines(splines, 0.0)
+    assert sample_splines([], 0.1) == []

@@ -5,7 +5,7 @@ replace (issue 19: the generated data set, and the behavioural-map ids built fro
   collinear and zero-length segments);
 * ``G2Spline.fit``: the Newton iteration on Python floats vs the array version it replaced (kept here
   as the reference);
-* fixed-step sampling: the direct grid merge vs the general sort.
+* fixed-step sampling (:func:`sample_splines`, sample to sample per span) vs the general sort.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from shared.planning.clothoid_spline import (
     _continuous_headings,
     _thomas_list,
     _unwrap,
+    sample_splines,
 )
 from shared.planning.free_space import free_space_checker
 
@@ -145,8 +146,10 @@ def test_fixed_step_sampling_equals_the_general_evaluation() -> None:
                           None if i % 2 else float(rng.uniform(-3, 3)))
         for ds in (0.1, 0.037):
             s = np.arange(int(np.floor(sp.length / ds + 1e-9)) + 1) * ds
-            for a, b in zip(sp._eval(s, ds), sp._eval(s), strict=True):
+            path, span = sample_splines([sp], ds)[0]
+            for a, b in zip((path.x, path.y, path.theta, path.kappa, span), sp._eval(s), strict=True):
                 assert np.array_equal(a, b)
+            assert np.array_equal(path.s, s)
 
 
 def test_unwrap_shortcut_equals_numpy() -> None:

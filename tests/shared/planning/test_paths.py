@@ -140,8 +140,8 @@ def test_cross_layout_rejects_non_cross_maps() -> None:
 
 @pytest.mark.parametrize("protocol", ["cross", "random"])
 def test_a_chunk_routed_at_once_gives_each_path_it_would_get_alone(protocol: str) -> None:
-    """Generation draws attempt 0 of a chunk's paths and routes all its pairs in one call: every path, label,
-    reason and κ jump is the one the path gets drawing and routing alone."""
+    """Generation draws attempt 0 of a chunk's paths, routes all its pairs in one call and fits all its routes in
+    one call: every path, label, reason and κ jump is the one the path gets drawing, routing and fitting alone."""
     from shared.planning.paths import _first_attempts, _Job, _one_path
 
     fmap = cross_map()
