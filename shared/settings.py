@@ -281,6 +281,7 @@ class MotorSettings(_Section):
     max_command_nm: float = Field(20.0, gt=0, description="commands beyond this are rejected as out of range")
     require_controller_heartbeat: bool = Field(True, description="zero torque when the controller's heartbeat is stale or its liveliness lost")
     hardware_device: str = Field("/dev/ttyUSB0", description="serial device of the real driver")
+    side_outputs_wait_s: float = Field(0.003, ge=0, description="each tick publishes what the control chain reads (odometry, wheels) first and the rest (motor state, markers, the simulator's person, people and scan) once the command answering that odometry is in, or after this long: the other subscribers' work stays off the chain (0 = all at once)")
 
 
 class LocaliserSettings(_Section):

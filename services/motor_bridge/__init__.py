@@ -1,8 +1,10 @@
 """motor-bridge: the only process that touches actuators.
 
 Subscribes to ``steering`` (SteeringCommand); at ``motor.rate_hz`` it steps the driver with
-the torque it may apply and publishes ``odometry``, ``wheels``, ``motor/state`` (and, from
-the simulator, ``markers``, ``scan``, ``sim/person``, ``sim/pedestrians``, ``sim/event``).
+the torque it may apply and publishes ``odometry`` and ``wheels`` (what the control chain reads),
+then — once the command answering that odometry is in, or ``motor.side_outputs_wait_s`` later —
+``motor/state`` (and, from the simulator, ``markers``, ``scan``, ``sim/person``, ``sim/pedestrians``,
+``sim/event``), so the other subscribers' work stays off the chain.
 
 Safety rules (never bypassed):
 - a command is rejected and counted when it has the wrong robot id, NaN/inf or
@@ -21,7 +23,7 @@ import time
 from collections import deque
 
 from services.base import Service
-from services.motor_bridge.drivers import Driver, make_driver
+from services.motor_bridge.drivers import Driver, Reading, make_driver
 from shared.bus.messages import (
     LaserScan,
     MarkerObservation,
@@ -65,6 +67,8 @@ class MotorBridge(Service):
         self.dropped = 0
         self._pending_latency = -1.0
         self._tick_lock = threading.Lock()
+        self._answered = threading.Event()  # the command answering the latest odometry is in
+        self._awaited_seq = 0
 
     def period(self) -> float:
         return 1.0 / self.tick_hz_value
@@ -125,6 +129,8 @@ class MotorBridge(Service):
                         self.dropped += cmd.odom_seq - self._last_matched - 1
                     self.matched += 1
                     self._last_matched = cmd.odom_seq
+            if cmd.odom_seq >= self._awaited_seq:
+                self._answered.set()
         self.counters.inc("accepted.steering")
         self._wd_kick.set()
 
@@ -181,7 +187,14 @@ class MotorBridge(Service):
 
     def tick(self, now: float) -> None:
         with self._tick_lock:
-            self._tick(now)
+            r, tl, tr, state, seq = self._tick(now)
+        # the chain's inputs are out: the rest waits for the answering command (or the wait's end), outside
+        # the tick lock so the watchdog is never held up by it
+        wait = self.settings.motor.side_outputs_wait_s
+        if wait > 0:
+            self._answered.wait(wait)
+        with self._tick_lock:
+            self._publish_side(r, tl, tr, state, seq)
 
     def _publish_state(self, tl: float, tr: float, state: str) -> None:
         with self._lock:
@@ -193,7 +206,8 @@ class MotorBridge(Service):
                        matched_total=self.matched, dropped_total=self.dropped)
         )  # fmt: skip
 
-    def _tick(self, now: float) -> None:
+    def _tick(self, now: float) -> tuple[Reading, float, float, str, int]:
+        """Step the driver and publish what the control chain reads (odometry, wheels)."""
         dt = self.period() if self._last_tick is None else max(1e-4, min(0.1, now - self._last_tick))
         self._last_tick = now
         tl, tr, state = self.command_torque(now)
@@ -205,6 +219,9 @@ class MotorBridge(Service):
         rid = self.keys.robot_id
         seq = self._seq
         self._seq += 1
+        with self._lock:
+            self._awaited_seq = seq
+            self._answered.clear()
         self.pub_odom.put(
             Odometry(robot_id=rid, seq=seq, dt_s=dt, d_left_m=r.d_left_m, d_right_m=r.d_right_m,
                      ticks_left=r.ticks_left, ticks_right=r.ticks_right)
@@ -220,6 +237,12 @@ class MotorBridge(Service):
                        alpha_rate_left_rps=r.rate_left_rps, alpha_rate_right_rps=r.rate_right_rps,
                        effort_left_nm=r.effort_left_nm, effort_right_nm=r.effort_right_nm)
         )  # fmt: skip
+        return r, tl, tr, state, seq
+
+    def _publish_side(self, r: Reading, tl: float, tr: float, state: str, seq: int) -> None:
+        """The tick's outputs the control chain does not read: motor state, the simulator's sightings, truth,
+        people, scan and events."""
+        rid = self.keys.robot_id
         self._publish_state(tl, tr, state)
         for mk in r.markers:
             self.pub_markers.put(

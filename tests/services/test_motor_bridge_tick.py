@@ -1,0 +1,106 @@
+"""The motor bridge's tick in process: the control chain's inputs first, the rest once the answering command is in."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from services.base import ServiceContext
+from services.motor_bridge import MotorBridge
+from shared.bus.keys import Keys
+from shared.bus.messages import SteeringCommand
+from shared.bus.session import Counters
+from shared.settings import Settings
+from tests.factories import wait_until
+
+KEYS = Keys("walker1")
+
+
+class _Bus:
+    """Records every publication (key, message) in order; nothing leaves the process."""
+
+    def __init__(self) -> None:
+        self.out: list[tuple[str, Any]] = []
+        self.lock = threading.Lock()
+
+    def publisher(self, key: str, model: Any, **kw: Any) -> Any:
+        bus = self
+
+        class P:
+            def put(self, m: Any) -> None:
+                with bus.lock:
+                    bus.out.append((key, m))
+
+        return P()
+
+    def subscribe(self, *a: Any, **kw: Any) -> None:
+        return None
+
+    def watch_liveliness(self, *a: Any, **kw: Any) -> None:
+        return None
+
+    def keys_out(self) -> list[str]:
+        with self.lock:
+            return [k for k, _ in self.out]
+
+
+def _bridge(wait_s: float) -> tuple[MotorBridge, _Bus]:
+    bus = _Bus()
+    settings = Settings(motor={"driver": "null", "require_controller_heartbeat": False, "side_outputs_wait_s": wait_s})
+    ctx = ServiceContext(settings=settings, bus=bus, keys=KEYS, counters=Counters(), stop=threading.Event(),  # type: ignore[arg-type]
+                         log=logging.getLogger("test"))  # fmt: skip
+    b = MotorBridge(ctx)
+    b.setup()
+    return b, bus
+
+
+def _command(seq: int, odom_seq: int) -> SteeringCommand:
+    return SteeringCommand(seq=seq, torque_left_nm=1.0, torque_right_nm=1.0, mode="guiding", odom_seq=odom_seq)
+
+
+def _tick_in_thread(b: MotorBridge) -> threading.Thread:
+    t = threading.Thread(target=b.tick, args=(time.monotonic(),), daemon=True)
+    t.start()
+    return t
+
+
+def test_the_rest_of_a_tick_waits_for_the_command_answering_its_odometry() -> None:
+    b, bus = _bridge(wait_s=30.0)
+    try:
+        t = _tick_in_thread(b)
+        wait_until(lambda: KEYS.wheels in bus.keys_out(), timeout=5)
+        assert bus.keys_out() == [KEYS.odometry, KEYS.wheels]
+        b.on_command(_command(1, odom_seq=-5))  # answers an older odometry: the tick keeps waiting
+        t.join(0.3)
+        assert t.is_alive() and KEYS.motor_state not in bus.keys_out()
+        b.on_command(_command(2, odom_seq=0))  # the answer to this tick's odometry (seq 0)
+        t.join(10)
+        assert not t.is_alive()
+        assert bus.keys_out() == [KEYS.odometry, KEYS.wheels, KEYS.motor_state]
+        state = bus.out[-1][1]
+        assert state.cmd_latency_ms >= 0 and state.matched_total == 1  # this tick's own latency, not the next one's
+    finally:
+        b.teardown()
+
+
+def test_without_a_command_the_rest_goes_out_after_the_wait() -> None:
+    b, bus = _bridge(wait_s=0.05)
+    try:
+        b.tick(time.monotonic())
+        assert bus.keys_out() == [KEYS.odometry, KEYS.wheels, KEYS.motor_state]
+        assert bus.out[-1][1].cmd_latency_ms == -1.0 and bus.out[-1][1].state == "idle"
+    finally:
+        b.teardown()
+
+
+def test_a_zero_wait_publishes_everything_at_once_in_the_same_order() -> None:
+    b, bus = _bridge(wait_s=0.0)
+    try:
+        for _ in range(3):
+            b.tick(time.monotonic())
+        assert bus.keys_out() == [KEYS.odometry, KEYS.wheels, KEYS.motor_state] * 3
+        assert [m.seq for k, m in bus.out if k == KEYS.odometry] == [0, 1, 2]
+    finally:
+        b.teardown()
