@@ -187,14 +187,14 @@ class MotorBridge(Service):
 
     def tick(self, now: float) -> None:
         with self._tick_lock:
-            r, tl, tr, state, seq = self._tick(now)
+            r, seq = self._tick(now)
         # the chain's inputs are out: the rest waits for the answering command (or the wait's end), outside
         # the tick lock so the watchdog is never held up by it
         wait = self.settings.motor.side_outputs_wait_s
         if wait > 0:
             self._answered.wait(wait)
         with self._tick_lock:
-            self._publish_side(r, tl, tr, state, seq)
+            self._publish_side(r, seq)
 
     def _publish_state(self, tl: float, tr: float, state: str) -> None:
         with self._lock:
@@ -206,7 +206,7 @@ class MotorBridge(Service):
                        matched_total=self.matched, dropped_total=self.dropped)
         )  # fmt: skip
 
-    def _tick(self, now: float) -> tuple[Reading, float, float, str, int]:
+    def _tick(self, now: float) -> tuple[Reading, int]:
         """Step the driver and publish what the control chain reads (odometry, wheels)."""
         dt = self.period() if self._last_tick is None else max(1e-4, min(0.1, now - self._last_tick))
         self._last_tick = now
@@ -237,13 +237,15 @@ class MotorBridge(Service):
                        alpha_rate_left_rps=r.rate_left_rps, alpha_rate_right_rps=r.rate_right_rps,
                        effort_left_nm=r.effort_left_nm, effort_right_nm=r.effort_right_nm)
         )  # fmt: skip
-        return r, tl, tr, state, seq
+        self.counters.inc(f"state.{state}")
+        return r, seq
 
-    def _publish_side(self, r: Reading, tl: float, tr: float, state: str, seq: int) -> None:
+    def _publish_side(self, r: Reading, seq: int) -> None:
         """The tick's outputs the control chain does not read: motor state, the simulator's sightings, truth,
-        people, scan and events."""
+        people, scan and events. The state is what is applied now: the watchdog may have zeroed the tick's
+        torque during the wait."""
         rid = self.keys.robot_id
-        self._publish_state(tl, tr, state)
+        self._publish_state(*self.applied, self.state)
         for mk in r.markers:
             self.pub_markers.put(
                 MarkerObservation(robot_id=rid, marker_id=mk.marker_id, dx_m=mk.dx_m, dy_m=mk.dy_m,
@@ -270,7 +272,6 @@ class MotorBridge(Service):
         for kind, detail in r.events:
             self.pub_event.put(SimEvent(robot_id=rid, kind=kind, x_m=r.truth.x if r.truth else 0.0,  # type: ignore[arg-type]
                                         y_m=r.truth.y if r.truth else 0.0, detail=detail[:200]))
-        self.counters.inc(f"state.{state}")
 
     def info(self) -> dict[str, str]:
         import numpy as np

@@ -46,9 +46,10 @@ class _Bus:
             return [k for k, _ in self.out]
 
 
-def _bridge(wait_s: float) -> tuple[MotorBridge, _Bus]:
+def _bridge(wait_s: float, **motor: Any) -> tuple[MotorBridge, _Bus]:
     bus = _Bus()
-    settings = Settings(motor={"driver": "null", "require_controller_heartbeat": False, "side_outputs_wait_s": wait_s})
+    settings = Settings(motor={"driver": "null", "require_controller_heartbeat": False, "side_outputs_wait_s": wait_s,
+                               **motor})  # fmt: skip
     ctx = ServiceContext(settings=settings, bus=bus, keys=KEYS, counters=Counters(), stop=threading.Event(),  # type: ignore[arg-type]
                          log=logging.getLogger("test"))  # fmt: skip
     b = MotorBridge(ctx)
@@ -102,5 +103,21 @@ def test_a_zero_wait_publishes_everything_at_once_in_the_same_order() -> None:
             b.tick(time.monotonic())
         assert bus.keys_out() == [KEYS.odometry, KEYS.wheels, KEYS.motor_state] * 3
         assert [m.seq for k, m in bus.out if k == KEYS.odometry] == [0, 1, 2]
+    finally:
+        b.teardown()
+
+
+def test_a_state_sent_after_the_watchdog_zeroed_the_torque_says_so() -> None:
+    b, bus = _bridge(wait_s=30.0, watchdog_s=0.05)
+    try:
+        b.on_command(_command(1, odom_seq=-5))  # fresh, so the tick applies it; it answers no odometry of this tick
+        t = _tick_in_thread(b)
+        wait_until(lambda: KEYS.motor_state in bus.keys_out(), timeout=5)  # the watchdog's own state, mid-wait
+        assert b.applied == (0.0, 0.0) and t.is_alive()
+        b.on_command(_command(2, odom_seq=0))
+        t.join(10)
+        states = [m for k, m in bus.out if k == KEYS.motor_state]
+        assert len(states) == 2
+        assert all(m.state == "stale" and m.applied_left_nm == 0.0 and m.applied_right_nm == 0.0 for m in states)
     finally:
         b.teardown()
