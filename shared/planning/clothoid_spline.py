@@ -341,6 +341,11 @@ class G2Spline:
         return sample_splines([self], ds)[0]
 
 
+def _sample_s(sp: G2Spline, ds: float) -> np.ndarray:
+    """Arc lengths 0, ds, 2ds, ... ≤ the spline's length."""
+    return np.arange(int(np.floor(sp.length / ds + 1e-9)) + 1) * ds
+
+
 def sample_splines(splines: Sequence[G2Spline], ds: float) -> list[tuple[SampledPath, np.ndarray]]:
     """Each spline sampled at s = 0, ds, 2ds, ... ≤ its length, with the span index of each sample, in one
     vectorised pass over all of them: a spline gets bit for bit what it gets alone (every operation is
@@ -353,7 +358,7 @@ def sample_splines(splines: Sequence[G2Spline], ds: float) -> list[tuple[Sampled
     if ds > 0.5 * _ANCHOR:
         out = []
         for sp in splines:
-            s = np.arange(int(np.floor(sp.length / ds + 1e-9)) + 1) * ds
+            s = _sample_s(sp, ds)
             x, y, th, k, j = sp._eval(s)
             out.append((SampledPath(s=s, x=x, y=y, theta=th, kappa=k), j))
         return out
@@ -361,7 +366,7 @@ def sample_splines(splines: Sequence[G2Spline], ds: float) -> list[tuple[Sampled
         return []
     ss, js = [], []
     for sp in splines:
-        s = np.arange(int(np.floor(sp.length / ds + 1e-9)) + 1) * ds
+        s = _sample_s(sp, ds)
         ss.append(s)
         js.append(np.searchsorted(sp.s_nodes[:-1], s, side="right") - 1)  # span starts at or before each sample
     ns = np.array([len(s) for s in ss])

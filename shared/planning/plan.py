@@ -58,7 +58,8 @@ def get_prm(fmap: FloorMap, seed: int | None = None, **params: Any) -> PRM:
 
 # ---------------------------------------------------------------------- single path
 def plan_on_roadmap(prm: PRM, start: np.ndarray, goal: np.ndarray, theta0: float | None, theta1: float | None,
-          stats: FitStats, rng: np.random.Generator | None = None, route: np.ndarray | None = None) -> SampledPath | None:
+                    stats: FitStats, rng: np.random.Generator | None = None,
+                    route: np.ndarray | None = None) -> SampledPath | None:
     """The G2 path along the roadmap's shortest path from start to goal (``route``: that path, already found)."""
     pts = prm.shortest_path(start, goal) if route is None else route
     return fit_routes(prm, [FitRequest(pts, theta0, theta1, rng, stats)])[0]
