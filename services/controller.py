@@ -106,7 +106,11 @@ class Controller(Service):
             self.inputs = dataclasses.replace(self.inputs, **kw)
 
     def on_wheels(self, w: WheelState) -> None:
-        self._update(wheels=w, wheels_t=time.monotonic())
+        t = time.monotonic()
+        with self._lock:  # every 10 ms: the snapshot built directly (dataclasses.replace costs ~3 × as much)
+            i = self.inputs
+            self.inputs = GuidanceInputs(pose=i.pose, pose_t=i.pose_t, wheels=w, wheels_t=t, confidence=i.confidence,
+                                         confidence_t=i.confidence_t)  # fmt: skip
 
     def on_confidence(self, c: Confidence) -> None:
         now = time.time()
@@ -123,7 +127,10 @@ class Controller(Service):
             self.counters.inc("stale.pose")  # e.g. a backlog after SIGSTOP/SIGCONT: never act on it
             return
         t = time.monotonic()
-        self._update(pose=p, pose_t=t)
+        with self._lock:
+            i = self.inputs
+            self.inputs = GuidanceInputs(pose=p, pose_t=t, wheels=i.wheels, wheels_t=i.wheels_t, confidence=i.confidence,
+                                         confidence_t=i.confidence_t)  # fmt: skip
         if self.settings.controller.trigger == "pose":
             self.step(t)
 

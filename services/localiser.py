@@ -131,7 +131,7 @@ class Localiser(Service):
                 self.counters.inc("waiting_for_fix")
                 return
             x, y, th = self.ekf.pose
-            cov = [float(v) for v in self.ekf.P.reshape(-1)]
+            cov = self.ekf.cov()
             seq = self._seq
             self._seq += 1
             v, w = self._v, self._w

@@ -112,9 +112,10 @@ class ErrorDifferentiator:
             self.prev, self.t = errs, t
             return self.rates
         dt = t - self.t
-        raw = tuple(wrap(e - p) / dt for e, p in zip(errs, self.prev, strict=True))
         k = dt / (self.tau + dt)
-        self.rates = tuple(r + k * (x - r) for r, x in zip(self.rates, raw, strict=True))  # type: ignore[assignment]
+        (e0, e1, e2, e3), (p0, p1, p2, p3), (r0, r1, r2, r3) = errs, self.prev, self.rates  # unrolled: every step
+        self.rates = (r0 + k * (wrap(e0 - p0) / dt - r0), r1 + k * (wrap(e1 - p1) / dt - r1),
+                      r2 + k * (wrap(e2 - p2) / dt - r2), r3 + k * (wrap(e3 - p3) / dt - r3))  # fmt: skip
         self.prev, self.t = errs, t
         return self.rates
 

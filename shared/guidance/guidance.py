@@ -151,6 +151,8 @@ class Guidance:
         self.bdiff = ErrorDifferentiator()
         self.walls: WallCheck | None = WallCheck(fmap) if fmap is not None else None
         self.detour_params = DetourParams.from_settings(settings)
+        # (confidence, geometry, its detours, the window's reference): a confidence is taken for many steps
+        self._wref: tuple[Confidence, MissionGeometry, Any, Reference] | None = None
 
     # ------------------------------------------------------------------ mission and obstacles
     def set_mission(self, m: Mission, now: float) -> bool:
@@ -364,7 +366,15 @@ class Guidance:
     def window_classes(self, ref: Reference, pose: Pose, conf: Confidence) -> tuple[str, ...]:
         """The classes ε sums over, for the classified window ``conf`` (see :mod:`shared.guidance.confidence`)."""
         wref = ref
-        if self.rule.epsilon_cell == "window" and self.geo is not None:
-            wref = self.geo.reference(conf.x_m, conf.y_m, ref.theta, detour=False)
+        geo = self.geo
+        if self.rule.epsilon_cell == "window" and geo is not None:
+            # the window's reference is computed once per confidence (and again when the detours change, which a
+            # rejoin's heading follows); ``ref.theta`` only picks the branch of θ*, which no class depends on
+            c = self._wref
+            if c is not None and c[0] is conf and c[1] is geo and c[2] is geo.detours:
+                wref = c[3]
+            else:
+                wref = geo.reference(conf.x_m, conf.y_m, ref.theta, detour=False)
+                self._wref = (conf, geo, geo.detours, wref)
         heading = pose.theta_rad if self.rule.accept_modes else ref.theta
         return accepted_classes(wref, heading, self.rule)

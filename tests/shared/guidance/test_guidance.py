@@ -285,3 +285,37 @@ def test_non_finite_inputs_cannot_produce_a_torque() -> None:
     g.set_mission(corridor_mission(), 0.0)
     out = g.step(inputs(0.0, theta=math.pi / 3, p_straight=0.0), 0.0)
     assert math.isfinite(out.torque_left) and abs(out.torque_left) <= g.settings.controller.torque_limit_nm
+
+
+def test_the_windows_reference_is_computed_once_per_confidence_and_again_when_detours_change() -> None:
+    fmap = corridor_map()
+    g = Guidance(settings(), fmap=fmap)
+    g.set_mission(corridor_mission_on(fmap), 0.0)
+    assert g.geo is not None
+    calls: list[tuple[float, float]] = []
+    original = g.geo.reference
+
+    def counting(x: float, y: float, theta: float, *, detour: bool = True):  # type: ignore[no-untyped-def]
+        if not detour:
+            calls.append((x, y))
+        return original(x, y, theta, detour=detour)
+
+    g.geo.reference = counting  # type: ignore[method-assign]
+    fresh = Guidance(settings(), fmap=fmap)  # the same steps with the reference recomputed every time
+    fresh.set_mission(corridor_mission_on(fmap), 0.0)
+    c = conf(0.6, x=4.0)
+    for k in range(6):
+        t = 0.02 * k
+        inp = inputs(t, x=4.0 + 0.05 * k, theta=0.1 * k - 0.2)
+        inp = GuidanceInputs(pose=inp.pose, pose_t=t, wheels=inp.wheels, wheels_t=t, confidence=c, confidence_t=t)
+        fresh._wref = None
+        a, b = g.step(inp, t), fresh.step(inp, t)
+        assert (a.torque_left, a.torque_right, a.eps) == (b.torque_left, b.torque_right, b.eps)
+    assert calls == [(4.0, 2.5)]  # one confidence: one window reference
+    inp = inputs(0.2, x=4.5, p_straight=0.6)  # a new confidence message
+    g.step(inp, 0.2)
+    g.step(inp, 0.22)
+    assert len(calls) == 2
+    g.geo.detours = {}  # the detours changed (a rejoin's heading follows them): computed again
+    g.step(inp, 0.24)
+    assert len(calls) == 3
