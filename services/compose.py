@@ -46,7 +46,7 @@ from shared.settings import REPO_ROOT
 #: service → Keys attribute names of the topics it (and only it) may put.
 PUBLISHES: dict[str, tuple[str, ...]] = {
     "motor-bridge": ("odometry", "wheels", "motor_state", "markers", "scan", "sim_person", "sim_pedestrians", "sim_event"),
-    "localiser": ("pose",),
+    "localiser": ("pose", "control_pose"),
     "reconstructor": ("window",),
     "classifier": ("confidence",),
     "perception": ("obstacles",),

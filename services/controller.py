@@ -1,6 +1,7 @@
 """controller: the guidance state machine (:class:`shared.guidance.guidance.Guidance`) on the bus.
 
-Inputs: ``pose`` (localiser), ``wheels`` (motor bridge), ``confidence`` (classifier),
+Inputs: ``pose/control`` (the localiser's first copy of each pose; its later copy on ``pose`` is skipped,
+a newer pose there is taken), ``wheels`` (motor bridge), ``confidence`` (classifier),
 ``mission`` / ``mission/cancel`` (API), ``obstacles`` (perception; stale ones rejected, the others
 kept or refused by the guidance, every outcome counted). Output: ``steering`` (SteeringCommand)
 and ``controller/diag`` (ControllerDiagnostics), computed on every pose
@@ -41,6 +42,7 @@ class Controller(Service):
         self.guidance = Guidance(self.settings, fmap=self._load_map())
         self.inputs = GuidanceInputs()
         self.seq = 0
+        self._last_pose: Pose | None = None  # the last pose taken (from pose/control, or a newer one from pose)
 
     def period(self) -> float:
         return 1.0 / self.tick_hz_value
@@ -63,7 +65,8 @@ class Controller(Service):
         k = self.keys
         self.pub_cmd = self.bus.publisher(k.steering, SteeringCommand)
         self.pub_diag = self.bus.publisher(k.controller_diag, ControllerDiagnostics)
-        self.bus.subscribe(k.pose, Pose, self.on_pose)
+        self.bus.subscribe(k.control_pose, Pose, self.on_pose)
+        self.bus.subscribe(k.pose, Pose, self.on_public_pose)
         self.bus.subscribe(k.wheels, WheelState, self.on_wheels)
         self.bus.subscribe(k.confidence, Confidence, self.on_confidence)
         self.bus.subscribe(k.mission, Mission, self.on_mission)
@@ -122,6 +125,16 @@ class Controller(Service):
             return
         self._update(confidence=c, confidence_t=time.monotonic())
 
+    def on_public_pose(self, p: Pose) -> None:
+        """A pose on ``pose`` no newer than the last one taken — the localiser's later copy of the one taken from
+        ``pose/control`` — is skipped (counted ``pose.copies``); a newer one (from a tool or localiser that publishes
+        only ``pose``) is taken like any other."""
+        last = self._last_pose
+        if last is not None and p.stamp_s <= last.stamp_s:
+            self.counters.inc("pose.copies")
+            return
+        self.on_pose(p)
+
     def on_pose(self, p: Pose) -> None:
         if time.time() - p.stamp_s > self.settings.controller.pose_timeout_s:
             self.counters.inc("stale.pose")  # e.g. a backlog after SIGSTOP/SIGCONT: never act on it
@@ -129,6 +142,7 @@ class Controller(Service):
         t = time.monotonic()
         with self._lock:
             i = self.inputs
+            self._last_pose = p
             self.inputs = GuidanceInputs(pose=p, pose_t=t, wheels=i.wheels, wheels_t=i.wheels_t, confidence=i.confidence,
                                          confidence_t=i.confidence_t)  # fmt: skip
         if self.settings.controller.trigger == "pose":

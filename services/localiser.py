@@ -1,8 +1,11 @@
 """localiser: EKF over odometry (paper eq. 1) and floor ArUco marker fixes → pose.
 
-Subscribes ``odometry``, ``markers`` and ``pose/initial``; publishes ``pose`` (x, y, θ, covariance,
+Subscribes ``odometry``, ``markers`` and ``pose/initial``; publishes each pose (x, y, θ, covariance,
 v, ω) once per odometry sample, carrying the odometry sequence number and stamp so the
-controller's command can be traced back to the sample it was computed from. Markers come
+controller's command can be traced back to the sample it was computed from: first on ``pose/control``
+(the controller alone reads it), then, ``localiser.public_pose_delay_s`` later from a thread of its own, the
+same message on ``pose`` (the reconstructor, perception, the API, recorders): their work on it no longer
+competes for the CPU with the controller's on the control chain. Markers come
 from the active map (``maps.active``); the initial pose from ``localiser.initial_pose``,
 the first marker sighting, or an :class:`InitialPose` on ``pose/initial`` (``POST
 /robots/{id}/pose``); no pose is published before one of them.
@@ -24,6 +27,7 @@ from collections import deque
 import zenoh
 
 from services.base import Service
+from shared.bus.delayed import DelayedPublisher
 from shared.bus.messages import InitialPose, MarkerObservation, Odometry, Pose, PoseHistory, encode
 from shared.common.angles import wrap
 from shared.guidance.localisation import EKFParams, MarkerEKF
@@ -56,7 +60,10 @@ class Localiser(Service):
         self._w = 0.0
         self.epoch = 0
         self.history: deque[tuple[float, float, float, float]] = deque()
-        self.pub = self.bus.publisher(self.keys.pose, Pose)
+        # the controller's copy first; everyone else's pose_delay later, from its own thread (DelayedPublisher)
+        self.pub_control = self.bus.publisher(self.keys.control_pose, Pose)
+        self.pub = DelayedPublisher(self.bus.publisher(self.keys.pose, Pose), s.localiser.public_pose_delay_s,
+                                    name="public-pose")  # fmt: skip
         self.bus.queryable(self.keys.pose_history, self.on_history_query)
         self.bus.subscribe(self.keys.odometry, Odometry, self.on_odometry)
         self.bus.subscribe(self.keys.markers, MarkerObservation, self.on_marker)
@@ -139,6 +146,7 @@ class Localiser(Service):
         pose = Pose(robot_id=self.keys.robot_id, seq=seq, x_m=x, y_m=y, theta_rad=th, cov=cov,
                     v_mps=max(-20.0, min(20.0, v)), omega_rps=max(-50.0, min(50.0, w)),
                     odom_seq=o.seq, odom_stamp_s=o.stamp_s, epoch=epoch)  # fmt: skip
+        self.pub_control.put(pose)
         self.pub.put(pose)
         with self._lock:
             h = self.history
@@ -161,6 +169,9 @@ class Localiser(Service):
         with self._lock:
             ok = self.ekf.update_marker(m.marker_id, m.dx_m, m.dy_m, m.dtheta_rad, m.sigma_m, m.sigma_rad)
         self.counters.inc("markers.accepted" if ok else "markers.rejected")
+
+    def teardown(self) -> None:
+        self.pub.undeclare()  # stops the public pose's thread
 
     def info(self) -> dict[str, str]:
         x, y, th = self.ekf.pose

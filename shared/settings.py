@@ -295,6 +295,7 @@ class LocaliserSettings(_Section):
     history_s: float = Field(10.0, ge=0, description="recent poses kept for the pose/history queryable (a restarted reconstructor refills from it)")
     use_ticks: bool = Field(True, description="dead-reckon from cumulative encoder ticks (a dropped odometry message loses no travel)")
     initial_pose_max_age_s: float = Field(5.0, gt=0, description="an initial pose message (pose/initial) older than this, or more than this in the future, is rejected (a replayed or delayed one)")
+    public_pose_delay_s: float = Field(0.002, ge=0, le=0.05, description="each pose goes to the controller first (pose/control) and to everyone else (pose) this much later: the other subscribers' work stays off the control chain (0 = both at once)")
 
 
 class PedestrianSpec(_Section):

@@ -18,7 +18,7 @@ from shared.bus.keys import PREFIX, Keys
 #: Keys attribute → model of every data topic that carries a message (queryables carry their replies).
 _BY_ATTR: dict[str, type[M.Message]] = {
     "odometry": M.Odometry, "wheels": M.WheelState, "motor_state": M.MotorState, "markers": M.MarkerObservation,
-    "pose": M.Pose, "initial_pose": M.InitialPose, "window": M.PathWindow, "confidence": M.Confidence,
+    "pose": M.Pose, "control_pose": M.Pose, "initial_pose": M.InitialPose, "window": M.PathWindow, "confidence": M.Confidence,
     "steering": M.SteeringCommand, "controller_diag": M.ControllerDiagnostics, "mission": M.Mission,
     "mission_cancel": M.MissionCancel, "obstacles": M.DynamicObstacle, "sim_person": M.PersonState,
     "sim_event": M.SimEvent,

@@ -10,7 +10,8 @@ Keys are shaped ``humanav/<robot_id>/<topic>``; liveliness tokens are
 | ``wheels`` | WheelState | motor-bridge |
 | ``motor/state`` | MotorState | motor-bridge |
 | ``markers`` | MarkerObservation | motor-bridge (sim camera) / camera driver |
-| ``pose`` | Pose | localiser |
+| ``pose/control`` | Pose | localiser: each pose first here, for the controller only (the control chain) |
+| ``pose`` | Pose | localiser: the same pose ``localiser.public_pose_delay_s`` later, for everyone |
 | ``pose/history`` (queryable) | → PoseHistory | localiser |
 | ``pose/initial`` | InitialPose | api (or any client on an open bus) |
 | ``window`` | PathWindow | reconstructor |
@@ -83,6 +84,11 @@ class Keys:
     @property
     def pose(self) -> str:
         return self._k("pose")
+
+    @property
+    def control_pose(self) -> str:
+        """The controller's copy of each pose, published before ``pose`` (whose other readers then stay off the chain)."""
+        return self._k("pose/control")
 
     @property
     def pose_history(self) -> str:
@@ -177,9 +183,9 @@ class Keys:
     def all_data_keys(self) -> dict[str, str]:
         """topic name → key-expression for every data topic (ACL generation, fuzzing)."""
         names = [
-            "odometry", "wheels", "motor_state", "markers", "pose", "pose_history", "initial_pose", "window", "confidence",
-            "classify", "steering", "controller_diag", "mission", "mission_cancel", "obstacles", "scan", "record_snapshot",
-            "sim_person", "sim_pedestrians", "sim_event",
+            "odometry", "wheels", "motor_state", "markers", "pose", "control_pose", "pose_history", "initial_pose", "window",
+            "confidence", "classify", "steering", "controller_diag", "mission", "mission_cancel", "obstacles", "scan",
+            "record_snapshot", "sim_person", "sim_pedestrians", "sim_event",
         ]  # fmt: skip
         return {n: getattr(self, n) for n in names}
 

@@ -198,3 +198,26 @@ def test_no_safe_detour_is_blocked_and_absurd_obstacles_are_counted_and_move_not
         assert (c.torque_left_nm, c.torque_right_nm) == (0.0, 0.0)
         settle(diags, lambda m: m.mode == "guiding", timeout=4)  # gone: guiding again
     assert harness.child("controller").alive()
+
+
+def test_the_later_copy_of_a_pose_is_skipped_a_newer_pose_on_pose_is_taken() -> None:
+    import time
+
+    from services.controller import Controller
+    from shared.bus.messages import Pose
+    from shared.settings import Settings
+    from tests.factories import in_process_service
+
+    c, bus = in_process_service(Controller, Settings(maps={"active": "cross"}))
+    k = c.keys
+    p = Pose(seq=1, x_m=3.0, y_m=2.5, theta_rad=0.0, v_mps=0.6, odom_seq=1)
+    bus.deliver(k.control_pose, p)
+    assert bus.keys_out().count(k.steering) == 1 and c.inputs.pose is p
+    bus.deliver(k.pose, p)  # the localiser's public copy of the same pose: no second step
+    assert bus.keys_out().count(k.steering) == 1 and c.counters.get("pose.copies") == 1
+    newer = Pose(seq=2, x_m=3.1, y_m=2.5, theta_rad=0.0, v_mps=0.6, odom_seq=2, stamp_s=p.stamp_s + 0.01)
+    bus.deliver(k.pose, newer)  # from a tool that publishes only `pose`: taken like any other
+    assert bus.keys_out().count(k.steering) == 2 and c.inputs.pose is newer
+    old = Pose(seq=3, x_m=3.2, y_m=2.5, theta_rad=0.0, odom_seq=3, stamp_s=time.time() - 5.0)
+    bus.deliver(k.control_pose, old)  # stale on the fast path too: never acted on
+    assert bus.keys_out().count(k.steering) == 2 and c.counters.get("stale.pose") == 1

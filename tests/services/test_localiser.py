@@ -65,3 +65,46 @@ def test_localiser_process_accuracy_with_sim_driver(harness):
     st = harness.status("localiser", pred=lambda s: int(s.info.get("markers_accepted", "0")) > 5, timeout=5)
     assert int(st.info["markers_accepted"]) > 5
     assert float(np.sqrt(np.mean(np.square(errs)))) <= 0.10
+
+
+def _localiser(delay_s: float):  # type: ignore[no-untyped-def]
+    from services.localiser import Localiser
+    from shared.settings import Settings
+    from tests.factories import in_process_service
+
+    s = Settings(maps={"active": "cross"}, localiser={"initial_pose": [0.0, 0.0, 0.0], "public_pose_delay_s": delay_s})
+    return in_process_service(Localiser, s)
+
+
+def test_each_pose_goes_to_the_controller_first_and_to_everyone_its_delay_later():
+    import time
+
+    from shared.bus.messages import Odometry
+    from tests.factories import wait_until
+
+    loc, bus = _localiser(0.05)
+    k = loc.keys
+    try:
+        t0 = time.monotonic()
+        bus.deliver(k.odometry, Odometry(seq=0, dt_s=0.01, d_left_m=0.01, d_right_m=0.01, ticks_left=0, ticks_right=0))
+        assert bus.keys_out() == [k.control_pose]  # the controller's copy at once, on the callback's thread
+        assert wait_until(lambda: len(bus.out) == 2, timeout=5)
+        assert time.monotonic() - t0 >= 0.05
+        (k1, first), (k2, second) = bus.out
+        assert (k1, k2) == (k.control_pose, k.pose) and first is second and first.odom_seq == 0
+    finally:
+        loc.teardown()
+
+
+def test_no_delay_sends_both_copies_at_once_the_controllers_first():
+    from shared.bus.messages import Odometry
+
+    loc, bus = _localiser(0.0)
+    k = loc.keys
+    try:
+        for seq in range(3):
+            bus.deliver(k.odometry, Odometry(seq=seq, dt_s=0.01, d_left_m=0.01, d_right_m=0.01, ticks_left=seq,
+                                             ticks_right=seq))  # fmt: skip
+        assert bus.keys_out() == [k.control_pose, k.pose] * 3
+    finally:
+        loc.teardown()

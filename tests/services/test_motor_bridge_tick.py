@@ -2,59 +2,23 @@
 
 from __future__ import annotations
 
-import logging
 import threading
 import time
 from typing import Any
 
-from services.base import ServiceContext
 from services.motor_bridge import MotorBridge
 from shared.bus.keys import Keys
 from shared.bus.messages import SteeringCommand
-from shared.bus.session import Counters
 from shared.settings import Settings
-from tests.factories import wait_until
+from tests.factories import InProcessBus, in_process_service, wait_until
 
 KEYS = Keys("walker1")
 
 
-class _Bus:
-    """Records every publication (key, message) in order; nothing leaves the process."""
-
-    def __init__(self) -> None:
-        self.out: list[tuple[str, Any]] = []
-        self.lock = threading.Lock()
-
-    def publisher(self, key: str, model: Any, **kw: Any) -> Any:
-        bus = self
-
-        class P:
-            def put(self, m: Any) -> None:
-                with bus.lock:
-                    bus.out.append((key, m))
-
-        return P()
-
-    def subscribe(self, *a: Any, **kw: Any) -> None:
-        return None
-
-    def watch_liveliness(self, *a: Any, **kw: Any) -> None:
-        return None
-
-    def keys_out(self) -> list[str]:
-        with self.lock:
-            return [k for k, _ in self.out]
-
-
-def _bridge(wait_s: float, **motor: Any) -> tuple[MotorBridge, _Bus]:
-    bus = _Bus()
+def _bridge(wait_s: float, **motor: Any) -> tuple[MotorBridge, InProcessBus]:
     settings = Settings(motor={"driver": "null", "require_controller_heartbeat": False, "side_outputs_wait_s": wait_s,
                                **motor})  # fmt: skip
-    ctx = ServiceContext(settings=settings, bus=bus, keys=KEYS, counters=Counters(), stop=threading.Event(),  # type: ignore[arg-type]
-                         log=logging.getLogger("test"))  # fmt: skip
-    b = MotorBridge(ctx)
-    b.setup()
-    return b, bus
+    return in_process_service(MotorBridge, settings)
 
 
 def _command(seq: int, odom_seq: int) -> SteeringCommand:
