@@ -19,9 +19,10 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 from shared.bus.keys import Keys
+from shared.bus.local import LocalBus
 from shared.bus.messages import Heartbeat, ServiceStatus
 from shared.bus.session import Bus, Counters, open_bus
 from shared.settings import Settings, get_settings
@@ -77,6 +78,9 @@ class Service:
         return 1.0 / hz if hz else None
 
 
+S = TypeVar("S", bound=Service)
+
+
 def _bus_links(bus: Bus, mode: str) -> dict[str, str]:
     """``bus.mode`` and, in peer mode, ``bus.peers``: how many direct peer links the session has (status info)."""
     if mode != "peer":
@@ -97,6 +101,17 @@ def load_service_class(target: str) -> type[Service]:
     if not (isinstance(cls, type) and issubclass(cls, Service)):
         raise TypeError(f"{target} is not a Service subclass")
     return cls
+
+
+def in_process(cls: type[S], settings: Settings, *, robot_id: str = "walker1") -> tuple[S, LocalBus]:
+    """``cls`` built and set up on a :class:`shared.bus.local.LocalBus` (no session, no main loop): its callbacks can
+    be called directly and what it publishes is recorded (``humanav bench chain``, in-process tests)."""
+    bus = LocalBus()
+    ctx = ServiceContext(settings=settings, bus=bus, keys=Keys(robot_id), counters=Counters(),  # type: ignore[arg-type]
+                         stop=threading.Event(), log=logging.getLogger(f"humanav.{cls.name}"))  # fmt: skip
+    svc = cls(ctx)
+    svc.setup()
+    return svc, bus
 
 
 def run_service(cls: type[Service], settings: Settings | None = None, *, name: str | None = None) -> int:

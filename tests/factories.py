@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
+from shared.bus.local import LocalBus
 from shared.bus.messages import AcceptedMode, CellReference, Confidence, Mission, Pose, WheelState
 from shared.planning.sampling import SampledPath
 from shared.settings import REPO_ROOT
@@ -225,60 +226,11 @@ class Feeder:
         self.t.join()
 
 
-class InProcessBus:
-    """A bus that never leaves the process, for a service built in a test: publications are recorded in order as
-    (key, message); subscriptions are kept (``subs``: key → callback, ``deliver`` calls one); queryables and
-    liveliness watches are accepted and ignored."""
+def in_process_service(cls: Any, settings: Any) -> tuple[Any, LocalBus]:
+    """``cls`` (a :class:`services.base.Service`) built and set up on a :class:`shared.bus.local.LocalBus`."""
+    from services.base import in_process
 
-    def __init__(self) -> None:
-        self.out: list[tuple[str, Any]] = []
-        self.subs: dict[str, Any] = {}
-        self.lock = threading.Lock()
-
-    def publisher(self, key: str, model: Any, **kw: Any) -> Any:
-        bus = self
-
-        class P:
-            def put(self, m: Any) -> None:
-                with bus.lock:
-                    bus.out.append((key, m))
-
-            def undeclare(self) -> None:
-                return None
-
-        return P()
-
-    def subscribe(self, key: str, model: Any, callback: Any, **kw: Any) -> None:
-        self.subs[key] = callback
-
-    def deliver(self, key: str, msg: Any) -> None:
-        self.subs[key](msg)
-
-    def queryable(self, *a: Any, **kw: Any) -> None:
-        return None
-
-    def watch_liveliness(self, *a: Any, **kw: Any) -> None:
-        return None
-
-    def keys_out(self) -> list[str]:
-        with self.lock:
-            return [k for k, _ in self.out]
-
-
-def in_process_service(cls: Any, settings: Any) -> tuple[Any, InProcessBus]:
-    """``cls`` (a :class:`services.base.Service`) built and set up on an :class:`InProcessBus` (robot walker1)."""
-    import logging
-
-    from services.base import ServiceContext
-    from shared.bus.keys import Keys
-    from shared.bus.session import Counters
-
-    bus = InProcessBus()
-    ctx = ServiceContext(settings=settings, bus=bus, keys=Keys("walker1"), counters=Counters(),  # type: ignore[arg-type]
-                         stop=threading.Event(), log=logging.getLogger("test"))  # fmt: skip
-    svc = cls(ctx)
-    svc.setup()
-    return svc, bus
+    return in_process(cls, settings)
 
 
 def wait_until(pred: Any, timeout: float = 5.0, period: float = 0.01) -> bool:

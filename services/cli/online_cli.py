@@ -1,6 +1,7 @@
-"""Online-service benchmarks: ``humanav bench loop`` (services/reliability/loop.py), ``humanav bench
-faults`` (the issue 10 fault matrix, services/reliability/faults.py) and ``humanav bench harness`` (the test
-harness's start-up and teardown per test, services/reliability/harness_bench.py)."""
+"""Online-service benchmarks: ``humanav bench loop`` (services/reliability/loop.py), ``humanav bench chain``
+(the chain's own work in process, services/reliability/chain_work.py), ``humanav bench faults`` (the issue 10
+fault matrix, services/reliability/faults.py) and ``humanav bench harness`` (the test harness's start-up and
+teardown per test, services/reliability/harness_bench.py)."""
 
 from __future__ import annotations
 
@@ -33,6 +34,13 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true")
     add_profile_args(p, "the benchmark driver (the services run in their own processes)")
     p.set_defaults(func=bench_loop)
+
+    p = sub.add_parser("chain", help="the control chain's own Python work per odometry sample, in process (localiser, "
+                       "controller, the bridge's decode; µs), spaced as at 100 Hz and back to back, next to the raw chain's")
+    p.add_argument("--samples", type=int, default=500)
+    p.add_argument("--gap-ms", type=float, default=10.0, help="spacing of the samples (ms; 10 = the 100 Hz chain)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=bench_chain)
 
     p = sub.add_parser(
         "faults",
@@ -72,6 +80,28 @@ def bench_loop(args: argparse.Namespace) -> int:
                                floor=not args.no_floor, realtime=args.realtime)  # fmt: skip
     except (LaunchError, ReliabilityError) as exc:
         raise CLIError(str(exc)) from exc
+    print(json.dumps(res))
+    return 0
+
+
+def bench_chain(args: argparse.Namespace) -> int:
+    """The chain's per-sample work in process (services.reliability.chain_work); JSON on the last line."""
+    from services.reliability.chain_work import chain_work
+    from services.reliability.common import ReliabilityError
+
+    if args.samples < 10 or args.gap_ms < 0:
+        raise CLIError("--samples must be ≥ 10 and --gap-ms ≥ 0")
+    try:
+        res = chain_work(samples=args.samples, gap_ms=args.gap_ms)
+    except ReliabilityError as exc:
+        raise CLIError(str(exc)) from exc
+    if not args.json:
+        for label in ("spaced", "back_to_back"):
+            r = res[label]
+            print(f"{label:>12}: localiser {r['localiser']['p50_us']} µs, controller {r['controller']['p50_us']} µs, "
+                  f"bridge decode {r['bridge_decode']['p50_us']} µs, total {r['total']['p50_us']} µs p50 "
+                  f"({r['total']['p99_us']} p99); raw chain {r['floor']['p50_us']} µs: {r['total_over_floor_p50']} ×",
+                  file=sys.stderr)  # fmt: skip
     print(json.dumps(res))
     return 0
 

@@ -8,14 +8,15 @@ from typing import Any
 
 from services.motor_bridge import MotorBridge
 from shared.bus.keys import Keys
+from shared.bus.local import LocalBus
 from shared.bus.messages import SteeringCommand
 from shared.settings import Settings
-from tests.factories import InProcessBus, in_process_service, wait_until
+from tests.factories import in_process_service, wait_until
 
 KEYS = Keys("walker1")
 
 
-def _bridge(wait_s: float, **motor: Any) -> tuple[MotorBridge, InProcessBus]:
+def _bridge(wait_s: float, **motor: Any) -> tuple[MotorBridge, LocalBus]:
     settings = Settings(motor={"driver": "null", "require_controller_heartbeat": False, "side_outputs_wait_s": wait_s,
                                **motor})  # fmt: skip
     return in_process_service(MotorBridge, settings)
