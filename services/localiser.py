@@ -60,7 +60,7 @@ class Localiser(Service):
         self._w = 0.0
         self.epoch = 0
         self.history: deque[tuple[float, float, float, float]] = deque()
-        # the controller's copy first; everyone else's pose_delay later, from its own thread (DelayedPublisher)
+        # the controller's copy first; everyone else's localiser.public_pose_delay_s later, from a thread (DelayedPublisher)
         self.pub_control = self.bus.publisher(self.keys.control_pose, Pose)
         self.pub = DelayedPublisher(self.bus.publisher(self.keys.pose, Pose), s.localiser.public_pose_delay_s,
                                     name="public-pose")  # fmt: skip

@@ -6,18 +6,22 @@ the chain is still running: the localiser's public ``pose`` goes out ``localiser
 the controller's ``pose/control`` copy (:class:`DelayedPublisher`). Messages keep their order; ``delay_s`` 0
 puts at once, on the caller's thread.
 
-The thread never blocks a zenoh callback (callbacks only enqueue); it stops with :meth:`DelayedPublisher.undeclare`
-(the bus calls it when it closes), dropping what is still queued.
+The thread never blocks a zenoh callback (callbacks only enqueue); a put that raises is counted (``errors``) and
+logged, and the next message goes out as usual; the thread stops with :meth:`DelayedPublisher.undeclare` (the
+service's teardown), dropping what is still queued.
 """
 
 from __future__ import annotations
 
+import logging
 import queue
 import threading
 import time
 from typing import Any, Generic, TypeVar
 
 M = TypeVar("M")
+
+log = logging.getLogger(__name__)
 
 _STOP = object()
 
@@ -30,7 +34,9 @@ class DelayedPublisher(Generic[M]):
             raise ValueError(f"delay_s must be ≥ 0, got {delay_s!r}")
         self.publisher = publisher
         self.delay_s = float(delay_s)
+        self.name = name
         self.sent = 0
+        self.errors = 0  # puts that raised (logged, the thread goes on)
         self._q: queue.SimpleQueue[tuple[float, Any]] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -56,8 +62,12 @@ class DelayedPublisher(Generic[M]):
             try:
                 self.publisher.put(msg)
                 self.sent += 1
-            except Exception:  # noqa: BLE001 - a closing session: nothing left to publish to
-                return
+            except Exception as exc:  # noqa: BLE001 - one failed put must not end the stream
+                if self._stop.is_set():
+                    return  # the session is closing
+                self.errors += 1
+                if self.errors == 1 or self.errors % 1000 == 0:
+                    log.warning("%s: put failed (%d so far): %s: %s", self.name, self.errors, type(exc).__name__, exc)
 
     def undeclare(self) -> None:
         """Stop the thread (what is still queued is dropped) and undeclare the publisher."""

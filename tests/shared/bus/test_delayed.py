@@ -65,3 +65,19 @@ def test_undeclare_stops_the_thread_and_drops_what_is_queued() -> None:
 def test_a_negative_or_nan_delay_is_refused(bad: float) -> None:
     with pytest.raises(ValueError, match="delay_s"):
         DelayedPublisher(_Pub(), bad)
+
+
+def test_a_put_that_raises_is_counted_and_the_next_message_still_goes_out() -> None:
+    class Flaky(_Pub):
+        def put(self, m: Any) -> None:
+            if m == "bad":
+                raise RuntimeError("session hiccup")
+            super().put(m)
+
+    pub = Flaky()
+    d = DelayedPublisher(pub, 0.01)
+    for m in ("a", "bad", "b"):
+        d.put(m)
+    wait_until(lambda: len(pub.out) == 2, timeout=5)
+    assert [m for _t, m, _n in pub.out] == ["a", "b"] and d.errors == 1 and d.sent == 2
+    d.undeclare()
