@@ -13,7 +13,6 @@ map ``maps.active`` is loaded once: detours are checked against its walls for mi
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 
@@ -105,15 +104,12 @@ class Controller(Service):
         self.counters.inc(outcome.replace("rejected.", "rejected.obstacles.") if rejected else f"obstacles.{outcome}")
 
     def _update(self, **kw: object) -> None:
+        # twice every 10 ms: the snapshot built from its fields (dataclasses.replace costs ~1.5 × as much)
         with self._lock:
-            self.inputs = dataclasses.replace(self.inputs, **kw)
+            self.inputs = GuidanceInputs(**{**self.inputs.__dict__, **kw})  # type: ignore[arg-type]
 
     def on_wheels(self, w: WheelState) -> None:
-        t = time.monotonic()
-        with self._lock:  # every 10 ms: the snapshot built directly (dataclasses.replace costs ~3 × as much)
-            i = self.inputs
-            self.inputs = GuidanceInputs(pose=i.pose, pose_t=i.pose_t, wheels=w, wheels_t=t, confidence=i.confidence,
-                                         confidence_t=i.confidence_t)  # fmt: skip
+        self._update(wheels=w, wheels_t=time.monotonic())
 
     def on_confidence(self, c: Confidence) -> None:
         now = time.time()
@@ -140,11 +136,9 @@ class Controller(Service):
             self.counters.inc("stale.pose")  # e.g. a backlog after SIGSTOP/SIGCONT: never act on it
             return
         t = time.monotonic()
-        with self._lock:
-            i = self.inputs
+        with self._lock:  # an RLock: _update takes it again
             self._last_pose = p
-            self.inputs = GuidanceInputs(pose=p, pose_t=t, wheels=i.wheels, wheels_t=i.wheels_t, confidence=i.confidence,
-                                         confidence_t=i.confidence_t)  # fmt: skip
+            self._update(pose=p, pose_t=t)
         if self.settings.controller.trigger == "pose":
             self.step(t)
 

@@ -14,7 +14,6 @@ import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
-from shared.bus.local import LocalBus
 from shared.bus.messages import AcceptedMode, CellReference, Confidence, Mission, Pose, WheelState
 from shared.planning.sampling import SampledPath
 from shared.settings import REPO_ROOT
@@ -224,13 +223,6 @@ class Feeder:
     def __exit__(self, *a: Any) -> None:
         self.stop.set()
         self.t.join()
-
-
-def in_process_service(cls: Any, settings: Any) -> tuple[Any, LocalBus]:
-    """``cls`` (a :class:`services.base.Service`) built and set up on a :class:`shared.bus.local.LocalBus`."""
-    from services.base import in_process
-
-    return in_process(cls, settings)
 
 
 def wait_until(pred: Any, timeout: float = 5.0, period: float = 0.01) -> bool:

@@ -203,12 +203,12 @@ def test_no_safe_detour_is_blocked_and_absurd_obstacles_are_counted_and_move_not
 def test_the_later_copy_of_a_pose_is_skipped_a_newer_pose_on_pose_is_taken() -> None:
     import time
 
+    from services.base import in_process
     from services.controller import Controller
     from shared.bus.messages import Pose
     from shared.settings import Settings
-    from tests.factories import in_process_service
 
-    c, bus = in_process_service(Controller, Settings(maps={"active": "cross"}))
+    c, bus = in_process(Controller, Settings(maps={"active": "cross"}))
     k = c.keys
     p = Pose(seq=1, x_m=3.0, y_m=2.5, theta_rad=0.0, v_mps=0.6, odom_seq=1)
     bus.deliver(k.control_pose, p)

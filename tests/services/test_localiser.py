@@ -68,12 +68,12 @@ def test_localiser_process_accuracy_with_sim_driver(harness):
 
 
 def _localiser(delay_s: float):  # type: ignore[no-untyped-def]
+    from services.base import in_process
     from services.localiser import Localiser
     from shared.settings import Settings
-    from tests.factories import in_process_service
 
     s = Settings(maps={"active": "cross"}, localiser={"initial_pose": [0.0, 0.0, 0.0], "public_pose_delay_s": delay_s})
-    return in_process_service(Localiser, s)
+    return in_process(Localiser, s)
 
 
 def test_each_pose_goes_to_the_controller_first_and_to_everyone_its_delay_later():

@@ -6,12 +6,13 @@ import threading
 import time
 from typing import Any
 
+from services.base import in_process
 from services.motor_bridge import MotorBridge
 from shared.bus.keys import Keys
 from shared.bus.local import LocalBus
 from shared.bus.messages import SteeringCommand
 from shared.settings import Settings
-from tests.factories import in_process_service, wait_until
+from tests.factories import wait_until
 
 KEYS = Keys("walker1")
 
@@ -19,7 +20,7 @@ KEYS = Keys("walker1")
 def _bridge(wait_s: float, **motor: Any) -> tuple[MotorBridge, LocalBus]:
     settings = Settings(motor={"driver": "null", "require_controller_heartbeat": False, "side_outputs_wait_s": wait_s,
                                **motor})  # fmt: skip
-    return in_process_service(MotorBridge, settings)
+    return in_process(MotorBridge, settings)
 
 
 def _command(seq: int, odom_seq: int) -> SteeringCommand:
